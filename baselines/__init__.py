@@ -1,0 +1,1 @@
+"""Goal-conditioned multi-agent offline RL baselines in torch (one file per algorithm)."""

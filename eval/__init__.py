@@ -1,0 +1,1 @@
+"""Evaluation on the predefined goals: success tables, videos, training-time comparisons."""

@@ -1,0 +1,6 @@
+"""Multi-agent locomotion: ogbench ant/point mazes factorized into agents (PettingZoo ParallelEnv)."""
+
+from .env import MultiAgentMazeEnv, make_env
+from .tasks import LOCO_TASKS, agent_confs
+
+__all__ = ["MultiAgentMazeEnv", "make_env", "LOCO_TASKS", "agent_confs"]

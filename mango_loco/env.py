@@ -1,0 +1,130 @@
+"""PettingZoo ParallelEnv over an ogbench locomotion maze, factorized into agents by ``partitions``.
+
+The maze, teleporters, evaluation goals and success test are ogbench's; this wrapper only cuts the
+observation into local views, assembles the agents' actions into the simulator's actuator order and
+re-expresses rewards in the goal-conditioned convention (0 at the goal, -1 elsewhere).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import gymnasium
+import numpy as np
+from gymnasium.spaces import Box
+from pettingzoo import ParallelEnv
+
+from . import partitions, tasks
+
+
+class MultiAgentMazeEnv(ParallelEnv):
+    metadata = {"name": "mango_loco", "render_modes": ["rgb_array"], "is_parallelizable": True}
+
+    def __init__(self, name: str, agent_conf: str, render_width: int = 200, render_height: int = 200, **ogbench_kwargs):
+        self.task_name = name
+        self.family = tasks.family(name)
+        tasks.check_conf(name, agent_conf)
+        self.agent_conf = agent_conf
+
+        import ogbench.locomaze  # noqa: F401  (registers the ogbench gymnasium ids)
+
+        self._env = gymnasium.make(
+            tasks.ogbench_env_id(name), render_mode="rgb_array", width=render_width, height=render_height, **ogbench_kwargs
+        )
+        self.maze = self._env.unwrapped  # ogbench MazeEnv/BallEnv: oracle subgoals, xy helpers, task infos
+        self.render_mode = "rgb_array"
+        self.max_episode_steps = self._env.spec.max_episode_steps
+        self.partition = partitions.resolve(self.family, agent_conf, self.maze.model)
+
+        self.possible_agents = [f"agent_{i}" for i in range(self.partition.num_agents)]
+        self.agents: list[str] = []
+        self._obs_spaces = {
+            a: Box(-np.inf, np.inf, shape=(len(idx),), dtype=np.float64)
+            for a, idx in zip(self.possible_agents, self.partition.obs_index)
+        }
+        self._act_spaces = {
+            a: Box(-1.0, 1.0, shape=(len(idx),), dtype=np.float32)
+            for a, idx in zip(self.possible_agents, self.partition.action_index)
+        }
+        self.global_obs = None
+        self.global_goal = None
+
+    # PettingZoo requires these to return the same object for the same agent.
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent):
+        return self._obs_spaces[agent]
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent):
+        return self._act_spaces[agent]
+
+    @property
+    def num_tasks(self) -> int:
+        return self.maze.num_tasks
+
+    def _split(self, global_vec: np.ndarray) -> dict[str, np.ndarray]:
+        return dict(zip(self.possible_agents, self.partition.local_obs(global_vec)))
+
+    def reset(self, seed=None, options=None):
+        options = dict(options or {})
+        task_id = options.get("task_id")
+        if task_id is not None and not (isinstance(task_id, (int, np.integer)) and 1 <= task_id <= self.num_tasks):
+            raise ValueError(f"task_id must be an integer in 1..{self.num_tasks} for {self.task_name}, got {task_id!r}")
+        if seed is not None:
+            # ogbench draws start/goal noise from the global numpy RNG; seed it too so resets are reproducible.
+            np.random.seed(seed)
+        ob, info = self._env.reset(seed=seed, options=options)
+        self.agents = list(self.possible_agents)
+        self.global_obs = ob
+        self.global_goal = info["goal"]
+        local_goals = self._split(self.global_goal)
+        infos = {a: {"goal": local_goals[a], "success": 0.0} for a in self.agents}
+        return self._split(ob), infos
+
+    def state(self) -> np.ndarray:
+        return np.array(self.global_obs)
+
+    def global_action(self, actions: dict) -> np.ndarray:
+        """Validate a dict of per-agent actions and scatter it into the simulator's 8-d (or 2-d) action."""
+        if set(actions) != set(self.agents):
+            missing = sorted(set(self.agents) - set(actions))
+            extra = sorted(set(actions) - set(self.agents))
+            raise ValueError(
+                f"actions must have exactly the keys {self.agents} (missing: {missing}, unexpected: {extra})"
+            )
+        local = []
+        for agent in self.possible_agents:
+            act = np.asarray(actions[agent], dtype=np.float64)
+            shape = self._act_spaces[agent].shape
+            if act.shape != shape:
+                raise ValueError(f"action for {agent} must have shape {shape}, got {act.shape}")
+            if not np.all(np.isfinite(act)):
+                raise ValueError(f"action for {agent} contains NaN or inf: {act}")
+            local.append(np.clip(act, -1.0, 1.0))
+        return self.partition.global_action(local)
+
+    def step(self, actions):
+        if not self.agents:
+            raise ValueError("step() called on a finished episode; call reset() first")
+        ob, _, terminated, truncated, info = self._env.step(self.global_action(actions))
+        self.global_obs = ob
+        success = float(info["success"])
+        obs = self._split(ob)
+        rewards = {a: success - 1.0 for a in self.agents}
+        terms = {a: bool(terminated) for a in self.agents}
+        truncs = {a: bool(truncated) for a in self.agents}
+        infos = {a: {"success": success} for a in self.agents}
+        if terminated or truncated:
+            self.agents = []
+        return obs, rewards, terms, truncs, infos
+
+    def render(self):
+        return self._env.render()
+
+    def close(self):
+        self._env.close()
+
+
+def make_env(name: str, agent_conf: str, **kwargs) -> MultiAgentMazeEnv:
+    """The multi-agent env of a locomotion task, e.g. ``make_env("antmaze-medium-navigate-v0", "2x4")``."""
+    return MultiAgentMazeEnv(name, agent_conf, **kwargs)

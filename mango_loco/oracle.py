@@ -1,0 +1,62 @@
+"""Scripted maze policies: ogbench's BFS oracle picks the next cell, a low-level controller moves toward it.
+
+The oracle reads the global state (it is privileged by design); it is used to generate datasets and as a
+sanity-check policy in `mango rollout`, never by the learning agents.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def subgoal_direction(maze, xy: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
+    """Unit 2-d direction toward ogbench's oracle subgoal (the goal itself once in the goal's cell)."""
+    if maze.xy_to_ij(xy) == maze.xy_to_ij(goal_xy):
+        target = np.asarray(goal_xy)
+    else:
+        target, _ = maze.get_oracle_subgoal(xy, goal_xy)
+    d = np.asarray(target, dtype=np.float64) - xy
+    return d / (np.linalg.norm(d) + 1e-6)
+
+
+def point_controller(global_obs: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """The point mass moves 0.2 * action per step, so the direction is already the full-speed action."""
+    return direction
+
+
+def random_controller(rng: np.random.Generator, action_dim: int):
+    return lambda global_obs, direction: rng.uniform(-1.0, 1.0, size=action_dim)
+
+
+class OraclePolicy:
+    """Drive a MultiAgentMazeEnv to its current goal; returns per-agent action dicts."""
+
+    def __init__(self, env, controller=None, noise: float = 0.0, seed: int = 0):
+        self.env = env
+        self.rng = np.random.default_rng(seed)
+        if controller is None:
+            if env.family == "pointmaze":
+                controller = point_controller
+            else:  # until the ant expert lands: random actions
+                controller = random_controller(self.rng, env.partition.global_action_dim)
+        self.controller = controller
+        self.noise = noise
+
+    def act(self, observations=None, goals=None) -> dict[str, np.ndarray]:
+        maze = self.env.maze
+        xy = maze.get_xy() if self.env.family != "antsoccer" else maze.get_agent_ball_xy()[0]
+        direction = subgoal_direction(maze, xy, maze.cur_goal_xy)
+        action = np.asarray(self.controller(self.env.state(), direction), dtype=np.float64)
+        if self.noise > 0:
+            action = action + self.noise * self.rng.standard_normal(action.shape)
+        action = np.clip(action, -1.0, 1.0)
+        return dict(zip(self.env.possible_agents, self.env.partition.local_actions(action)))
+
+
+class RandomPolicy:
+    def __init__(self, env, seed: int = 0):
+        self.env = env
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, observations=None, goals=None) -> dict[str, np.ndarray]:
+        return {a: self.rng.uniform(-1, 1, self.env.action_space(a).shape) for a in self.env.possible_agents}

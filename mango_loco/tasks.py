@@ -1,0 +1,44 @@
+"""The locomotion tasks of the benchmark: dataset names (Table 8) and the factorizations each family admits."""
+
+from __future__ import annotations
+
+from .partitions import FAMILY_CONFS
+
+ANTMAZE_TASKS = tuple(
+    [f"antmaze-{m}-{d}-v0" for m in ("medium", "large", "giant", "teleport") for d in ("navigate", "stitch")]
+    + [f"antmaze-{m}-explore-v0" for m in ("medium", "large", "teleport")]
+)
+ANTSOCCER_TASKS = tuple(f"antsoccer-{m}-{d}-v0" for m in ("arena", "medium") for d in ("navigate", "stitch"))
+POINTMAZE_TASKS = tuple(f"pointmaze-{m}-navigate-v0" for m in ("medium", "large", "giant", "teleport"))
+
+LOCO_TASKS = ANTMAZE_TASKS + ANTSOCCER_TASKS + POINTMAZE_TASKS
+
+
+def family(name: str) -> str:
+    """'antmaze', 'antsoccer' or 'pointmaze' for a task name; ValueError naming the valid tasks otherwise."""
+    if name not in LOCO_TASKS:
+        raise ValueError(f"unknown locomotion task {name!r}; valid tasks: {', '.join(LOCO_TASKS)}")
+    return name.split("-")[0]
+
+
+def parse(name: str) -> tuple[str, str, str]:
+    """(family, maze, dataset type) of a task name, e.g. ('antmaze', 'medium', 'navigate')."""
+    fam = family(name)
+    _, maze, dtype, _ = name.split("-")
+    return fam, maze, dtype
+
+
+def agent_confs(name: str) -> tuple[str, ...]:
+    return tuple(FAMILY_CONFS[family(name)])
+
+
+def check_conf(name: str, agent_conf: str) -> None:
+    confs = agent_confs(name)
+    if agent_conf not in confs:
+        raise ValueError(f"agent_conf {agent_conf!r} is not valid for {name}; choose one of {', '.join(confs)}")
+
+
+def ogbench_env_id(name: str) -> str:
+    """The ogbench gymnasium id behind a dataset name: 'antmaze-medium-navigate-v0' -> 'antmaze-medium-v0'."""
+    fam, maze, _ = parse(name)
+    return f"{fam}-{maze}-v0"

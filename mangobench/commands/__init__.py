@@ -1,0 +1,1 @@
+"""Subcommands of the `mango` CLI (see mangobench/cli.py for the contract)."""

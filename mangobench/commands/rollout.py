@@ -1,0 +1,35 @@
+"""`mango rollout`: drive a locomotion task's predefined goals with a scripted policy, print success, write a video."""
+
+HELP = "run a scripted policy (maze oracle or random) on every predefined goal; print success, write an mp4"
+
+
+def add_arguments(parser):
+    parser.add_argument("name", help="task name, e.g. pointmaze-medium-navigate-v0 (see `mango envs`)")
+    parser.add_argument("--agent-conf", required=True, help="factorization: 2x4, 2x4d, 4x2 (ant) or 2x1 (pointmaze)")
+    parser.add_argument("--policy", choices=["oracle", "random"], default="oracle")
+    parser.add_argument("--episodes", type=int, default=1, help="episodes per goal (default 1)")
+    parser.add_argument("--noise", type=float, default=0.0, help="Gaussian action noise of the oracle")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--video", default=None, help="mp4 path: the first episode of every goal")
+
+
+def run(args):
+    from mango_loco import make_env
+    from mango_loco.oracle import OraclePolicy, RandomPolicy
+    from mangobench.io import write_video
+    from eval.loco import evaluate_goals
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    env = make_env(args.name, args.agent_conf)
+    if args.policy == "oracle":
+        policy = OraclePolicy(env, noise=args.noise, seed=args.seed)
+    else:
+        policy = RandomPolicy(env, seed=args.seed)
+    report, frames = evaluate_goals(env, policy, args.episodes, seed=args.seed, video_episodes=1 if args.video else 0)
+    print("\n".join(report.lines()))
+    if args.video:
+        path = write_video(args.video, frames, fps=30)
+        print(f"video: {path} ({len(frames)} frames)")
+    env.close()
+    return 0
