@@ -50,11 +50,18 @@ def run_episode(env, policy, task_id: int, seed: int, record: bool = False):
     return success, frames
 
 
-def evaluate_goals(env, policy, episodes: int, seed: int = 0, video_episodes: int = 0, progress: bool = True):
-    """Run ``episodes`` episodes per goal; returns (GoalReport, frames of the first ``video_episodes`` per goal)."""
+def evaluate_goals(env, policy, episodes: int, seed: int = 0, video_episodes: int = 0, progress: bool = True,
+                   goal_ids=None):
+    """Run ``episodes`` episodes per goal (all goals, or ``goal_ids``).
+
+    Returns (GoalReport, frames of the first ``video_episodes`` episodes of every goal).
+    """
     report = GoalReport(env.task_name, env.agent_conf)
     frames = []
-    goal_ids = range(1, env.num_tasks + 1)
+    all_ids = list(range(1, env.num_tasks + 1))
+    goal_ids = all_ids if goal_ids is None else list(goal_ids)
+    if not goal_ids or any(k not in all_ids for k in goal_ids):
+        raise ValueError(f"goal ids must be among {all_ids} for {env.task_name}, got {goal_ids}")
     bar = tqdm(total=len(goal_ids) * episodes, desc=f"eval {env.task_name}", disable=not progress, leave=False)
     for task_id in goal_ids:
         report.per_goal[task_id] = []

@@ -71,8 +71,10 @@ class MultiAgentMazeEnv(ParallelEnv):
         if task_id is not None and not (isinstance(task_id, (int, np.integer)) and 1 <= task_id <= self.num_tasks):
             raise ValueError(f"task_id must be an integer in 1..{self.num_tasks} for {self.task_name}, got {task_id!r}")
         if seed is not None:
-            # ogbench draws start/goal noise from the global numpy RNG; seed it too so resets are reproducible.
+            # ogbench draws start/goal noise from the global numpy RNG and its settling steps from the action
+            # space's RNG; seed both so a seeded reset is reproducible.
             np.random.seed(seed)
+            self.maze.action_space.seed(seed)
         ob, info = self._env.reset(seed=seed, options=options)
         self.agents = list(self.possible_agents)
         self.global_obs = ob
@@ -86,22 +88,22 @@ class MultiAgentMazeEnv(ParallelEnv):
 
     def global_action(self, actions: dict) -> np.ndarray:
         """Validate a dict of per-agent actions and scatter it into the simulator's 8-d (or 2-d) action."""
-        if set(actions) != set(self.agents):
+        if len(actions) != len(self.agents) or any(a not in actions for a in self.agents):
             missing = sorted(set(self.agents) - set(actions))
             extra = sorted(set(actions) - set(self.agents))
             raise ValueError(
                 f"actions must have exactly the keys {self.agents} (missing: {missing}, unexpected: {extra})"
             )
-        local = []
-        for agent in self.possible_agents:
+        out = np.empty(self.partition.global_action_dim)
+        for agent, idx in zip(self.possible_agents, self.partition.action_index):
             act = np.asarray(actions[agent], dtype=np.float64)
-            shape = self._act_spaces[agent].shape
-            if act.shape != shape:
-                raise ValueError(f"action for {agent} must have shape {shape}, got {act.shape}")
-            if not np.all(np.isfinite(act)):
-                raise ValueError(f"action for {agent} contains NaN or inf: {act}")
-            local.append(np.clip(act, -1.0, 1.0))
-        return self.partition.global_action(local)
+            if act.shape != idx.shape:
+                raise ValueError(f"action for {agent} must have shape {idx.shape}, got {act.shape}")
+            out[idx] = act
+        if not np.isfinite(out).all():  # one check on the assembled vector keeps the common path cheap
+            bad = [a for a in self.possible_agents if not np.isfinite(np.asarray(actions[a], dtype=float)).all()]
+            raise ValueError(f"action for {', '.join(bad)} contains NaN or inf")
+        return np.clip(out, -1.0, 1.0, out=out)
 
     def step(self, actions):
         if not self.agents:

@@ -10,6 +10,7 @@ def add_arguments(parser):
     parser.add_argument("--episodes", type=int, default=1, help="episodes per goal (default 1)")
     parser.add_argument("--noise", type=float, default=0.0, help="Gaussian action noise of the oracle")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--goals", type=int, nargs="+", default=None, help="goal ids to run (default: all five)")
     parser.add_argument("--video", default=None, help="mp4 path: the first episode of every goal")
 
 
@@ -26,7 +27,9 @@ def run(args):
         policy = OraclePolicy(env, noise=args.noise, seed=args.seed)
     else:
         policy = RandomPolicy(env, seed=args.seed)
-    report, frames = evaluate_goals(env, policy, args.episodes, seed=args.seed, video_episodes=1 if args.video else 0)
+    report, frames = evaluate_goals(
+        env, policy, args.episodes, seed=args.seed, video_episodes=1 if args.video else 0, goal_ids=args.goals
+    )
     print("\n".join(report.lines()))
     if args.video:
         path = write_video(args.video, frames, fps=30)

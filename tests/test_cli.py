@@ -1,0 +1,51 @@
+"""The `mango` console script as a user runs it: real subprocesses, real video files."""
+
+import subprocess
+import sys
+
+import imageio.v3 as iio
+import pytest
+
+
+def mango(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "mangobench.cli", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_envs_lists_every_task_with_table1_dims():
+    out = mango("envs").stdout.splitlines()
+    rows = {(r.split()[0], r.split()[1]): r.split() for r in out[1:]}
+    assert len([k for k in rows if k[0].startswith(("antmaze", "antsoccer"))]) == 15 * 3
+    assert rows[("antmaze-giant-stitch-v0", "4x2")][3:5] == ["17", "2"]
+    assert rows[("antsoccer-medium-navigate-v0", "2x4d")][3:5] == ["34", "4"]
+    assert rows[("pointmaze-teleport-navigate-v0", "2x1")][3:5] == ["2", "1"]
+    assert any(k[0] == "lift-barrier" for k in rows) and any(k[0] == "place-food" for k in rows)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["bogus"], "invalid choice: 'bogus'"),
+    (["rollout", "antmaze-huge-navigate-v0", "--agent-conf", "2x4"], "unknown locomotion task"),
+    (["rollout", "antmaze-medium-navigate-v0", "--agent-conf", "8x1"], "agent_conf '8x1' is not valid"),
+    (["rollout", "pointmaze-medium-navigate-v0", "--agent-conf", "2x1", "--policy", "magic"], "invalid choice"),
+    (["rollout", "pointmaze-medium-navigate-v0", "--agent-conf", "2x1", "--goals", "9"], "goal ids must be among"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, needle):
+    res = mango(*args)
+    assert res.returncode == 2
+    assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+
+
+def test_oracle_rollout_succeeds_and_writes_mp4(tmp_path):
+    video = tmp_path / "rollout.mp4"
+    res = mango("rollout", "pointmaze-medium-navigate-v0", "--agent-conf", "2x1", "--goals", "3", "4",
+                "--video", str(video))
+    assert res.returncode == 0, res.stderr
+    assert "goal 3: success 100.0%" in res.stdout and "goal 4: success 100.0%" in res.stdout
+    frames = iio.imread(video)
+    assert frames.ndim == 4 and frames.shape[0] > 10 and frames.shape[-1] == 3
+    assert not list(tmp_path.glob("*.tmp-*")), "temporary video file left behind"
+
+
+def test_random_policy_rarely_reaches_far_goal():
+    res = mango("rollout", "pointmaze-medium-navigate-v0", "--agent-conf", "2x1", "--policy", "random", "--goals", "1")
+    assert res.returncode == 0 and "goal 1: success   0.0%" in res.stdout
