@@ -28,6 +28,20 @@ def random_controller(rng: np.random.Generator, action_dim: int):
     return lambda global_obs, direction: rng.uniform(-1.0, 1.0, size=action_dim)
 
 
+def default_ant_controller(env, rng: np.random.Generator):
+    """The committed learned expert (a DribbleController over it in antsoccer); random actions if none is committed."""
+    from mango_loco.expert import expert_available, load_expert
+
+    if not expert_available():
+        return random_controller(rng, env.partition.global_action_dim)
+    expert = load_expert(model=env.maze.model)
+    if env.family == "antsoccer":
+        from mango_loco.expert.dribble import DribbleController
+
+        return DribbleController(env.maze, expert)
+    return expert
+
+
 class OraclePolicy:
     """Drive a MultiAgentMazeEnv to its current goal; returns per-agent action dicts."""
 
@@ -37,16 +51,19 @@ class OraclePolicy:
         if controller is None:
             if env.family == "pointmaze":
                 controller = point_controller
-            else:  # until the ant expert lands: random actions
-                controller = random_controller(self.rng, env.partition.global_action_dim)
+            else:
+                controller = default_ant_controller(env, self.rng)
         self.controller = controller
         self.noise = noise
 
     def act(self, observations=None, goals=None) -> dict[str, np.ndarray]:
         maze = self.env.maze
-        xy = maze.get_xy() if self.env.family != "antsoccer" else maze.get_agent_ball_xy()[0]
-        direction = subgoal_direction(maze, xy, maze.cur_goal_xy)
-        action = np.asarray(self.controller(self.env.state(), direction), dtype=np.float64)
+        if hasattr(self.controller, "act"):  # goal-level controllers (soccer dribbling) plan their own directions
+            action = np.asarray(self.controller.act(self.env.state(), maze.cur_goal_xy), dtype=np.float64)
+        else:
+            xy = maze.get_xy() if self.env.family != "antsoccer" else maze.get_agent_ball_xy()[0]
+            direction = subgoal_direction(maze, xy, maze.cur_goal_xy)
+            action = np.asarray(self.controller(self.env.state(), direction), dtype=np.float64)
         if self.noise > 0:
             action = action + self.noise * self.rng.standard_normal(action.shape)
         action = np.clip(action, -1.0, 1.0)

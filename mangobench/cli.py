@@ -16,6 +16,9 @@ import sys
 COMMANDS = {
     "envs": "mangobench.commands.envs",
     "rollout": "mangobench.commands.rollout",
+    "datagen": "mangobench.commands.datagen",
+    "dataset": "mangobench.commands.dataset",
+    "expert": "mangobench.commands.expert",
 }
 
 

@@ -1,0 +1,317 @@
+"""Soft Actor-Critic for the directional ant expert (one file, CleanRL-style).
+
+Task: ogbench's ``online-ant-v0`` + ``GymXYWrapper`` (see ``directional.py``); reward = displacement along
+the commanded direction / dt, i.e. speed in m/s, so rewards are O(1) for the automatic entropy tuning.
+
+Outputs in ``out_dir``: ``checkpoint.pt`` (everything needed to resume: networks, optimizers, alpha, step
+count, RNG states; the replay buffer is rebuilt), ``policy.pt`` (latest policy only), ``best_policy.pt``
+(best deterministic eval speed), ``log.csv``. Every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import random
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from mangobench.io import atomic_path
+
+from .directional import DT, evaluate_speed, make_direction_env
+from .policy import ACT_DIM, OBS_DIM, Actor, NumpyPolicy, policy_payload
+
+LOG_FIELDS = [
+    "step", "episodes", "train_speed", "eval_speed", "eval_falls", "q_loss", "actor_loss", "alpha", "entropy",
+    "updates_per_s", "wall_s",
+]
+
+
+@dataclass
+class SACConfig:
+    total_steps: int = 1_000_000
+    learning_starts: int = 5_000  # uniform random actions before the first update
+    batch_size: int = 128  # 128 rather than 256: ~1.7x the updates per CPU second, similar learning per update
+    hidden: int = 256
+    layers: int = 2
+    gamma: float = 0.99
+    tau: float = 0.005
+    lr: float = 3e-4
+    buffer_size: int = 1_000_000
+    resample_interval: int = 100  # steps between direction changes (ogbench's wrapper default)
+    log_every: int = 2_000
+    eval_every: int = 20_000
+    eval_episodes: int = 4
+    checkpoint_every: int = 10_000
+    seed: int = 0
+    device: str = "cpu"
+
+
+class EnsembleLinear(nn.Module):
+    """E independent linear layers applied as one batched matmul (both Q-functions in one pass)."""
+
+    def __init__(self, ensemble: int, inp: int, out: int):
+        super().__init__()
+        bound = 1.0 / np.sqrt(inp)  # nn.Linear's default init range
+        self.weight = nn.Parameter(torch.empty(ensemble, inp, out).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.empty(ensemble, 1, out).uniform_(-bound, bound))
+
+    def forward(self, x):  # x: (E, B, inp)
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class TwinQ(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int, layers: int):
+        super().__init__()
+        dims = [obs_dim + act_dim] + [hidden] * layers
+        self.layers = nn.ModuleList(EnsembleLinear(2, i, o) for i, o in zip(dims[:-1], dims[1:]))
+        self.out = EnsembleLinear(2, hidden, 1)
+
+    def forward(self, obs, act):  # -> (2, B)
+        h = torch.cat([obs, act], -1).unsqueeze(0).expand(2, -1, -1)
+        for layer in self.layers:
+            h = F.relu(layer(h))
+        return self.out(h).squeeze(-1)
+
+
+class ReplayBuffer:
+    def __init__(self, size: int, obs_dim: int, act_dim: int, rng: np.random.Generator):
+        self.obs = np.zeros((size, obs_dim), np.float32)
+        self.next_obs = np.zeros((size, obs_dim), np.float32)
+        self.act = np.zeros((size, act_dim), np.float32)
+        self.rew = np.zeros(size, np.float32)
+        self.done = np.zeros(size, np.float32)
+        self.size, self.ptr, self.full, self.rng = size, 0, False, rng
+
+    def __len__(self):
+        return self.size if self.full else self.ptr
+
+    def add(self, obs, act, rew, next_obs, done):
+        i = self.ptr
+        self.obs[i], self.act[i], self.rew[i], self.next_obs[i], self.done[i] = obs, act, rew, next_obs, done
+        self.ptr = (i + 1) % self.size
+        self.full = self.full or self.ptr == 0
+
+    def sample(self, n: int, device):
+        idx = self.rng.integers(0, len(self), n)
+        return tuple(
+            torch.as_tensor(a[idx], device=device) for a in (self.obs, self.act, self.rew, self.next_obs, self.done)
+        )
+
+
+class SAC:
+    def __init__(self, cfg: SACConfig):
+        self.cfg = cfg
+        dev = torch.device(cfg.device)
+        self.device = dev
+        self.actor = Actor(OBS_DIM, ACT_DIM, cfg.hidden, cfg.layers).to(dev)
+        self.q = TwinQ(OBS_DIM, ACT_DIM, cfg.hidden, cfg.layers).to(dev)
+        self.q_target = TwinQ(OBS_DIM, ACT_DIM, cfg.hidden, cfg.layers).to(dev)
+        self.q_target.load_state_dict(self.q.state_dict())
+        self.q_target.requires_grad_(False)
+        self.log_alpha = torch.zeros((), device=dev, requires_grad=True)
+        self.target_entropy = -float(ACT_DIM)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
+
+    def update(self, batch) -> dict:
+        obs, act, rew, next_obs, done = batch
+        alpha = self.log_alpha.exp().detach()
+        with torch.no_grad():
+            next_act, next_logp = self.actor.sample(next_obs)
+            target_q = self.q_target(next_obs, next_act).min(0).values - alpha * next_logp
+            target = rew + self.cfg.gamma * (1.0 - done) * target_q
+        q_loss = F.mse_loss(self.q(obs, act), target.unsqueeze(0).expand(2, -1), reduction="none").mean(1).sum()
+        self.q_opt.zero_grad(set_to_none=True)
+        q_loss.backward()
+        self.q_opt.step()
+
+        new_act, logp = self.actor.sample(obs)
+        actor_loss = (alpha * logp - self.q(obs, new_act).min(0).values).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()  # also fills q's grads; they are cleared before the next critic step
+        self.actor_opt.step()
+
+        alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
+        self.alpha_opt.zero_grad(set_to_none=True)
+        alpha_loss.backward()
+        self.alpha_opt.step()
+
+        with torch.no_grad():
+            for p, tp in zip(self.q.parameters(), self.q_target.parameters()):
+                tp.lerp_(p, self.cfg.tau)
+        return {"q_loss": q_loss.item(), "actor_loss": actor_loss.item(), "alpha": alpha.item(), "entropy": -logp.mean().item()}
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            a, _ = self.actor.sample(torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0))
+        return a[0].cpu().numpy()
+
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(), "q": self.q.state_dict(), "q_target": self.q_target.state_dict(),
+            "log_alpha": self.log_alpha.detach().cpu(), "actor_opt": self.actor_opt.state_dict(),
+            "q_opt": self.q_opt.state_dict(), "alpha_opt": self.alpha_opt.state_dict(),
+        }
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.actor.load_state_dict(sd["actor"])
+        self.q.load_state_dict(sd["q"])
+        self.q_target.load_state_dict(sd["q_target"])
+        with torch.no_grad():
+            self.log_alpha.copy_(sd["log_alpha"])
+        self.actor_opt.load_state_dict(sd["actor_opt"])
+        self.q_opt.load_state_dict(sd["q_opt"])
+        self.alpha_opt.load_state_dict(sd["alpha_opt"])
+
+
+def _rng_state(np_rng: np.random.Generator) -> dict:
+    return {
+        "torch": torch.get_rng_state(), "numpy_global": np.random.get_state(), "python": random.getstate(),
+        "np_rng": np_rng.bit_generator.state,
+    }
+
+
+def _set_rng_state(state: dict, np_rng: np.random.Generator) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy_global"])
+    random.setstate(state["python"])
+    np_rng.bit_generator.state = state["np_rng"]
+
+
+def load_training_checkpoint(path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no training checkpoint at {path}; start a run without --resume")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)  # holds RNG states (numpy tuples)
+    except Exception as exc:
+        raise ValueError(f"training checkpoint {path} is unreadable ({type(exc).__name__}); delete it or pick another --out") from None
+    if not isinstance(ckpt, dict) or "sac" not in ckpt or "step" not in ckpt:
+        raise ValueError(f"{path} is not a `mango expert train` checkpoint; pick another --out")
+    return ckpt
+
+
+def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) -> dict:
+    """Train (or continue) the expert; returns a summary dict. Stops at ``cfg.total_steps`` env steps."""
+    from tqdm import tqdm
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_path, log_path = out / "checkpoint.pt", out / "log.csv"
+    np_rng = np.random.default_rng(cfg.seed)
+    if resume:
+        ckpt = load_training_checkpoint(ckpt_path)
+        saved = SACConfig(**ckpt["config"])
+        # A resumed run keeps its learning settings; only the budget and bookkeeping may change.
+        cfg = dataclasses.replace(saved, total_steps=cfg.total_steps, device=cfg.device)
+        step, episodes, best_speed = ckpt["step"], ckpt["episodes"], ckpt["best_speed"]
+        wall_before = ckpt["wall_s"]
+    else:
+        ckpt, step, episodes, best_speed, wall_before = None, 0, 0, -np.inf, 0.0
+        random.seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        torch.manual_seed(cfg.seed)
+        if log_path.exists():
+            log_path.unlink()
+
+    agent = SAC(cfg)
+    if ckpt is not None:
+        agent.load_state_dict(ckpt["sac"])
+        _set_rng_state(ckpt["rng"], np_rng)
+    buffer = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), OBS_DIM, ACT_DIM, np_rng)
+    # After a resume the buffer is empty: refill it with the current policy before updating again.
+    warmup_until = step + (cfg.learning_starts if resume else 0)
+
+    env = make_direction_env(cfg.resample_interval)
+    obs, _ = env.reset(seed=int(np_rng.integers(2**31)))
+    ep_ret, ep_len, recent = 0.0, 0, []
+    stats, t0, n_updates, t_upd = {}, time.time(), 0, time.time()
+    new_log = not log_path.exists()
+    log_file = open(log_path, "a", newline="")
+    writer = csv.DictWriter(log_file, LOG_FIELDS)
+    if new_log:
+        writer.writeheader()
+
+    def save():
+        state = {
+            "sac": agent.state_dict(), "config": dataclasses.asdict(cfg), "step": step, "episodes": episodes,
+            "best_speed": best_speed, "wall_s": wall_before + time.time() - t0, "rng": _rng_state(np_rng),
+            "policy": policy_payload(agent.actor, cfg.hidden, cfg.layers, step, dataclasses.asdict(cfg)),
+        }
+        with atomic_path(ckpt_path) as tmp:
+            torch.save(state, tmp)
+        with atomic_path(out / "policy.pt") as tmp:
+            torch.save(state["policy"], tmp)
+
+    def on_term(signum, frame):  # `kill PID` of a background run: checkpoint, then stop
+        raise KeyboardInterrupt
+
+    previous_handler = signal.signal(signal.SIGTERM, on_term)
+    bar = tqdm(total=cfg.total_steps, initial=step, desc="expert SAC", disable=not progress, dynamic_ncols=True)
+    try:
+        while step < cfg.total_steps:
+            if step < cfg.learning_starts:
+                action = np_rng.uniform(-1.0, 1.0, ACT_DIM)
+            else:
+                action = agent.act(obs)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            # Time-limit truncation is not a terminal state: bootstrap through it.
+            buffer.add(obs, action, reward / DT, next_obs, float(terminated))
+            obs = next_obs
+            ep_ret += reward
+            ep_len += 1
+            step += 1
+            if terminated or truncated:
+                episodes += 1
+                recent = (recent + [ep_ret / (ep_len * DT)])[-20:]
+                obs, _ = env.reset(seed=int(np_rng.integers(2**31)))
+                ep_ret, ep_len = 0.0, 0
+
+            if step >= cfg.learning_starts and step >= warmup_until:
+                stats = agent.update(buffer.sample(cfg.batch_size, agent.device))
+                n_updates += 1
+
+            if step % cfg.log_every == 0 or step == cfg.total_steps:
+                eval_speed, falls = "", ""
+                if step % cfg.eval_every == 0 or step == cfg.total_steps:
+                    policy = NumpyPolicy(agent.actor)
+                    eval_speed, _, falls = evaluate_speed(policy, cfg.eval_episodes, seed=10_000 + step)
+                    if eval_speed > best_speed:
+                        best_speed = eval_speed
+                        with atomic_path(out / "best_policy.pt") as tmp:
+                            torch.save(policy_payload(agent.actor, cfg.hidden, cfg.layers, step, dataclasses.asdict(cfg)), tmp)
+                now = time.time()
+                ups = n_updates / max(now - t_upd, 1e-9)
+                n_updates, t_upd = 0, now
+                row = {
+                    "step": step, "episodes": episodes,
+                    "train_speed": f"{np.mean(recent):.4f}" if recent else "",
+                    "eval_speed": f"{eval_speed:.4f}" if eval_speed != "" else "", "eval_falls": falls,
+                    **{k: f"{stats[k]:.5g}" for k in ("q_loss", "actor_loss", "alpha", "entropy") if k in stats},
+                    "updates_per_s": f"{ups:.1f}", "wall_s": f"{wall_before + now - t0:.1f}",
+                }
+                writer.writerow(row)
+                log_file.flush()
+                bar.set_postfix(speed=row["train_speed"], eval=row["eval_speed"] or "-", ups=row["updates_per_s"])
+            if step % cfg.checkpoint_every == 0 or step == cfg.total_steps:
+                save()
+            bar.update(1)
+    except KeyboardInterrupt:
+        save()  # keep the progress; `--resume` continues from here
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous_handler)
+        bar.close()
+        log_file.close()
+        env.close()
+    return {"step": step, "episodes": episodes, "best_speed": best_speed, "wall_s": wall_before + time.time() - t0,
+            "out_dir": str(out)}
