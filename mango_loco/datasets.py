@@ -1,0 +1,231 @@
+"""Locomotion dataset files: the HDF5 format, where files live, validation, and the multi-agent loader.
+
+A file holds one split of one task's dataset as flat global arrays in time order (OGBench's compact layout,
+see ``mangobench.dataset``): row ``t`` is the observation before step ``t``, the action taken at it, and
+``terminals[t] == 1`` exactly at each episode's last row. Per-agent views are *not* stored; the loader cuts
+them from the global arrays through ``mango_loco.partitions`` so every factorization reads the same file.
+
+Official OGBench ``.npz`` files (``observations``, ``actions``, ``terminals``, optionally ``qpos``/``qvel``)
+load through the same path and the same checks.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from mangobench.h5store import check_episode_ends, check_finite, check_shape, fail, read_h5, require_keys
+
+from . import tasks
+
+FORMAT = "mangobench-loco-v1"
+REQUIRED_KEYS = ("observations", "actions", "terminals", "qpos", "qvel", "episode_ends")
+NPZ_REQUIRED_KEYS = ("observations", "actions", "terminals")
+OGBENCH_DIR = Path("~/.ogbench/data")
+
+
+def data_dir() -> Path:
+    """Where datasets live: ``$MANGOBENCH_DATA`` or ``~/.mangobench/data``."""
+    return Path(os.environ.get("MANGOBENCH_DATA") or "~/.mangobench/data").expanduser()
+
+
+def split_path(path, split: str) -> Path:
+    """``x.hdf5`` -> ``x-val.hdf5`` for ``split='val'``; the train path unchanged."""
+    if split not in ("train", "val"):
+        raise ValueError(f"split must be 'train' or 'val', got {split!r}")
+    path = Path(path)
+    return path if split == "train" else path.with_name(f"{path.stem}-val{path.suffix}")
+
+
+def default_path(name: str, split: str = "train") -> Path:
+    tasks.family(name)  # ValueError listing the valid tasks
+    return split_path(data_dir() / f"{name}.hdf5", split)
+
+
+def find_file(name_or_path, split: str = "train") -> Path:
+    """A task name resolves to our HDF5 file, else an official OGBench ``.npz``; anything else is a path."""
+    if str(name_or_path) in tasks.LOCO_TASKS:
+        name = str(name_or_path)
+        ours = default_path(name, split)
+        ogb = split_path(OGBENCH_DIR.expanduser() / f"{name}.npz", split)
+        for candidate in (ours, ogb):
+            if candidate.is_file():
+                return candidate
+        raise FileNotFoundError(
+            f"no {split} dataset for {name} at {ours} or {ogb}; generate it with `mango datagen {name}`"
+        )
+    path = Path(name_or_path).expanduser()
+    if not path.is_file():
+        hint = "" if path.suffix in (".hdf5", ".h5", ".npz") else f" (task names: {', '.join(tasks.LOCO_TASKS)})"
+        raise FileNotFoundError(f"{path}: no such dataset file{hint}")
+    return path
+
+
+@functools.lru_cache(maxsize=None)
+def task_model(name: str):
+    """The MuJoCo model of a task's ogbench env (joint layout, dims); built once per process."""
+    import gymnasium
+    import ogbench.locomaze  # noqa: F401
+
+    env = gymnasium.make(tasks.ogbench_env_id(name))
+    model = env.unwrapped.model
+    maze_map = np.array(env.unwrapped.maze_map)
+    env.close()
+    return model, maze_map
+
+
+def expected_dims(name: str) -> dict:
+    model, _ = task_model(name)
+    fam = tasks.family(name)
+    obs = model.nq if fam == "pointmaze" else model.nq + model.nv  # point obs = qpos; ant obs = qpos ‖ qvel
+    return {"observations": obs, "actions": model.nu, "qpos": model.nq, "qvel": model.nv}
+
+
+def _name_of(path: Path, attrs: dict) -> str:
+    name = attrs.get("name")
+    if not name:  # OGBench npz: the name is the file name
+        stem = path.stem[:-4] if path.stem.endswith("-val") else path.stem
+        name = stem
+    if name not in tasks.LOCO_TASKS:
+        fail(path, f"cannot tell which task it holds ({name!r} is not a locomotion task); name the file <task>.npz")
+    return name
+
+
+def _read_npz(path: Path) -> tuple[dict, dict]:
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}, {}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+        fail(path, f"not a readable .npz file, probably truncated or corrupt ({str(exc).splitlines()[0][:120]})")
+
+
+def validate(path, arrays: dict, attrs: dict, name: str) -> np.ndarray:
+    """Every check a file must pass before anything trains on it; returns the episode ends."""
+    ours = path.suffix != ".npz"
+    require_keys(path, arrays, REQUIRED_KEYS if ours else NPZ_REQUIRED_KEYS)
+    dims = expected_dims(name)
+    n = len(arrays["terminals"])
+    check_shape(path, "terminals", arrays["terminals"], (None,))
+    for key in ("observations", "actions", "qpos", "qvel"):
+        if key in arrays:
+            check_shape(path, key, arrays[key], (n, dims[key]))
+    check_finite(path, arrays)
+    acts = arrays["actions"]
+    if acts.size and (acts.min() < -1.0 - 1e-6 or acts.max() > 1.0 + 1e-6):
+        fail(path, f"'actions' leave [-1, 1] (min {acts.min():.3g}, max {acts.max():.3g})")
+    ends = check_episode_ends(path, arrays["terminals"].astype(np.int64), arrays.get("episode_ends"))
+    if ours:
+        if attrs.get("format") != FORMAT:
+            fail(path, f"format attribute is {attrs.get('format')!r}, expected {FORMAT!r}")
+        for key, want in (("num_steps", n), ("num_episodes", len(ends))):
+            if key in attrs and int(attrs[key]) != want:
+                fail(path, f"attribute {key}={attrs[key]} but the arrays hold {want}; the file is inconsistent")
+    return ends
+
+
+def load_arrays(name_or_path, split: str = "train") -> tuple[dict, dict]:
+    """Validated global arrays and attributes of a dataset file: ``(arrays, attrs)``; attrs has 'path', 'name'."""
+    path = find_file(name_or_path, split)
+    arrays, attrs = _read_npz(path) if path.suffix == ".npz" else read_h5(path)
+    name = _name_of(path, attrs)
+    ends = validate(path, arrays, attrs, name)
+    if "episode_ends" not in arrays:
+        arrays["episode_ends"] = ends
+    attrs = {**attrs, "path": str(path), "name": name}
+    return arrays, attrs
+
+
+def load_dataset(name_or_path, agent_conf: str, split: str = "train", generate: bool = False):
+    """The multi-agent view (``mangobench.dataset.MultiAgentDataset``) of a locomotion dataset.
+
+    ``name_or_path``: a task name (looked up in ``$MANGOBENCH_DATA``/``~/.mangobench/data``, then in
+    ``~/.ogbench/data``) or a path to an ``.hdf5``/``.npz`` file. ``generate=True`` makes the small quickstart
+    dataset (``mango_loco.datagen.SMALL_EPISODES`` episodes) at the default location when a task has none yet.
+    """
+    from mangobench.dataset import from_global_arrays
+
+    from .partitions import resolve
+
+    if generate and str(name_or_path) in tasks.LOCO_TASKS and not _exists(str(name_or_path), split):
+        from .datagen import generate_small
+
+        generate_small(str(name_or_path))
+    arrays, attrs = load_arrays(name_or_path, split)
+    name = attrs["name"]
+    tasks.check_conf(name, agent_conf)
+    if attrs.get("small_default"):
+        warnings.warn(
+            f"{attrs['path']} is the {attrs.get('num_episodes')}-episode quickstart dataset; "
+            f"run `mango datagen {name}` for the full one", stacklevel=2,
+        )
+    model, _ = task_model(name)
+    partition = resolve(tasks.family(name), agent_conf, model)
+    meta = {**attrs, "split": attrs.get("split", split)}
+    return from_global_arrays(name, agent_conf, partition, arrays["observations"], arrays["actions"],
+                              arrays["terminals"], meta=meta)
+
+
+def _exists(name: str, split: str) -> bool:
+    try:
+        find_file(name, split)
+        return True
+    except FileNotFoundError:
+        return False
+
+
+# ------------------------------------------------------------------------------------------- statistics
+
+
+def cells_of(maze_xy_to_ij, xy: np.ndarray) -> np.ndarray:
+    """Maze cell (i, j) of every xy row, through ogbench's own ``xy_to_ij``.
+
+    Cell borders lie on even integers, so all points of one unit square ``floor(xy)`` share a cell: convert
+    each distinct square once (a few hundred calls) instead of every row.
+    """
+    squares, inverse = np.unique(np.floor(xy).astype(np.int64), axis=0, return_inverse=True)
+    ij = np.array([maze_xy_to_ij(s + 0.5) for s in squares], dtype=np.int64).reshape(-1, 2)
+    return ij[inverse.reshape(-1)]
+
+
+def stats(name_or_path, split: str = "train") -> dict:
+    """Figures a user checks a dataset by: sizes, share of free maze cells visited, goal success."""
+    import gymnasium
+    import ogbench.locomaze  # noqa: F401
+
+    arrays, attrs = load_arrays(name_or_path, split)
+    name = attrs["name"]
+    ends = arrays["episode_ends"]
+    obs = arrays["observations"]
+    env = gymnasium.make(tasks.ogbench_env_id(name))
+    maze = env.unwrapped
+    free = {tuple(c) for c in np.argwhere(maze.maze_map == 0)}
+    cells = {tuple(c) for c in cells_of(maze.xy_to_ij, obs[:, :2])} & free
+    out = {
+        "path": attrs["path"], "name": name, "recipe": attrs.get("recipe", tasks.parse(name)[2]),
+        "episodes": int(len(ends)), "steps": int(len(obs)), "transitions": int(len(obs) - len(ends)),
+        "cells_visited": len(cells), "free_cells": len(free), "cells_visited_share": len(cells) / len(free),
+    }
+    if tasks.family(name) == "antsoccer":
+        ball = {tuple(c) for c in cells_of(maze.xy_to_ij, arrays["qpos"][:, 15:17])} & free
+        out["ball_cells_visited_share"] = len(ball) / len(free)
+    env.close()
+    success = arrays.get("infos/success")
+    if success is not None and out["recipe"] != "explore":
+        starts = np.concatenate([[0], ends[:-1] + 1])
+        success = success.astype(np.int64)
+        per_episode = np.add.reduceat(success, starts)
+        before = np.concatenate([[0], success[:-1]])
+        before[starts] = 0  # an arrival is a rising edge of success within one episode
+        arrivals = np.add.reduceat(success * (1 - before), starts)
+        out["episode_success"] = float(np.mean(per_episode > 0))  # reached (at least) its first goal
+        out["goals_reached_per_episode"] = float(np.mean(arrivals))
+    for key in ("seed", "noise", "controller", "expert_sha256", "small_default"):
+        if key in attrs:
+            out[key] = attrs[key]
+    return out

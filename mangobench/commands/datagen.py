@@ -1,0 +1,51 @@
+"""`mango datagen NAME`: generate a task's offline dataset (train + `-val` HDF5 files) with OGBench's recipe."""
+
+HELP = "generate a task's offline dataset (OGBench recipe; parallel, resumable); e.g. mango datagen pointmaze-medium-navigate-v0"
+
+
+def add_arguments(parser):
+    # No `choices=`: other task families dispatch on NAME in run(); names are validated there.
+    parser.add_argument("name", help="dataset name, e.g. antmaze-medium-navigate-v0 (see `mango envs`)")
+    parser.add_argument("--episodes", type=int, default=None, help="training episodes (default: the recipe's full size)")
+    parser.add_argument("--steps", type=int, default=None, help="steps per episode (default: the recipe's)")
+    parser.add_argument("--noise", type=float, default=None, help="std of the Gaussian action noise (default: the recipe's)")
+    parser.add_argument("--val-episodes", type=int, default=None, help="episodes of the -val split (default: episodes // 10)")
+    parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument("--out", default=None,
+                        help="train file path (.hdf5; the -val file goes beside it); default $MANGOBENCH_DATA "
+                             "or ~/.mangobench/data/NAME.hdf5")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--expert", default=None, help="ant expert checkpoint (default: the committed assets/ant_expert.pt)")
+    parser.add_argument("--chunk-episodes", type=int, default=None, help="episodes per resumable part file")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args):
+    from mango_loco import tasks
+
+    if args.name not in tasks.LOCO_TASKS:
+        raise ValueError(f"unknown dataset {args.name!r}; valid names: {', '.join(tasks.LOCO_TASKS)}")
+
+    from mango_loco.datagen import generate
+    from mango_loco.datasets import stats
+
+    result = generate(args.name, episodes=args.episodes, steps=args.steps, noise=args.noise, seed=args.seed,
+                      workers=args.workers, out=args.out, val_episodes=args.val_episodes,
+                      chunk_episodes=args.chunk_episodes, expert=args.expert, progress=not args.no_progress)
+    reused = f", {result['reused_parts']} parts reused" if result["reused_parts"] else ""
+    print(f"{args.name}: {result['steps']} steps in {result['wall_s']:.1f} s "
+          f"({result['steps_per_s']:.0f} steps/s on {args.workers} worker(s){reused})")
+    for path in result["paths"]:
+        print(format_stats(stats(path)))
+    return 0
+
+
+def format_stats(s: dict) -> str:
+    line = (f"  {s['path']}: {s['episodes']} episodes, {s['steps']} steps, {s['transitions']} transitions, "
+            f"cells visited {s['cells_visited']}/{s['free_cells']} ({100 * s['cells_visited_share']:.0f}%)")
+    if "ball_cells_visited_share" in s:
+        line += f", ball cells {100 * s['ball_cells_visited_share']:.0f}%"
+    if "episode_success" in s:
+        line += (f", episode success {100 * s['episode_success']:.1f}%, "
+                 f"goals reached/episode {s['goals_reached_per_episode']:.2f}")
+    return line
