@@ -90,11 +90,12 @@ def controller_info(family: str, expert=None) -> dict:
     return {"controller": "mango_loco.expert.load_expert", "expert_path": str(path), "expert_sha256": sha256_of(path)}
 
 
-def controller_for(family: str, expert=None):
+def controller_for(family: str, expert=None, maze=None):
     """``controller(global_obs, direction) -> action`` for a family (the one place generation picks it).
 
-    Pointmaze: the oracle direction is the action. Ant: the learned directional expert. AntSoccer returns
-    ``(walk, dribble)``: the same expert for walking and ``mango_loco.expert.dribble.DribbleController``.
+    Pointmaze: the oracle direction is the action. Ant: the learned directional expert (joints looked up in
+    ``maze.model`` when given). AntSoccer returns ``(walk, dribble)``: the expert for walking and a
+    ``mango_loco.expert.dribble.DribbleController`` (``act(global_obs, goal_xy)``) over it for dribbling.
     """
     if family == "pointmaze":
         from .oracle import point_controller
@@ -102,14 +103,14 @@ def controller_for(family: str, expert=None):
         return point_controller
     from .expert import load_expert
 
-    walk = load_expert(expert_checkpoint(expert))
+    walk = load_expert(expert_checkpoint(expert), model=None if maze is None else maze.model)
     if family == "antmaze":
         return walk
-    try:
-        from .expert.dribble import DribbleController
-    except ImportError as exc:
-        raise ValueError(f"antsoccer needs mango_loco.expert.dribble.DribbleController, not available ({exc})") from None
-    return walk, DribbleController(walk)
+    from .expert.dribble import DribbleController
+
+    if maze is None:
+        raise ValueError("antsoccer dribbling needs the maze env: controller_for('antsoccer', maze=env)")
+    return walk, DribbleController(maze, walk)
 
 
 # --------------------------------------------------------------------------------------------- episodes
@@ -240,14 +241,9 @@ def soccer_episode(env, guide: Guide, controllers, kind: str, steps: int, noise:
             target = ball_xy if mode == "both" else goal_xy
             direction = unit(target - agent_xy) if arena else guide.direction(agent_xy, target)
             action = walk(ob, direction)
-        else:
-            if arena:  # the dribbler is trained on nearby targets: cap the target at 10 m from the ball
-                far = np.linalg.norm(goal_xy - ball_xy)
-                target = ball_xy + 10.0 * (goal_xy - ball_xy) / far if far > 10.0 else goal_xy
-            else:
-                target = guide.target(ball_xy, goal_xy)
-            direction = unit(target - ball_xy)
-            action = dribble(ob, target)
+        else:  # the dribble planner picks the ball's next cell itself (ogbench's oracle from the ball)
+            direction = dribble.direction(ob, goal_xy)
+            action = walk(ob, direction)
         action = np.clip(np.asarray(action, dtype=np.float64) + rng.normal(0.0, noise, 8), -1.0, 1.0)
         rec.obs[t], rec.act[t], rec.goal[t], rec.direction[t] = ob, action, goal_xy, direction
         rec.qpos[t], rec.qvel[t] = env.data.qpos, env.data.qvel
@@ -277,7 +273,7 @@ def _worker_env(name: str, expert):
 
         env = gymnasium.make(tasks.ogbench_env_id(name), terminate_at_goal=False).unwrapped
         fam = tasks.family(name)
-        _WORKER_STATE[key] = (env, Guide(env), controller_for(fam, expert))
+        _WORKER_STATE[key] = (env, Guide(env), controller_for(fam, expert, maze=env))
     return _WORKER_STATE[key]
 
 

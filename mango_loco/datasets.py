@@ -47,7 +47,8 @@ def default_path(name: str, split: str = "train") -> Path:
 
 
 def find_file(name_or_path, split: str = "train") -> Path:
-    """A task name resolves to our HDF5 file, else an official OGBench ``.npz``; anything else is a path."""
+    """A task name resolves to our HDF5 file, else an official OGBench ``.npz``; anything else is a path
+    (with ``split='val'``, a train file's path stands for its ``-val`` sibling)."""
     if str(name_or_path) in tasks.LOCO_TASKS:
         name = str(name_or_path)
         ours = default_path(name, split)
@@ -59,6 +60,8 @@ def find_file(name_or_path, split: str = "train") -> Path:
             f"no {split} dataset for {name} at {ours} or {ogb}; generate it with `mango datagen {name}`"
         )
     path = Path(name_or_path).expanduser()
+    if split == "val" and not path.stem.endswith("-val"):  # the train file's path names its val sibling
+        path = split_path(path, "val")
     if not path.is_file():
         hint = "" if path.suffix in (".hdf5", ".h5", ".npz") else f" (task names: {', '.join(tasks.LOCO_TASKS)})"
         raise FileNotFoundError(f"{path}: no such dataset file{hint}")

@@ -211,12 +211,9 @@ _PROGRESS_QUEUE = None
 def _worker_init(q, env_vars):
     global _PROGRESS_QUEUE
     _PROGRESS_QUEUE = q
+    # One simulator per core: a worker's BLAS/torch must not start threads of their own. Set before they are
+    # imported (spawned workers import them fresh), and without importing torch where a job never needs it.
     os.environ.update(env_vars)
-    # One simulator per core: a worker's numpy/torch must not spawn threads of its own.
-    with contextlib.suppress(ImportError):
-        import torch
-
-        torch.set_num_threads(1)
 
 
 def _report(n: int) -> None:

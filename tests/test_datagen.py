@@ -1,0 +1,169 @@
+"""Dataset generation: determinism, OGBench recipe properties, worker/chunk invariance, resume after a kill."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import gymnasium
+import h5py
+import numpy as np
+import pytest
+
+import ogbench.locomaze  # noqa: F401
+from mango_loco import datagen, load_dataset
+from mango_loco.datagen import Guide, generate, maze_episode
+from mango_loco.oracle import point_controller
+from mangobench.cli import main as mango
+
+POINT = "pointmaze-medium-navigate-v0"
+KEYS = ("observations", "actions", "terminals", "qpos", "qvel", "episode_ends", "episode_ids", "infos/success",
+        "infos/goal_xy", "infos/direction")
+
+
+def read(path):
+    with h5py.File(path) as f:
+        return {k: f[k][...] for k in KEYS}, dict(f.attrs)
+
+
+def assert_same(a, b):
+    for k in KEYS:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.fixture(scope="module")
+def point_env():
+    env = gymnasium.make("pointmaze-medium-v0", terminate_at_goal=False).unwrapped
+    return env, Guide(env)
+
+
+def test_same_seed_same_arrays_other_seed_differs(tmp_path):
+    kw = dict(episodes=3, steps=60, val_episodes=1, progress=False)
+    a = generate(POINT, seed=7, out=tmp_path / "a.hdf5", **kw)
+    b = generate(POINT, seed=7, out=tmp_path / "b.hdf5", chunk_episodes=1, **kw)  # other chunking too
+    c = generate(POINT, seed=8, out=tmp_path / "c.hdf5", **kw)
+    (ra, attrs), (rb, _), (rc, _) = (read(r["paths"][0]) for r in (a, b, c))
+    assert_same(ra, rb)
+    assert not np.array_equal(ra["observations"], rc["observations"])
+    assert attrs["seed"] == 7 and attrs["noise"] == 0.5 and attrs["recipe"] == "navigate" and attrs["split"] == "train"
+    assert attrs["expert_sha256"] == "" and "ogbench" in attrs["versions"]
+    val, vattrs = read(a["paths"][1])
+    assert vattrs["split"] == "val" and len(val["terminals"]) == 60
+    assert not np.array_equal(val["observations"], ra["observations"][:60])  # val is its own random stream
+    assert not list(tmp_path.glob("*.parts-*")), "part files left after a finished run"
+
+
+def test_workers_do_not_change_the_data(tmp_path):
+    kw = dict(episodes=4, steps=50, val_episodes=0, chunk_episodes=1, progress=False)
+    one = generate(POINT, workers=1, out=tmp_path / "w1.hdf5", **kw)
+    two = generate(POINT, workers=2, out=tmp_path / "w2.hdf5", **kw)
+    assert_same(read(one["paths"][0])[0], read(two["paths"][0])[0])
+
+
+def test_navigate_resamples_the_goal_on_arrival(point_env):
+    env, guide = point_env
+    rng = datagen._seed_episode(env, 0, "train", 0)
+    ep = maze_episode(env, guide, point_controller, "navigate", 600, 0.5, rng)
+    goal, success = ep["infos/goal_xy"], ep["infos/success"].astype(bool)
+    changed = np.any(goal[1:] != goal[:-1], axis=1)
+    assert success.sum() >= 2, "the oracle should reach several goals in 600 steps"
+    np.testing.assert_array_equal(changed, success[:-1])  # a new goal exactly after each arrival, never otherwise
+    vertex = set(guide.vertex_cells)
+    assert all(env.xy_to_ij(g) in vertex for g in goal)
+    # Each recorded arrival is real: the next observation is within ogbench's tolerance of the old goal.
+    for t in np.flatnonzero(success[:-1]):
+        assert np.linalg.norm(ep["observations"][t + 1, :2] - goal[t]) <= 1.0
+
+
+def test_stitch_goal_is_four_bfs_cells_from_the_start(point_env):
+    env, guide = point_env
+    for k in range(12):
+        rng = datagen._seed_episode(env, 0, "train", k)
+        ep = maze_episode(env, guide, point_controller, "stitch", 30, 0.2, rng)
+        start_ij = env.xy_to_ij(ep["observations"][0, :2])
+        goal = ep["infos/goal_xy"]
+        assert np.all(goal == goal[0]), "stitch never resamples its goal"
+        _, bfs = env.get_oracle_subgoal(goal[0], goal[0])  # ogbench's BFS distances from the goal cell
+        assert bfs[start_ij] == datagen.STITCH_DISTANCE
+
+
+def test_explore_direction_changes_every_ten_steps(point_env):
+    env, guide = point_env
+    rng = datagen._seed_episode(env, 0, "train", 0)
+    ep = maze_episode(env, guide, point_controller, "explore", 95, 1.0, rng)
+    d = ep["infos/direction"]
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-5)
+    changed = np.any(d[1:] != d[:-1], axis=1)
+    np.testing.assert_array_equal(np.flatnonzero(changed) + 1, np.arange(10, 95, 10))
+
+
+def test_recipe_sizes_match_ogbench():
+    assert datagen.recipe("antmaze-medium-navigate-v0") == {"recipe": "navigate", "episodes": 1000, "steps": 1001, "noise": 0.2}
+    assert datagen.recipe("antmaze-giant-navigate-v0")["episodes"] == 500
+    assert datagen.recipe("antmaze-giant-navigate-v0")["steps"] == 2001
+    assert datagen.recipe("antmaze-large-stitch-v0") == {"recipe": "stitch", "episodes": 5000, "steps": 201, "noise": 0.2}
+    assert datagen.recipe("antmaze-teleport-explore-v0") == {"recipe": "explore", "episodes": 10000, "steps": 501, "noise": 1.0}
+    assert datagen.recipe("antsoccer-medium-stitch-v0")[("episodes")] == 8000
+    assert datagen.recipe("antsoccer-medium-navigate-v0")["episodes"] == 4000
+
+
+def test_killed_generation_resumes_without_lost_or_duplicate_episodes(tmp_path):
+    args = ["--episodes", "30", "--steps", "300", "--val-episodes", "0", "--chunk-episodes", "1", "--no-progress"]
+    out = tmp_path / "run.hdf5"
+    proc = subprocess.Popen([sys.executable, "-m", "mangobench.cli", "datagen", POINT, "--out", str(out), *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    parts = []
+    while time.time() < deadline and len(parts) < 3 and proc.poll() is None:
+        parts = list(tmp_path.glob("run.hdf5.parts-*/*.hdf5"))
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not out.exists(), "the run finished before it could be interrupted"
+    finished = len(list(tmp_path.glob("run.hdf5.parts-*/*.hdf5")))
+    assert 3 <= finished < 30
+    assert mango(["datagen", POINT, "--out", str(out), *args]) == 0
+    resumed, attrs = read(out)
+    np.testing.assert_array_equal(resumed["episode_ids"], np.arange(30))
+    assert attrs["num_episodes"] == 30 and len(resumed["terminals"]) == 30 * 300
+    reference = generate(POINT, episodes=30, steps=300, val_episodes=0, out=tmp_path / "ref.hdf5", progress=False)
+    assert_same(resumed, read(reference["paths"][0])[0])
+    assert not list(tmp_path.glob("run.hdf5.parts-*")) and not list(tmp_path.glob("*.tmp-*"))
+
+
+def test_datagen_cli_reports_and_rejects_bad_input(tmp_path, capsys):
+    out = tmp_path / "cli.hdf5"
+    assert mango(["datagen", POINT, "--episodes", "2", "--steps", "40", "--out", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "2 episodes, 80 steps, 78 transitions" in text and "cli-val.hdf5" not in text  # 2 // 10 == 0 val episodes
+    assert len(load_dataset(out, "2x1")) == 80
+    for argv, needle in [
+        (["datagen", "antmaze-huge-navigate-v0"], "unknown dataset 'antmaze-huge-navigate-v0'; valid names: antmaze-medium-navigate-v0"),
+        (["datagen", POINT, "--episodes", "0"], "--episodes must be >= 1"),
+        (["datagen", POINT, "--out", str(tmp_path / "x.npz")], "must end in .hdf5"),
+    ]:
+        assert mango(argv) == 2
+        err = capsys.readouterr().err
+        assert needle in err and len(err.strip().splitlines()) == 1, err
+
+
+def _expert_or_skip():
+    try:
+        path = datagen.expert_checkpoint()
+    except ImportError:
+        pytest.skip("mango_loco.expert not available")
+    if not path.is_file():
+        pytest.skip(f"no committed ant expert at {path}")
+    return path
+
+
+@pytest.mark.parametrize("name,conf,local_dim", [("antmaze-medium-navigate-v0", "2x4", 21),
+                                                  ("antsoccer-arena-navigate-v0", "4x2", 30)])
+def test_ant_datasets_record_the_expert_checksum(tmp_path, name, conf, local_dim):
+    ckpt = _expert_or_skip()
+    result = generate(name, episodes=2, steps=40, val_episodes=0, out=tmp_path / "ant.hdf5", progress=False)
+    ds = load_dataset(result["paths"][0], conf)
+    assert ds.meta["expert_sha256"] == datagen.sha256_of(ckpt) and ds.meta["controller"].endswith("load_expert")
+    assert ds.local_observations[0].shape == (80, local_dim)
+    assert np.abs(ds.observations[1:40, :2] - ds.observations[0, :2]).max() > 0.05  # the ant moved
