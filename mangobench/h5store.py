@@ -208,12 +208,45 @@ class Job:
 _PROGRESS_QUEUE = None
 
 
+def _openblas_threads_api():
+    """(get, set) of the OpenBLAS that numpy loaded in this process, or None (not Linux, other BLAS)."""
+    import ctypes
+
+    try:
+        with open("/proc/self/maps") as f:
+            libs = {line.split()[-1] for line in f if "openblas" in line.lower() and line.split()[-1].startswith("/")}
+    except OSError:
+        return None
+    for path in sorted(libs):
+        lib = ctypes.CDLL(path)  # already loaded: this only returns its handle
+        for suffix in ("64_", ""):
+            get, set_ = (getattr(lib, f"openblas_{n}_num_threads{suffix}", None) for n in ("get", "set"))
+            if get is not None and set_ is not None:
+                return get, set_
+    return None
+
+
+@contextlib.contextmanager
+def single_threaded_blas():
+    """Run with numpy's OpenBLAS on one thread: for the tiny per-step matmuls of a policy MLP, its threads only
+    fight the simulator for the cores (measured: a 256-wide MLP forward 1.9 ms -> 0.13 ms on 2 busy cores)."""
+    api = _openblas_threads_api()
+    if api is None:
+        yield
+        return
+    get, set_ = api
+    before = get()
+    set_(1)
+    try:
+        yield
+    finally:
+        set_(before)
+
+
 def _worker_init(q, env_vars):
     global _PROGRESS_QUEUE
     _PROGRESS_QUEUE = q
-    # One simulator per core: a worker's BLAS/torch must not start threads of their own. Set before they are
-    # imported (spawned workers import them fresh), and without importing torch where a job never needs it.
-    os.environ.update(env_vars)
+    os.environ.update(env_vars)  # for subprocesses a job may start; this process got them at spawn
 
 
 def _report(n: int) -> None:
@@ -222,7 +255,8 @@ def _report(n: int) -> None:
 
 
 def _run_job(fn, job: Job, out_path: str, part_compression) -> str:
-    arrays, attrs = fn(_report, **job.kwargs)
+    with single_threaded_blas():
+        arrays, attrs = fn(_report, **job.kwargs)
     write_h5(out_path, arrays, attrs, compression=part_compression)
     return out_path
 
@@ -280,7 +314,8 @@ def run_jobs(fn, jobs: list[Job], parts_dir, workers: int = 1, desc: str = "gene
             _PROGRESS_QUEUE = None
             try:
                 for job in todo:
-                    arrays, attrs = fn(bar.update, **job.kwargs)
+                    with single_threaded_blas():
+                        arrays, attrs = fn(bar.update, **job.kwargs)
                     write_h5(part_path(parts_dir, job), arrays, attrs, compression=part_compression)
             finally:
                 _PROGRESS_QUEUE = previous
@@ -299,10 +334,20 @@ def _run_pool(fn, todo, parts_dir, workers, bar, part_compression, env_vars):
     # spawn, not fork: the parent may hold MuJoCo/GL/torch state that must not be duplicated into children.
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
+    # One simulator per core: a worker's BLAS/torch must not start threads of their own.
     env = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", **env_vars}
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx, initializer=_worker_init,
-                               initargs=(q, env))
-    futures = {pool.submit(_run_job, fn, job, str(part_path(parts_dir, job)), part_compression) for job in todo}
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)  # spawned children copy the environment at start, before they import numpy/torch
+    try:
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx, initializer=_worker_init,
+                                   initargs=(q, env))
+        futures = {pool.submit(_run_job, fn, job, str(part_path(parts_dir, job)), part_compression) for job in todo}
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     try:
         pending = futures
         while pending:
