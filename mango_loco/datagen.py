@@ -254,7 +254,8 @@ def soccer_episode(env, guide: Guide, controllers, kind: str, steps: int, noise:
         if kind == "navigate":
             if step_info["success"]:
                 env.set_goal(goal_ij=cells[rng.integers(len(cells))])
-            if t > 150 and detour is None and np.abs(rec.obs[t - 149:t + 1, :2] - ob[:2]).max() <= 2.0:
+            recent = rec.obs[max(0, t - 149):t + 1, :2]
+            if t > 150 and detour is None and np.linalg.norm(recent - ob[:2], axis=1).max() <= 2.0:
                 detour = np.asarray(env.ij_to_xy(cells[rng.integers(len(cells))]), dtype=np.float64)
     return rec.arrays()
 
@@ -381,14 +382,12 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
             "steps_per_s": result["size_run"] / max(result["wall_s"], 1e-9)}
 
 
-def generate_small(name: str, workers: int = 1) -> Path:
+def generate_small(name: str, workers: int | None = None) -> Path:
     """The quickstart dataset of a task at its default path (``SMALL_EPISODES`` episodes, 10% validation)."""
     from .datasets import default_path
 
     print(f"{name}: no dataset yet; generating the {SMALL_EPISODES}-episode quickstart dataset at "
           f"{default_path(name)} (run `mango datagen {name}` for the full one)", file=sys.stderr)
+    workers = min(2, os.cpu_count() or 1) if workers is None else workers
     return generate(name, episodes=SMALL_EPISODES, workers=workers, small_default=True)["paths"][0]
 
-
-def default_workers() -> int:
-    return max(1, min(4, (os.cpu_count() or 1)))

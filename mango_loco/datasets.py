@@ -215,7 +215,8 @@ def stats(name_or_path, split: str = "train") -> dict:
         "cells_visited": len(cells), "free_cells": len(free), "cells_visited_share": len(cells) / len(free),
     }
     if tasks.family(name) == "antsoccer":
-        ball = {tuple(c) for c in cells_of(maze.xy_to_ij, arrays["qpos"][:, 15:17])} & free
+        ball_xy = arrays["qpos"][:, maze.model.joint("ball_root").qposadr[0]:][:, :2]
+        ball = {tuple(c) for c in cells_of(maze.xy_to_ij, ball_xy)} & free
         out["ball_cells_visited_share"] = len(ball) / len(free)
     env.close()
     success = arrays.get("infos/success")

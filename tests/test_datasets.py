@@ -221,3 +221,14 @@ def test_stats_and_dataset_info_command(point_file, capsys):
     assert mango(["dataset", "info", str(point_file)]) == 0
     out = capsys.readouterr().out
     assert "5 episodes, 400 steps, 395 transitions" in out and "controller=mango_loco.oracle.point_controller" in out
+
+
+def test_generate_on_first_use_makes_the_quickstart_dataset(tmp_path, monkeypatch):
+    from mango_loco import datagen
+
+    monkeypatch.setenv("MANGOBENCH_DATA", str(tmp_path))
+    monkeypatch.setattr(datagen, "SMALL_EPISODES", 3)  # the real default is 100; the path is the same
+    with pytest.warns(UserWarning, match="3-episode quickstart dataset"):
+        ds = load_dataset(POINT, "2x1", generate=True)
+    assert len(ds) == 3 * 1001 and ds.meta["small_default"] is True
+    assert (tmp_path / f"{POINT}.hdf5").is_file()
