@@ -370,11 +370,14 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
             "max_episode_steps": steps, "noise": noise, "seed": seed, "generator": "mango_loco.datagen",
             "stitch_distance": STITCH_DISTANCE if kind == "stitch" else 0,
             "explore_interval": EXPLORE_INTERVAL if kind == "explore" else 0,
-            "small_default": bool(small_default), "created_utc": created, "versions": _versions(), **ctrl,
+            "small_default": bool(small_default), "created_utc": created, "versions": _versions(),
+            "command": " ".join(sys.argv), **ctrl,
         }
         path = split_path(out, split)
         merge_parts(parts, path, attrs, offset_keys={"episode_ends": "terminals"})
         paths.append(path)
+    if not val_episodes:  # a -val file left from an earlier run would no longer match this train file
+        split_path(out, "val").unlink(missing_ok=True)
     if not keep_parts:
         shutil.rmtree(parts_dir, ignore_errors=True)
     total = sum(n for _, n in splits) * steps
