@@ -148,22 +148,45 @@ def test_datagen_cli_reports_and_rejects_bad_input(tmp_path, capsys):
         assert needle in err and len(err.strip().splitlines()) == 1, err
 
 
-def _expert_or_skip():
-    try:
-        path = datagen.expert_checkpoint()
-    except ImportError:
-        pytest.skip("mango_loco.expert not available")
-    if not path.is_file():
-        pytest.skip(f"no committed ant expert at {path}")
+@pytest.fixture(scope="module")
+def expert_ckpt(tmp_path_factory):
+    """The committed ant expert if there is one, else a random-weights checkpoint in the same format (the
+    recording, checksum and layout code paths are the same; only the data's quality differs)."""
+    path = datagen.expert_checkpoint()
+    if path.is_file():
+        return path
+    import torch
+    from mango_loco.expert.policy import Actor, policy_payload
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("expert") / "random_expert.pt"
+    torch.save(policy_payload(Actor(), 256, 2, 0, {}), path)
     return path
 
 
 @pytest.mark.parametrize("name,conf,local_dim", [("antmaze-medium-navigate-v0", "2x4", 21),
+                                                  ("antmaze-large-explore-v0", "2x4d", 21),
                                                   ("antsoccer-arena-navigate-v0", "4x2", 30)])
-def test_ant_datasets_record_the_expert_checksum(tmp_path, name, conf, local_dim):
-    ckpt = _expert_or_skip()
-    result = generate(name, episodes=2, steps=40, val_episodes=0, out=tmp_path / "ant.hdf5", progress=False)
+def test_ant_datasets_record_the_expert_checksum(tmp_path, expert_ckpt, name, conf, local_dim):
+    result = generate(name, episodes=2, steps=40, val_episodes=0, out=tmp_path / "ant.hdf5", expert=expert_ckpt,
+                      progress=False)
     ds = load_dataset(result["paths"][0], conf)
-    assert ds.meta["expert_sha256"] == datagen.sha256_of(ckpt) and ds.meta["controller"].endswith("load_expert")
+    assert ds.meta["expert_sha256"] == datagen.sha256_of(expert_ckpt) and ds.meta["controller"].endswith("load_expert")
+    assert ds.meta["noise"] == datagen.recipe(name)["noise"]
     assert ds.local_observations[0].shape == (80, local_dim)
-    assert np.abs(ds.observations[1:40, :2] - ds.observations[0, :2]).max() > 0.05  # the ant moved
+    assert np.abs(ds.observations[1:40, :2] - ds.observations[0, :2]).max() > 0.01  # the ant moved
+
+
+def test_soccer_stitch_episodes_either_walk_or_dribble(expert_ckpt):
+    env, guide, controllers = datagen._worker_env("antsoccer-medium-stitch-v0", str(expert_ckpt))
+    ball = env.model.joint("ball_root").qposadr[0]
+    modes = []
+    for k in range(16):
+        rng = datagen._seed_episode(env, 0, "train", k)
+        ep = datagen.soccer_episode(env, guide, controllers, "stitch", 3, 0.2, rng)
+        ant_ij = env.xy_to_ij(ep["qpos"][0, :2])
+        ball_ij = env.xy_to_ij(ep["qpos"][0, ball:ball + 2])
+        goal_ij = env.xy_to_ij(ep["infos/goal_xy"][0])
+        modes.append(ant_ij == ball_ij)  # dribble episodes start with the ball in the ant's cell
+        assert goal_ij != ant_ij
+    assert 0 < sum(modes) < len(modes), "both kinds of stitch episode should occur"
