@@ -112,10 +112,11 @@ class MultiAgentMazeEnv(ParallelEnv):
         self.global_obs = ob
         success = float(info["success"])
         obs = self._split(ob)
-        rewards = {a: success - 1.0 for a in self.agents}
-        terms = {a: bool(terminated) for a in self.agents}
-        truncs = {a: bool(truncated) for a in self.agents}
-        infos = {a: {"success": success} for a in self.agents}
+        agents = self.agents
+        rewards = dict.fromkeys(agents, success - 1.0)
+        terms = dict.fromkeys(agents, bool(terminated))
+        truncs = dict.fromkeys(agents, bool(truncated))
+        infos = {a: {"success": success} for a in agents}
         if terminated or truncated:
             self.agents = []
         return obs, rewards, terms, truncs, infos
