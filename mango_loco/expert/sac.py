@@ -276,7 +276,7 @@ def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) 
                 obs, _ = env.reset(seed=int(np_rng.integers(2**31)))
                 ep_ret, ep_len = 0.0, 0
 
-            if step >= cfg.learning_starts and step >= warmup_until:
+            if step > cfg.learning_starts and step > warmup_until:
                 stats = agent.update(buffer.sample(cfg.batch_size, agent.device))
                 n_updates += 1
 

@@ -1,0 +1,145 @@
+"""The learned ant expert: the committed checkpoint walks where it is told in the maze, checkpoints round-trip,
+training resumes where it stopped, and bad checkpoint files fail with a clear message."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import gymnasium
+import numpy as np
+import pytest
+import torch
+
+import ogbench.locomaze  # noqa: F401
+from mango_loco.expert import DEFAULT_CHECKPOINT, ExpertController, load_expert
+from mango_loco.expert.policy import Actor, policy_payload
+from mango_loco.expert.sac import SACConfig, load_training_checkpoint, train
+
+needs_checkpoint = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="assets/ant_expert.pt not committed")
+
+
+def _walk(env, controller, start_ij, direction, steps=100):
+    env.reset(seed=0, options={"task_info": {"init_ij": start_ij, "goal_ij": (1, 1)}})
+    maze = env.unwrapped
+    start = maze.get_xy()
+    for _ in range(steps):
+        ob, *_ = env.step(controller(maze.get_ob(), np.asarray(direction, dtype=np.float64)))
+    return maze.get_xy() - start
+
+
+@needs_checkpoint
+def test_committed_expert_walks_commanded_directions_in_antmaze_medium():
+    env = gymnasium.make("antmaze-medium-v0")
+    controller = load_expert(model=env.unwrapped.model)
+    # Row 6 of the medium maze is free from column 1 to 3: about 10 m of corridor along x.
+    east = _walk(env, controller, (6, 1), (1.0, 0.0))
+    west = _walk(env, controller, (6, 3), (-1.0, 0.0))
+    env.close()
+    assert east[0] > 2.0 and abs(east[1]) < east[0], f"commanded +x, moved {east}"
+    assert west[0] < -2.0 and abs(west[1]) < -west[0], f"commanded -x, moved {west}"
+
+
+@needs_checkpoint
+def test_oracle_policy_uses_the_expert_by_default():
+    from mango_loco import make_env
+    from mango_loco.expert.dribble import DribbleController
+    from mango_loco.oracle import OraclePolicy
+
+    env = make_env("antmaze-medium-navigate-v0", "2x4")
+    assert isinstance(OraclePolicy(env).controller, ExpertController)
+    env.close()
+    env = make_env("antsoccer-arena-navigate-v0", "4x2")
+    assert isinstance(OraclePolicy(env).controller, DribbleController)
+    env.close()
+
+
+def test_online_training_ant_is_the_maze_ant():
+    from mango_loco.expert.directional import check_same_ant, make_direction_env
+
+    online = make_direction_env()
+    for env_id in ("antmaze-medium-v0", "antsoccer-arena-v0"):
+        maze = gymnasium.make(env_id)
+        check_same_ant(online.unwrapped.model, maze.unwrapped.model)
+        maze.close()
+    bad = gymnasium.make("antmaze-medium-v0")
+    bad.unwrapped.model.actuator_gear[0, 0] = 15.0
+    with pytest.raises(ValueError, match="maze ant differs"):
+        check_same_ant(online.unwrapped.model, bad.unwrapped.model)
+    online.close()
+
+
+def test_policy_checkpoint_round_trip_gives_identical_actions(tmp_path):
+    torch.manual_seed(3)
+    actor = Actor(hidden=64, layers=2)
+    path = tmp_path / "policy.pt"
+    torch.save(policy_payload(actor, 64, 2, steps=7, config={}), path)
+    controller = load_expert(path)
+    obs = np.random.default_rng(0).normal(size=(5, 29))
+    direction = np.array([[0.6, 0.8]] * 5)
+    with torch.no_grad():
+        x = torch.as_tensor(np.concatenate([obs[:, 2:], direction], 1), dtype=torch.float32)
+        expected = actor.deterministic(x).numpy()
+    got = np.stack([controller(o, d) for o, d in zip(obs, direction)])
+    # Expert outputs are in joint order hip_4, ankle_4, hip_1, ...; the antmaze actuators use that same order.
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+    np.testing.assert_array_equal(got, np.stack([load_expert(path)(o, d) for o, d in zip(obs, direction)]))
+    assert controller.info["steps"] == 7
+
+
+def test_training_resumes_step_count_and_optimizer_state(tmp_path):
+    torch.set_num_threads(1)
+    cfg = SACConfig(total_steps=150, learning_starts=50, batch_size=32, hidden=32, log_every=50,
+                    eval_every=10_000, eval_episodes=1, checkpoint_every=50, buffer_size=1000)
+    train(cfg, tmp_path, progress=False)
+    first = load_training_checkpoint(tmp_path / "checkpoint.pt")
+    assert first["step"] == 150
+    assert first["sac"]["q_opt"]["state"][0]["step"].item() == 100  # one update per step after learning_starts
+
+    cfg.total_steps = 250
+    train(cfg, tmp_path, resume=True, progress=False)
+    second = load_training_checkpoint(tmp_path / "checkpoint.pt")
+    assert second["step"] == 250
+    # 100 more steps, the first 50 refilling the rebuilt buffer: Adam continues from 100, not from 0.
+    assert second["sac"]["q_opt"]["state"][0]["step"].item() == 150
+    steps_logged = [int(line.split(",")[0]) for line in (tmp_path / "log.csv").read_text().splitlines()[1:]]
+    assert steps_logged == [50, 100, 150, 200, 250]
+    # The exported policy is the trainer's actor.
+    controller = load_expert(tmp_path / "policy.pt")
+    actor = Actor(hidden=32)
+    actor.load_state_dict(second["sac"]["actor"])
+    x = np.random.default_rng(1).normal(size=29)
+    with torch.no_grad():
+        expected = actor.deterministic(torch.as_tensor(np.r_[x[2:], 1.0, 0.0], dtype=torch.float32)).numpy()
+    np.testing.assert_allclose(controller(x, np.array([1.0, 0.0])), expected, atol=1e-5)
+
+
+def test_missing_and_corrupt_checkpoints_fail_clearly(tmp_path):
+    with pytest.raises(FileNotFoundError, match="missing.pt.*mango expert train"):
+        load_expert(tmp_path / "missing.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="bad.pt is unreadable"):
+        load_expert(bad)
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(3)}, other)
+    with pytest.raises(ValueError, match="other.pt is not a mango-ant-expert"):
+        load_expert(other)
+    with pytest.raises(FileNotFoundError, match="start a run without --resume"):
+        train(SACConfig(total_steps=10), tmp_path / "fresh", resume=True, progress=False)
+
+
+def test_cli_reports_missing_checkpoint_as_one_line(tmp_path, capsys):
+    from mangobench.cli import main
+
+    assert main(["expert", "eval", "--checkpoint", str(tmp_path / "nope.pt"), "--tasks", "speed"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nope.pt not found" in err
+
+
+@pytest.mark.slow
+@needs_checkpoint
+def test_dribble_moves_the_ball_to_the_goal_in_the_arena():
+    from mango_loco.expert.evaluate import soccer_success
+
+    rate, n = soccer_success("arena", episodes=5, progress=False)
+    assert n == 5 and rate >= 0.6, f"dribble success {rate:.0%} on 5 arena episodes"
