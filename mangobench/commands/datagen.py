@@ -1,21 +1,21 @@
 """`mango datagen NAME`: generate a task's offline dataset (train + `-val` HDF5 files) with OGBench's recipe."""
 
-HELP = "generate a task's offline dataset (OGBench recipe; parallel, resumable); e.g. mango datagen pointmaze-medium-navigate-v0"
+HELP = "generate a task's offline dataset with OGBench's recipe (parallel, resumable), e.g. `mango datagen NAME`"
 
 
 def add_arguments(parser):
     # No `choices=`: other task families dispatch on NAME in run(); names are validated there.
     parser.add_argument("name", help="dataset name, e.g. antmaze-medium-navigate-v0 (see `mango envs`)")
-    parser.add_argument("--episodes", type=int, default=None, help="training episodes (default: the recipe's full size)")
+    parser.add_argument("--episodes", type=int, default=None, help="training episodes (default: the recipe's)")
     parser.add_argument("--steps", type=int, default=None, help="steps per episode (default: the recipe's)")
-    parser.add_argument("--noise", type=float, default=None, help="std of the Gaussian action noise (default: the recipe's)")
-    parser.add_argument("--val-episodes", type=int, default=None, help="episodes of the -val split (default: episodes // 10)")
+    parser.add_argument("--noise", type=float, default=None, help="Gaussian action noise std (default: the recipe's)")
+    parser.add_argument("--val-episodes", type=int, default=None, help="episodes of the -val split (default N // 10)")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--out", default=None,
                         help="train file path (.hdf5; the -val file goes beside it); default $MANGOBENCH_DATA "
                              "or ~/.mangobench/data/NAME.hdf5")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--expert", default=None, help="ant expert checkpoint (default: the committed assets/ant_expert.pt)")
+    parser.add_argument("--expert", default=None, help="ant expert checkpoint (default: assets/ant_expert.pt)")
     parser.add_argument("--chunk-episodes", type=int, default=None, help="episodes per resumable part file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 

@@ -7,7 +7,7 @@ def add_arguments(parser):
     sub = parser.add_subparsers(dest="action", metavar="ACTION")
     sub.required = True
     info = sub.add_parser("info", help="validate a file and print its statistics and metadata")
-    info.add_argument("target", help="an .hdf5/.npz path or a task name (resolved in $MANGOBENCH_DATA, ~/.ogbench/data)")
+    info.add_argument("target", help="an .hdf5/.npz path or a task name (looked up in $MANGOBENCH_DATA, ~/.ogbench/data)")
     info.add_argument("--split", choices=["train", "val"], default="train")
     info.add_argument("--json", action="store_true", help="print one JSON object")
 
