@@ -19,6 +19,8 @@ COMMANDS = {
     "datagen": "mangobench.commands.datagen",
     "dataset": "mangobench.commands.dataset",
     "expert": "mangobench.commands.expert",
+    "train": "mangobench.commands.train",
+    "eval": "mangobench.commands.evaluate",
 }
 
 

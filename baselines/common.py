@@ -1,0 +1,95 @@
+"""What every algorithm shares: the problem spec, the agent base class (one Adam over all parameters, fused
+where torch supports it), target-network updates and the loss primitives the equations name."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class Spec:
+    """Sizes of one multi-agent problem (local dims padded to the widest agent)."""
+
+    num_agents: int
+    obs_dim: int
+    action_dim: int
+    global_obs_dim: int
+
+    @classmethod
+    def from_sampler(cls, s):
+        return cls(s.num_agents, s.obs_dim, s.action_dim, s.global_obs_dim)
+
+
+def expectile_loss(adv: torch.Tensor, diff: torch.Tensor, expectile: float) -> torch.Tensor:
+    """L^2_tau: asymmetric squared error; the weight tau applies where the advantage is >= 0."""
+    weight = torch.where(adv >= 0, expectile, 1.0 - expectile)
+    return weight * diff.square()
+
+
+def awr_weights(adv: torch.Tensor, alpha: float, max_weight: float = 100.0) -> torch.Tensor:
+    """exp(alpha * A), capped at 100 as in OGBench so one large advantage cannot dominate a batch."""
+    return torch.exp(alpha * adv).clamp(max=max_weight)
+
+
+def hidden(cfg) -> tuple[int, ...]:
+    return (cfg.hidden,) * cfg.layers
+
+
+class Agent(nn.Module):
+    """Base class: subclasses build networks in ``__init__``, then define ``sample``, ``losses`` and ``act``.
+
+    ``update`` runs one gradient step over all agents at once (their losses are summed; parameters are
+    disjoint per agent, so each agent's gradient is that of its own loss).
+    """
+
+    Config: type = None
+    target_pairs: tuple[tuple[str, str], ...] = ()  # (online module, target module) names, Polyak-averaged
+
+    def __init__(self, spec: Spec, config):
+        super().__init__()
+        self.spec, self.cfg = spec, config
+
+    def configure_optimizer(self):
+        params = [p for p in self.parameters() if p.requires_grad]
+        fused = params[0].device.type in ("cpu", "cuda")
+        self.optimizer = torch.optim.Adam(params, lr=self.cfg.lr, fused=fused)
+        return self.optimizer
+
+    def sample(self, sampler, batch_size: int) -> dict:
+        raise NotImplementedError
+
+    def losses(self, batch: dict) -> tuple[torch.Tensor, dict]:
+        raise NotImplementedError
+
+    @torch.no_grad()
+    def act(self, obs, goals, temperature: float = 0.0, generator=None) -> torch.Tensor:
+        raise NotImplementedError
+
+    def update(self, batch: dict) -> dict:
+        loss, info = self.losses(batch)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        if self.target_pairs:
+            self.update_targets()
+        return info
+
+    @torch.no_grad()
+    def update_targets(self):
+        for online, target in self.target_pairs:
+            tp = list(getattr(self, target).parameters())
+            op = list(getattr(self, online).parameters())
+            torch._foreach_lerp_(tp, op, self.cfg.tau)  # target <- (1 - tau) target + tau online
+
+
+def config_from_dict(cls, values: dict):
+    """Build a config dataclass, rejecting unknown keys with the list of valid ones."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} keys {unknown}; valid: {sorted(names)}")
+    return cls(**values)

@@ -1,0 +1,81 @@
+"""Development data: pointmaze navigate-style rollouts of the maze oracle, saved as global arrays (.npz).
+
+A stand-in until ``mango_loco.load_dataset`` lands: the training CLI uses it only for ``.npz`` paths
+written here. Recipe (OGBench navigate): the oracle drives to a uniformly drawn free cell, a new goal is
+drawn on arrival, Gaussian action noise; every episode is ``max_episode_steps`` long.
+
+    python -m baselines.devdata --name pointmaze-medium-navigate-v0 --episodes 200 --out runs/data/pm.npz
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from tqdm import tqdm
+
+
+def generate(name: str, agent_conf: str, episodes: int, noise: float, seed: int, progress: bool = True):
+    from mango_loco import make_env
+    from mango_loco.oracle import OraclePolicy
+
+    env = make_env(name, agent_conf, terminate_at_goal=False)  # goals are redrawn on arrival instead
+    maze = env.maze
+    rng = np.random.default_rng(seed)
+    free = np.argwhere(maze.maze_map == 0)
+    policy = OraclePolicy(env, noise=noise, seed=seed)
+    obs_l, act_l, term_l = [], [], []
+    for ep in tqdm(range(episodes), desc="devdata", disable=not progress):
+        env.reset(seed=seed * 100003 + ep)
+        maze.set_goal(goal_ij=tuple(free[rng.integers(len(free))]))
+        obs, acts = [env.state()], []
+        while env.agents:
+            if np.linalg.norm(maze.get_xy() - maze.cur_goal_xy) <= 0.5:  # arrived: draw the next goal
+                maze.set_goal(goal_ij=tuple(free[rng.integers(len(free))]))
+            a = policy.act()
+            acts.append(env.partition.global_action([a[k] for k in env.possible_agents]))
+            env.step(a)
+            obs.append(env.state())
+        acts.append(np.zeros_like(acts[-1]))  # the last step has no successor; never trained on
+        term = np.zeros(len(obs), np.float32)
+        term[-1] = 1
+        obs_l.append(np.asarray(obs, np.float32)), act_l.append(np.asarray(acts, np.float32)), term_l.append(term)
+    env.close()
+    return np.concatenate(obs_l), np.concatenate(act_l), np.concatenate(term_l)
+
+
+def load_npz(path, agent_conf: str):
+    """A MultiAgentDataset from a file written by ``main`` below."""
+    from mango_loco import make_env
+    from mangobench.dataset import from_global_arrays
+
+    with np.load(path) as f:
+        name = str(f["name"])
+        if str(f["agent_conf"]) != agent_conf:
+            raise ValueError(f"{path} holds agent_conf {str(f['agent_conf'])!r}, not {agent_conf!r}; pass --agent-conf {str(f['agent_conf'])}")
+        env = make_env(name, agent_conf)
+        ds = from_global_arrays(name, agent_conf, env.partition, f["observations"], f["actions"], f["terminals"])
+        env.close()
+    return ds
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--name", default="pointmaze-medium-navigate-v0")
+    p.add_argument("--agent-conf", default="2x1")
+    p.add_argument("--episodes", type=int, default=200)
+    p.add_argument("--noise", type=float, default=0.5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    args = p.parse_args()
+    from mangobench.io import atomic_path
+
+    o, a, t = generate(args.name, args.agent_conf, args.episodes, args.noise, args.seed)
+    with atomic_path(args.out) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, observations=o, actions=a, terminals=t, name=args.name, agent_conf=args.agent_conf)
+    print(f"wrote {args.out}: {len(t)} steps, {int(t.sum())} episodes")
+
+
+if __name__ == "__main__":
+    main()

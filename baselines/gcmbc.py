@@ -1,0 +1,52 @@
+"""GCMBC: goal-conditioned multi-agent behavior cloning (supplement §1.1, eq. 1), fully decentralized.
+
+  eq. 1  J(theta_i) = E_{(o_i, a_i) ~ D, g_i ~ p_traj(. | tau)} [ log pi_i(a_i | o_i, g_i) ]
+Goals are future states of the same trajectory (uniform offsets, OGBench GCBC's actor_p_trajgoal = 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from .common import Agent, hidden
+from .networks import GaussianActor
+
+
+@dataclass
+class GCMBCConfig:
+    lr: float = 3e-4
+    hidden: int = 512
+    layers: int = 3
+    discount: float = 0.99  # only used by geometric goal offsets
+    const_std: bool = True
+    actor_layer_norm: bool = False
+    actor_p_curgoal: float = 0.0
+    actor_p_trajgoal: float = 1.0
+    actor_p_randomgoal: float = 0.0
+    actor_geom_sample: bool = False
+
+
+class GCMBC(Agent):
+    Config = GCMBCConfig
+
+    def __init__(self, spec, cfg: GCMBCConfig):
+        super().__init__(spec, cfg)
+        self.actor = GaussianActor(spec.num_agents, 2 * spec.obs_dim, hidden(cfg), spec.action_dim,
+                                   cfg.const_std, cfg.actor_layer_norm)
+
+    def sample(self, s, batch_size):
+        c = self.cfg
+        t = s.transition_idxs(batch_size)
+        g = s.goal_idxs(t, c.actor_p_curgoal, c.actor_p_trajgoal, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
+        return {"obs": s.local(t), "actions": s.actions(t), "actor_goals": s.local(g)}
+
+    def losses(self, batch):
+        logp = self.actor.log_prob(torch.cat([batch["obs"], batch["actor_goals"]], -1), batch["actions"])  # (A, B)
+        loss = -logp.mean(-1).sum()
+        return loss, {"actor/loss": loss.detach(), "actor/log_prob": logp.mean().detach()}
+
+    @torch.no_grad()
+    def act(self, obs, goals, temperature=0.0, generator=None):
+        return self.actor.sample(torch.cat([obs, goals], -1), temperature, generator).clamp(-1.0, 1.0)

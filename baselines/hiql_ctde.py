@@ -1,0 +1,89 @@
+"""HIQL-CTDE: HIQL with a centralized value and decentralized hierarchical policies (supplement §1.4, eq. 9).
+
+  eq. 9  L_V = E[ L^2_kappa( r(o, g) + gamma * m * Vbar(o', g) - V(o, g) ) ] on the *global* observation o
+         and global goal g, V(o, g) = V(o, phi^global(o, g)); same target-network / two-head scheme as IHIQL.
+         All agents share the reward r = 1{g = o} - 1, so one centralized value (one set of parameters)
+         stands for every agent's V_i: eq. 9 would train N identical copies.
+  eqs. 7-8 per agent with advantages from the centralized value:
+         A^h = V(o^{t+k}, g) - V(o^t, g),   A^l = V(o^{t+1}, o^{t+k}) - V(o^t, o^{t+k})   (global states),
+         pi^h_i(z_i | o_i, g_i) predicts z_i = phi^local_i(o_i^t, o_i^{t+k}),
+         pi^l_i(a_i | o_i, phi^local_i(o_i^t, o_i^{t+k})).
+         phi^local_i is learned separately from phi^global: through the low-level actor's loss (the only
+         objective that sees it), with the high-level target z_i taken without gradient.
+Execution is decentralized: agent i's action depends on (o_i, g_i) only.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import torch
+
+from .common import Agent, awr_weights, hidden
+from .ihiql import IHIQL, IHIQLConfig
+from .networks import GaussianActor, GoalRep, GoalValue, length_normalize
+
+
+@dataclass
+class HIQLCTDEConfig(IHIQLConfig):
+    pass  # Table 6 gives HIQL-CTDE the same hyperparameters as IHIQL
+
+
+class HIQLCTDE(Agent):
+    Config = HIQLCTDEConfig
+    target_pairs = (("value", "target_value"),)
+    value_loss = IHIQL.value_loss  # eq. 9 is eq. 6 on a stack of one global value
+    advantages = IHIQL.advantages
+
+    def __init__(self, spec, cfg: HIQLCTDEConfig):
+        super().__init__(spec, cfg)
+        n, d, r = spec.num_agents, spec.obs_dim, cfg.rep_dim
+        self.value = GoalValue(1, spec.global_obs_dim, hidden(cfg), r, ensemble=2)  # V(o, phi^global(o, g))
+        self.target_value = copy.deepcopy(self.value).requires_grad_(False)
+        self.local_rep = GoalRep(n, d, hidden(cfg), r)  # phi^local_i(o_i, g_i)
+        self.low_actor = GaussianActor(n, d + r, hidden(cfg), spec.action_dim, cfg.const_std, cfg.actor_layer_norm)
+        self.high_actor = GaussianActor(n, 2 * d, hidden(cfg), r, cfg.const_std, cfg.actor_layer_norm)
+
+    def sample(self, s, batch_size):
+        c = self.cfg
+        t = s.transition_idxs(batch_size)
+        vg = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal, c.value_geom_sample, c.discount)
+        rewards, masks = s.reward_mask(t, vg)
+        low = s.subgoal_idxs(t, c.subgoal_steps)
+        hg, ht = s.high_idxs(t, c.subgoal_steps, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
+        g = lambda i: s.glob(i).unsqueeze(0)  # (1, B, D): the global stack of one
+        return {
+            "obs": s.local(t), "actions": s.actions(t), "low_goals": s.local(low),
+            "high_goals": s.local(hg), "high_targets": s.local(ht), "rewards": rewards, "masks": masks,
+            "g_obs": g(t), "g_next_obs": g(t + 1), "g_value_goals": g(vg),
+            "g_low_goals": g(low), "g_high_goals": g(hg), "g_high_targets": g(ht),
+        }
+
+    def losses(self, batch):
+        c = self.cfg
+        value_loss, info = self.value_loss(self.value, self.target_value, batch["g_obs"], batch["g_next_obs"],
+                                           batch["g_value_goals"], batch["rewards"], batch["masks"])
+        adv_low, adv_high, _ = self.advantages(self.value, batch["g_obs"], batch["g_next_obs"], batch["g_low_goals"],
+                                               batch["g_high_goals"], batch["g_high_targets"])  # (1, B): shared
+        obs = batch["obs"]
+        low_rep = self.local_rep(obs, batch["low_goals"])  # gradient from the low actor trains phi^local
+        with torch.no_grad():
+            high_target = self.local_rep(obs, batch["high_targets"])
+        low_logp = self.low_actor.log_prob(torch.cat([obs, low_rep], -1), batch["actions"])  # (A, B)
+        low_loss = -(awr_weights(adv_low, c.low_alpha) * low_logp).mean(-1).sum()
+        high_logp = self.high_actor.log_prob(torch.cat([obs, batch["high_goals"]], -1), high_target)
+        high_loss = -(awr_weights(adv_high, c.high_alpha) * high_logp).mean(-1).sum()
+        info.update({"low_actor/loss": low_loss.detach(), "high_actor/loss": high_loss.detach(),
+                     "low_actor/adv": adv_low.mean(), "high_actor/adv": adv_high.mean()})
+        return value_loss + low_loss + high_loss, info
+
+    @torch.no_grad()
+    def act(self, obs, goals, temperature=0.0, generator=None):
+        z = length_normalize(self.high_actor.sample(torch.cat([obs, goals], -1), temperature, generator))
+        return self.low_actor.sample(torch.cat([obs, z], -1), temperature, generator).clamp(-1.0, 1.0)
+
+    def critic_value(self, global_obs, global_goals):
+        """V(o, g) of the centralized critic, (B,): for tests and analysis."""
+        v, _ = self.value(global_obs.unsqueeze(0), global_goals.unsqueeze(0))
+        return v.mean(1)[0]

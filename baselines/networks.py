@@ -1,0 +1,242 @@
+"""Shared networks. Every module holds the parameters of S "stacked" copies (agents, or agents x ensemble
+members) and runs them as one batched matmul: inputs are (S, B, in), outputs (S, B, out). No Python loop
+over agents ever runs in a training step.
+
+Conventions follow OGBench's reference agents: Dense -> GELU -> LayerNorm blocks, Xavier-uniform init,
+small final-layer init for actor means, length-normalized goal representations, constant-std Gaussians.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def _xavier_(w: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+    # variance_scaling(scale, fan_avg, uniform) per stacked copy; w is (S, in, out)
+    fan_in, fan_out = w.shape[-2], w.shape[-1]
+    limit = math.sqrt(3.0 * scale / ((fan_in + fan_out) / 2))
+    with torch.no_grad():
+        return w.uniform_(-limit, limit)
+
+
+class StackedLinear(nn.Module):
+    """S independent linear layers applied as one ``baddbmm``: (S, B, in) -> (S, B, out)."""
+
+    def __init__(self, stack: int, in_dim: int, out_dim: int, init_scale: float = 1.0):
+        super().__init__()
+        self.weight = nn.Parameter(_xavier_(torch.empty(stack, in_dim, out_dim), init_scale))
+        self.bias = nn.Parameter(torch.zeros(stack, 1, out_dim))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class StackedLayerNorm(nn.Module):
+    def __init__(self, stack: int, dim: int, eps: float = 1e-6):
+        super().__init__()
+        self.weight = nn.Parameter(torch.ones(stack, 1, dim))
+        self.bias = nn.Parameter(torch.zeros(stack, 1, dim))
+        self.eps = eps
+
+    def forward(self, x):
+        return torch.addcmul(self.bias, F.layer_norm(x, x.shape[-1:], eps=self.eps), self.weight)
+
+
+class StackedMLP(nn.Module):
+    """S MLPs in parallel: [Linear -> GELU -> LayerNorm] per hidden layer, then a linear output layer
+    (``out_dim=None``: no output layer, the last hidden layer is the output)."""
+
+    def __init__(self, stack, in_dim, hidden_dims, out_dim, layer_norm=True, final_init_scale=1.0):
+        super().__init__()
+        layers, d = [], in_dim
+        for h in hidden_dims:
+            layers += [StackedLinear(stack, d, h), nn.GELU()]
+            if layer_norm:
+                layers.append(StackedLayerNorm(stack, h))
+            d = h
+        if out_dim is not None:
+            layers.append(StackedLinear(stack, d, out_dim, init_scale=final_init_scale))
+        self.net = nn.Sequential(*layers)
+        self.stack, self.in_dim, self.out_dim = stack, in_dim, out_dim
+
+    def forward(self, x):
+        return self.net(x)
+
+
+def repeat_stack(x: torch.Tensor, times: int) -> torch.Tensor:
+    """(A, B, d) -> (A * times, B, d): feed the same agent input to its ``times`` ensemble members."""
+    a, b, d = x.shape
+    return x.unsqueeze(1).expand(a, times, b, d).reshape(a * times, b, d)
+
+
+def length_normalize(z: torch.Tensor) -> torch.Tensor:
+    """Project onto the sphere of radius sqrt(dim), as HIQL does for goal representations."""
+    return z / (z.norm(dim=-1, keepdim=True) + 1e-6) * math.sqrt(z.shape[-1])
+
+
+class GaussianActor(nn.Module):
+    """Per-agent diagonal Gaussian over actions (or subgoal representations), no tanh squashing.
+
+    ``const_std=True`` fixes std = 1 (OGBench's default for offline GCRL); otherwise a learned,
+    state-independent log-std per agent and action dimension.
+    """
+
+    def __init__(self, stack, in_dim, hidden_dims, action_dim, const_std=True, layer_norm=False,
+                 log_std_min=-5.0, log_std_max=2.0):
+        super().__init__()
+        # OGBench's actors use no LayerNorm by default (its value networks do); configurable per algorithm.
+        self.trunk = StackedMLP(stack, in_dim, hidden_dims, None, layer_norm=layer_norm)
+        self.mean = StackedLinear(stack, hidden_dims[-1], action_dim, init_scale=1e-2)
+        self.const_std = const_std
+        self.log_std = None if const_std else nn.Parameter(torch.zeros(stack, 1, action_dim))
+        self.log_std_min, self.log_std_max = log_std_min, log_std_max
+
+    def forward(self, x) -> tuple[torch.Tensor, torch.Tensor]:
+        """Returns (mean, log_std), both broadcastable to (S, B, action_dim)."""
+        mean = self.mean(self.trunk(x))
+        if self.const_std:
+            log_std = torch.zeros((), device=x.device, dtype=x.dtype)
+        else:
+            log_std = self.log_std.clamp(self.log_std_min, self.log_std_max)
+        return mean, log_std
+
+    def log_prob(self, x, target) -> torch.Tensor:
+        """log N(target | mean(x), std) summed over the last dim: (S, B)."""
+        mean, log_std = self(x)
+        return gaussian_log_prob(mean, log_std, target)
+
+    def sample(self, x, temperature: float = 0.0, generator=None) -> torch.Tensor:
+        mean, log_std = self(x)
+        if temperature == 0.0:
+            return mean
+        noise = torch.randn(mean.shape, generator=generator, device=mean.device, dtype=mean.dtype)
+        return mean + temperature * log_std.exp() * noise
+
+
+def gaussian_log_prob(mean, log_std, target):
+    z = (target - mean) * torch.exp(-log_std)
+    return (-0.5 * z.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+class GoalRep(nn.Module):
+    """phi(o, g): an MLP on [o, g] with a length-normalized ``rep_dim`` output (HIQL's subgoal representation)."""
+
+    def __init__(self, stack, obs_dim, hidden_dims, rep_dim, layer_norm=True):
+        super().__init__()
+        self.mlp = StackedMLP(stack, 2 * obs_dim, hidden_dims, rep_dim, layer_norm=layer_norm)
+
+    def forward(self, obs, goals):
+        return length_normalize(self.mlp(torch.cat([obs, goals], -1)))
+
+
+class GoalValue(nn.Module):
+    """V(o, phi(o, g)) with an ensemble of ``ensemble`` heads sharing one goal representation.
+
+    ``forward`` returns values (A, E, B) and the representation (A, B, rep_dim), so callers can reuse it.
+    """
+
+    def __init__(self, stack, obs_dim, hidden_dims, rep_dim, ensemble=2, layer_norm=True):
+        super().__init__()
+        self.goal_rep = GoalRep(stack, obs_dim, hidden_dims, rep_dim, layer_norm)
+        self.heads = StackedMLP(stack * ensemble, obs_dim + rep_dim, hidden_dims, 1, layer_norm=layer_norm)
+        self.stack, self.ensemble = stack, ensemble
+
+    def forward(self, obs, goals):
+        rep = self.goal_rep(obs, goals)
+        v = self.heads(repeat_stack(torch.cat([obs, rep], -1), self.ensemble))
+        return v.view(self.stack, self.ensemble, -1), rep
+
+
+class BilinearCritic(nn.Module):
+    """Contrastive critic f(o, [a], g) = phi(o, a)^T psi(g) / sqrt(d), an ensemble per agent (CRL, eq. 3).
+
+    ``phi_psi`` returns phi (A, E, B, d) and psi (A, E, B, d); ``logits`` all B x B pairs (A, E, B, B).
+    """
+
+    def __init__(self, stack, obs_dim, action_dim, hidden_dims, latent_dim, ensemble=2, layer_norm=True):
+        super().__init__()
+        self.phi = StackedMLP(stack * ensemble, obs_dim + action_dim, hidden_dims, latent_dim, layer_norm=layer_norm)
+        self.psi = StackedMLP(stack * ensemble, obs_dim, hidden_dims, latent_dim, layer_norm=layer_norm)
+        self.stack, self.ensemble, self.latent_dim = stack, ensemble, latent_dim
+
+    def phi_psi(self, obs, goals, actions=None):
+        x = obs if actions is None else torch.cat([obs, actions], -1)
+        phi = self.phi(repeat_stack(x, self.ensemble))
+        psi = self.psi(repeat_stack(goals, self.ensemble))
+        shape = (self.stack, self.ensemble, obs.shape[1], self.latent_dim)
+        return phi.view(shape), psi.view(shape)
+
+    def forward(self, obs, goals, actions=None):
+        """Matched pairs: f for each sample, (A, E, B)."""
+        phi, psi = self.phi_psi(obs, goals, actions)
+        return (phi * psi).sum(-1) / math.sqrt(self.latent_dim)
+
+    def logits(self, obs, goals, actions=None):
+        phi, psi = self.phi_psi(obs, goals, actions)
+        return phi @ psi.transpose(-1, -2) / math.sqrt(self.latent_dim)
+
+
+# ----------------------------------------------------------------------------------------------------
+# Pixels: an IMPALA-style CNN per agent (grouped convolutions run all agents at once) and random crop.
+
+
+class _GroupedResBlock(nn.Module):
+    def __init__(self, groups, channels):
+        super().__init__()
+        c = groups * channels
+        self.conv0 = nn.Conv2d(c, c, 3, padding=1, groups=groups)
+        self.conv1 = nn.Conv2d(c, c, 3, padding=1, groups=groups)
+
+    def forward(self, x):
+        return x + self.conv1(F.relu(self.conv0(F.relu(x))))
+
+
+class ImpalaEncoder(nn.Module):
+    """IMPALA CNN (conv -> 3x3/2 max-pool -> residual blocks, per stage) + a 512-unit dense layer, per agent.
+
+    Input (A, B, H, W, C) uint8 or float in [0, 255]; output (A, B, out_dim). Agents are the groups of
+    grouped convolutions, so their parameters are independent but computed in one kernel call.
+    """
+
+    def __init__(self, stack, in_channels=3, image_size=64, stage_channels=(16, 32, 32), blocks=1,
+                 out_dim=512, layer_norm=True):
+        super().__init__()
+        self.stack = stack
+        layers, c, size = [], in_channels, image_size
+        for ch in stage_channels:
+            layers += [nn.Conv2d(stack * c, stack * ch, 3, padding=1, groups=stack), nn.MaxPool2d(3, 2, padding=1)]
+            layers += [_GroupedResBlock(stack, ch) for _ in range(blocks)]
+            c, size = ch, (size + 1) // 2
+        self.convs = nn.Sequential(*layers)
+        self.flat_dim = c * size * size
+        self.dense = StackedLinear(stack, self.flat_dim, out_dim)
+        self.norm = StackedLayerNorm(stack, out_dim) if layer_norm else nn.Identity()
+        self.out_dim = out_dim
+
+    def forward(self, images):
+        a, b, h, w, c = images.shape
+        x = images.float().div(255.0).permute(1, 0, 4, 2, 3).reshape(b, a * c, h, w)  # agents -> channel groups
+        x = F.relu(self.convs(x))  # (B, A * C', h', w')
+        x = x.view(b, a, -1).transpose(0, 1)  # (A, B, C' h' w')
+        return self.norm(F.gelu(self.dense(x)))
+
+
+def random_crop(images: torch.Tensor, pad: int = 4, generator=None) -> torch.Tensor:
+    """DrQ-style augmentation: edge-pad by ``pad`` and crop back at a random offset per image.
+
+    ``images`` (..., H, W, C); every leading index gets its own offset. Vectorized by index arithmetic.
+    """
+    *lead, h, w, c = images.shape
+    x = images.reshape(-1, h, w, c)
+    n = x.shape[0]
+    padded = F.pad(x.permute(0, 3, 1, 2).float(), (pad, pad, pad, pad), mode="replicate").permute(0, 2, 3, 1)
+    oy = torch.randint(0, 2 * pad + 1, (n,), generator=generator, device=images.device)
+    ox = torch.randint(0, 2 * pad + 1, (n,), generator=generator, device=images.device)
+    rows = (oy[:, None] + torch.arange(h, device=images.device))[:, :, None]
+    cols = (ox[:, None] + torch.arange(w, device=images.device))[:, None, :]
+    out = padded[torch.arange(n, device=images.device)[:, None, None], rows, cols]
+    return out.to(images.dtype).reshape(*lead, h, w, c)

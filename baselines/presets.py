@@ -1,0 +1,48 @@
+"""Table 6 hyperparameters per task and algorithm (the defaults of ``mango train``; every key is overridable).
+
+Locomotion: 1M steps, batch 1024, hidden 512, discount 0.99 (0.995 on antmaze-giant), subgoal k = 25,
+IHIQL/HIQL-CTDE AWR alpha 3 (10 on antmaze-explore), ICRL DDPG+BC alpha 0.1 (antmaze navigate/stitch),
+0.003 (antmaze-explore), 0.3 (antsoccer). Manipulation: batch 256, 15000 steps (lift-barrier) / 38800
+(place-food), k = 10, ICRL with AWR alpha 3. Pointmaze (our cheap development task, not in Table 6) uses
+the locomotion values.
+"""
+
+from __future__ import annotations
+
+ALGOS = ("gcmbc", "icrl", "ihiql", "hiql_ctde")
+MANIPULATION = {"lift-barrier": 15000, "place-food": 38800}
+
+
+def task_kind(task: str) -> tuple[str, str, str]:
+    """(family, maze, dataset type) for locomotion names, ('manip', name, '') for manipulation tasks."""
+    base = task.split("/")[-1]
+    for name in MANIPULATION:
+        if base.startswith(name):
+            return "manip", name, ""
+    parts = base.split("-")
+    if len(parts) >= 3 and parts[0] in ("antmaze", "antsoccer", "pointmaze"):
+        return parts[0], parts[1], parts[2]
+    raise ValueError(f"no Table 6 preset for task {task!r}; expected an antmaze-/antsoccer-/pointmaze- name "
+                     f"or one of {sorted(MANIPULATION)}")
+
+
+def preset(task: str, algo: str) -> dict:
+    """{"train": {...}, "agent": {...}} for ``task`` and ``algo``."""
+    if algo not in ALGOS:
+        raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
+    family, maze, dtype = task_kind(task)
+    manip = family == "manip"
+    train = {"steps": MANIPULATION[maze] if manip else 1_000_000, "batch_size": 256 if manip else 1024}
+    agent = {"hidden": 512, "lr": 3e-4, "discount": 0.995 if (family == "antmaze" and maze == "giant") else 0.99}
+    if algo in ("ihiql", "hiql_ctde"):
+        alpha = 10.0 if (family == "antmaze" and dtype == "explore") else 3.0
+        agent.update(expectile=0.7, tau=0.005, subgoal_steps=10 if manip else 25, rep_dim=10,
+                     low_alpha=alpha, high_alpha=alpha)
+    elif algo == "icrl":
+        if manip:
+            agent.update(actor_loss="awr", alpha=3.0)
+        else:
+            alpha = {"explore": 0.003}.get(dtype, 0.1) if family != "antsoccer" else 0.3
+            agent.update(actor_loss="ddpgbc", alpha=alpha)
+        agent["latent_dim"] = 512
+    return {"train": train, "agent": agent}

@@ -1,0 +1,139 @@
+"""Goal-conditioned multi-agent batch sampling (OGBench's GCDataset/HGCDataset conventions), vectorized in torch.
+
+The whole dataset lives as tensors on one device (CPU or GPU); sampling draws indices with a dedicated
+``torch.Generator`` and gathers, so a training step makes no host<->device copies.
+
+A relabeled goal is always one dataset *index* j: agent i's goal is its local view ``local_obs[i, j]`` and
+the global goal is ``obs[j]``, so all agents chase views of the same state.
+
+Goal mixtures (probabilities ``p_cur + p_traj + p_rand = 1``):
+  * current state: j = t (then reward 0, mask 0)
+  * same-trajectory future: j = min(t + Geom(1 - discount), end)  or  j ~ Uniform{t+1 .. end}
+  * random: j uniform over all dataset states.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from mangobench.dataset import MultiAgentDataset
+
+
+def _pad_stack(arrays: list[np.ndarray]) -> tuple[np.ndarray, list[int]]:
+    """Stack per-agent (T, d_i) arrays to (A, T, max d), zero-padding agents with fewer dims."""
+    dims = [a.shape[-1] for a in arrays]
+    width = max(dims)
+    out = np.zeros((len(arrays), len(arrays[0]), width), dtype=np.float32)
+    for i, a in enumerate(arrays):
+        out[i, :, : a.shape[-1]] = a
+    return out, dims
+
+
+class GoalSampler:
+    def __init__(self, dataset: MultiAgentDataset, device="cpu", seed: int = 0):
+        if len(dataset) < 2 or dataset.valids.sum() == 0:
+            raise ValueError(f"dataset {dataset.name} has no transitions (every step is an episode end)")
+        self.device = torch.device(device)
+        self.num_agents = dataset.num_agents
+        local_obs, self.obs_dims = _pad_stack([o.reshape(len(o), -1) for o in dataset.local_observations])
+        local_act, self.action_dims = _pad_stack(dataset.local_actions)
+        as_t = lambda x, dt=torch.float32: torch.as_tensor(np.ascontiguousarray(x), dtype=dt, device=self.device)
+        self.local_obs = as_t(local_obs)  # (A, T, d)
+        self.local_actions = as_t(local_act)  # (A, T, a)
+        self.obs = as_t(dataset.observations.reshape(len(dataset), -1))  # (T, D)
+        _, ends = dataset.episode_bounds()
+        self.episode_end = as_t(ends, torch.long)  # (T,) index of the last step of each step's episode
+        self.valid_idxs = as_t(np.flatnonzero(dataset.valids > 0), torch.long)  # steps with a successor
+        self.size = len(dataset)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed)
+
+    @property
+    def obs_dim(self) -> int:
+        return self.local_obs.shape[-1]
+
+    @property
+    def action_dim(self) -> int:
+        return self.local_actions.shape[-1]
+
+    @property
+    def global_obs_dim(self) -> int:
+        return self.obs.shape[-1]
+
+    # --- index draws -------------------------------------------------------------------------------
+
+    def _rand(self, n):
+        return torch.rand(n, generator=self.generator, device=self.device)
+
+    def transition_idxs(self, n: int) -> torch.Tensor:
+        """Uniform over steps that have a successor (never an episode's last step)."""
+        k = torch.randint(len(self.valid_idxs), (n,), generator=self.generator, device=self.device)
+        return self.valid_idxs[k]
+
+    def random_idxs(self, n: int) -> torch.Tensor:
+        return torch.randint(self.size, (n,), generator=self.generator, device=self.device)
+
+    def future_idxs(self, idxs, geom: bool, discount: float) -> torch.Tensor:
+        """A later state of the same episode: geometric offset >= 1 with success prob 1 - discount
+        (truncated at the episode end), or uniform over t+1 .. end."""
+        end = self.episode_end[idxs]
+        if geom:
+            offsets = torch.empty(len(idxs), device=self.device).geometric_(1.0 - discount, generator=self.generator)
+            return torch.minimum(idxs + offsets.long(), end)
+        u = self._rand(len(idxs))
+        first = torch.minimum(idxs + 1, end)
+        return torch.round(first * u + end * (1.0 - u)).long()
+
+    def goal_idxs(self, idxs, p_cur: float, p_traj: float, p_rand: float, geom: bool, discount: float):
+        """One relabeled goal index per sample from the current / future / random mixture."""
+        if abs(p_cur + p_traj + p_rand - 1.0) > 1e-6:
+            raise ValueError(f"goal probabilities must sum to 1, got cur={p_cur} traj={p_traj} rand={p_rand}")
+        n = len(idxs)
+        traj = self.future_idxs(idxs, geom, discount)
+        rand = self.random_idxs(n)
+        if p_cur >= 1.0:
+            return idxs.clone()
+        goals = torch.where(self._rand(n) < p_traj / (1.0 - p_cur), traj, rand)
+        return torch.where(self._rand(n) < p_cur, idxs, goals)
+
+    def subgoal_idxs(self, idxs, k: int) -> torch.Tensor:
+        """HIQL's low-level target: the state k steps ahead, capped at the episode end."""
+        return torch.minimum(idxs + k, self.episode_end[idxs])
+
+    def high_idxs(self, idxs, k: int, p_rand: float, geom: bool, discount: float):
+        """HIQL's high-level (goal, target) pair: a future (or random) goal and the state k steps toward it."""
+        n = len(idxs)
+        traj_goal = self.future_idxs(idxs, geom, discount)
+        traj_target = torch.minimum(idxs + k, traj_goal)
+        rand_goal = self.random_idxs(n)
+        rand_target = self.subgoal_idxs(idxs, k)
+        pick = self._rand(n) < p_rand
+        return torch.where(pick, rand_goal, traj_goal), torch.where(pick, rand_target, traj_target)
+
+    # --- gathers -----------------------------------------------------------------------------------
+
+    def local(self, idxs) -> torch.Tensor:
+        """Per-agent local observations at ``idxs``: (A, B, d)."""
+        return self.local_obs[:, idxs]
+
+    def actions(self, idxs) -> torch.Tensor:
+        return self.local_actions[:, idxs]
+
+    def glob(self, idxs) -> torch.Tensor:
+        """Global observations at ``idxs``: (B, D)."""
+        return self.obs[idxs]
+
+    @staticmethod
+    def reward_mask(idxs, goal_idxs):
+        """r = 1{g = o} - 1 and mask = 1 - 1{g = o}: reaching the goal ends the (relabeled) episode."""
+        success = (idxs == goal_idxs).float()
+        return success - 1.0, 1.0 - success
+
+    # --- RNG state for exact resume ----------------------------------------------------------------
+
+    def state_dict(self):
+        return {"generator": self.generator.get_state()}
+
+    def load_state_dict(self, state):
+        self.generator.set_state(state["generator"].cpu())

@@ -1,0 +1,64 @@
+"""`mango train`: train a baseline on a dataset with Table 6's preset for its task (every value overridable)."""
+
+HELP = "train a baseline (gcmbc, icrl, ihiql, hiql_ctde) on a dataset; presets from Table 6"
+
+
+def _kv(text):
+    if "=" not in text:
+        raise ValueError(f"--set expects KEY=VALUE, got {text!r}")
+    import json
+
+    key, value = text.split("=", 1)
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def add_arguments(parser):
+    parser.add_argument("--dataset", required=True, help="dataset name or file path (e.g. runs/data/pm.npz)")
+    parser.add_argument("--agent-conf", required=True, help="factorization the dataset was built for: 2x4, 2x4d, 4x2, 2x1")
+    parser.add_argument("--algo", required=True, help="gcmbc, icrl, ihiql or hiql_ctde")
+    parser.add_argument("--steps", type=int, default=None, help="gradient steps (preset: 1M locomotion)")
+    parser.add_argument("--batch-size", type=int, default=None, help="preset: 1024 locomotion, 256 manipulation")
+    parser.add_argument("--hidden", type=int, default=None, help="hidden width of every MLP (preset 512)")
+    parser.add_argument("--layers", type=int, default=None, help="hidden layers per MLP (default 3)")
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--device", default=None, help="cpu (default) or cuda")
+    parser.add_argument("--out", default=None, help="run folder (default runs/<task>-<conf>-<algo>-s<seed>)")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    parser.add_argument("--eval-every", type=int, default=None, help="evaluate every N steps (0: only at the end)")
+    parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per goal, periodic evaluations")
+    parser.add_argument("--final-eval-episodes", type=int, default=None, help="episodes per goal at the end (default 50)")
+    parser.add_argument("--log-every", type=int, default=None)
+    parser.add_argument("--save-every", type=int, default=None)
+    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override any algorithm setting, e.g. --set low_alpha=10 --set actor_loss=awr")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def run(args):
+    from pathlib import Path
+
+    from baselines import train as T
+
+    overrides = {
+        "steps": args.steps, "batch_size": args.batch_size, "hidden": args.hidden, "layers": args.layers,
+        "seed": args.seed, "device": args.device, "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
+        "final_eval_episodes": args.final_eval_episodes, "log_every": args.log_every, "save_every": args.save_every,
+        "threads": args.threads, **dict(_kv(s) for s in args.set),
+    }
+    if args.resume:
+        if not args.out:
+            raise ValueError("--resume needs --out DIR (the run folder to continue)")
+        result = T.train({"steps": args.steps} if args.steps else {}, args.out, resume=True, progress=not args.no_progress)
+    else:
+        T.agent_class(args.algo)  # unknown algo: fail before loading data
+        ds = T.load_dataset(args.dataset, args.agent_conf)
+        config = T.resolve_config(args.dataset, args.agent_conf, args.algo, T.task_of(ds), overrides)
+        out = args.out or f"runs/{config['task']}-{args.agent_conf}-{args.algo}-s{config['seed']}"
+        result = T.train(config, Path(out), progress=not args.no_progress, ds=ds)
+        print(f"run folder: {out}")
+    print(f"trained {result['step']} steps in {result['train_wall_s']:.0f}s")
+    return 0
