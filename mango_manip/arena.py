@@ -1,0 +1,144 @@
+"""The scene both tasks share: a table, two Panda arms facing each other across it, and three cameras.
+
+Tasks subclass ``TwoPandaTable`` (a robosuite ``TwoArmEnv``) and only add their objects, their
+placement on reset and their goal predicates, the way robosuite's own tasks are written.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import mujoco
+
+from robosuite.controllers import load_composite_controller_config
+from robosuite.environments.manipulation.two_arm_env import TwoArmEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.tasks import ManipulationTask
+
+TABLE_TOP_Z = 0.8
+BASE_DISTANCE = 0.75  # each arm's base sits this far from the table centre (DESIGN.md §3)
+TABLE_SIZE = (0.8, 2 * (BASE_DISTANCE - 0.16), 0.05)  # robosuite puts the Panda base 0.16 m behind the edge
+CONTROL_FREQ = 20
+HORIZON = 500
+JOINT_DELTA_MAX = 0.05  # rad per control step at action 1.0 (robosuite JOINT_POSITION output_max)
+
+AGENT_CAMERAS = ("head0", "head1")
+GLOBAL_CAMERA = "overview"
+
+
+def look_at(pos, target):
+    """MuJoCo (w, x, y, z) camera quaternion for a camera at ``pos`` looking at ``target`` with z up."""
+    pos, target = np.asarray(pos, float), np.asarray(target, float)
+    fwd = (target - pos) / np.linalg.norm(target - pos)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    mat = np.stack([right, up, -fwd], axis=1)  # camera frame: x right, y up, looking along -z
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, mat.flatten())
+    return quat
+
+
+def controller_config():
+    """BASIC composite controller with JOINT_POSITION arms (JOINT_VELOCITY is broken in robosuite 1.5.2)."""
+    cfg = load_composite_controller_config(controller="BASIC", robot="Panda")
+    arm = cfg["body_parts"]["right"]
+    arm.update(
+        type="JOINT_POSITION",
+        input_max=1,
+        input_min=-1,
+        output_max=JOINT_DELTA_MAX,
+        output_min=-JOINT_DELTA_MAX,
+        kp=300,  # stiffer than the default 50: the arm tracks its targets (and a loaded bar) within a step or two
+        damping_ratio=1,
+        impedance_mode="fixed",
+        interpolation=None,
+    )
+    for key in ("uncouple_pos_ori", "input_ref_frame", "position_limits", "orientation_limits"):
+        arm.pop(key, None)
+    return cfg
+
+
+class TwoPandaTable(TwoArmEnv):
+    """Two Panda arms at y = -0.75 (agent 0) and y = +0.75 (agent 1), facing each other across a table."""
+
+    def __init__(self, **kwargs):
+        self.table_full_size = TABLE_SIZE
+        self.table_offset = np.array((0.0, 0.0, TABLE_TOP_Z))
+        self.task_rng = np.random.default_rng(0)
+        defaults = dict(
+            robots=["Panda", "Panda"],
+            env_configuration="opposed",
+            controller_configs=controller_config(),
+            gripper_types="default",
+            initialization_noise=None,  # the arms start alike; the objects' poses carry the randomness
+            use_camera_obs=False,  # we render the agent views ourselves (render.py), cheaper
+            has_renderer=False,
+            has_offscreen_renderer=False,
+            render_camera=None,
+            control_freq=CONTROL_FREQ,
+            horizon=HORIZON,
+            ignore_done=True,
+            hard_reset=False,
+        )
+        defaults.update(kwargs)
+        super().__init__(**defaults)
+
+    # robosuite hooks -------------------------------------------------------------------------
+    def reward(self, action=None):
+        return 0.0  # datasets are reward-free; success comes from the goal predicates
+
+    def _check_success(self):
+        return False
+
+    def objects(self):
+        """The task's robosuite objects (overridden by each task)."""
+        raise NotImplementedError
+
+    def _load_model(self):
+        super()._load_model()
+        for robot, side in zip(self.robots, (-1.0, 1.0)):
+            # agent 0 at -y faces +y, agent 1 at +y faces -y
+            yaw = -side * np.pi / 2
+            robot.robot_model.set_base_xpos((0.0, side * BASE_DISTANCE, 0.0))
+            robot.robot_model.set_base_ori((0.0, 0.0, yaw))
+        arena = TableArena(table_full_size=self.table_full_size, table_offset=self.table_offset)
+        arena.set_origin([0, 0, 0])
+        workspace = (0.0, 0.0, TABLE_TOP_Z + 0.05)
+        for name, side in zip(AGENT_CAMERAS, (-1.0, 1.0)):
+            # "head" camera: behind and above its own arm's base, looking at the shared workspace; set off
+            # 0.55 m to the arm's left so the arm's own links do not hide its gripper (mirrored for agent 1)
+            pos = (-side * 0.55, side * (BASE_DISTANCE + 0.15), TABLE_TOP_Z + 1.0)
+            target = (0.0, side * 0.03, TABLE_TOP_Z + 0.02)
+            arena.set_camera(name, pos, look_at(pos, target), camera_attribs={"fovy": "45"})
+        pos = (1.45, 0.0, TABLE_TOP_Z + 0.75)
+        arena.set_camera(GLOBAL_CAMERA, pos, look_at(pos, workspace), camera_attribs={"fovy": "60"})
+        self.model = ManipulationTask(
+            mujoco_arena=arena,
+            mujoco_robots=[robot.robot_model for robot in self.robots],
+            mujoco_objects=self.objects(),
+        )
+
+    def _reset_internal(self):
+        super()._reset_internal()
+        self.place_objects(self.task_rng)
+
+    def place_objects(self, rng):
+        """Set the objects' free-joint poses for a new episode (overridden by each task)."""
+        raise NotImplementedError
+
+    def set_free_pose(self, obj, pos, yaw=0.0):
+        quat = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+        self.sim.data.set_joint_qpos(obj.joints[0], np.concatenate([pos, quat]))
+
+    # helpers the task predicates and the expert read --------------------------------------------
+    def grip_pos(self, i):
+        return np.array(self.sim.data.site_xpos[self.robots[i].eef_site_id["right"]])
+
+    def gripper_opening(self, i):
+        """Distance between the two finger joints' positions (m): ~0.08 open, ~0 closed on nothing."""
+        robot = self.robots[i]
+        q = self.sim.data.qpos[robot._ref_gripper_joint_pos_indexes["right"]]
+        return float(abs(q[0] - q[1]))
+
+    def grasping(self, i, geoms):
+        return bool(self._check_grasp(gripper=self.robots[i].gripper["right"], object_geoms=geoms))

@@ -1,0 +1,261 @@
+"""PettingZoo ParallelEnv over the robosuite tasks: one Panda arm per agent, each seeing its own camera.
+
+Goals are sequential: the episode starts with goal ``options["goal"]`` (default 0) active and goal k+1
+becomes active once goal k holds; ``success`` is 1 once the last goal has been reached. Each goal's
+image is what each agent's camera saw when the scripted expert, run from this episode's own initial
+state (same seed), first satisfied that goal's predicate; snapshots are cached per seed.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+from gymnasium.spaces import Box, Dict
+from pettingzoo import ParallelEnv
+
+from .arena import AGENT_CAMERAS, GLOBAL_CAMERA, HORIZON
+
+AGENTS = ("agent_0", "agent_1")
+PROPRIO_DIM = 23  # joint qpos 7, joint qvel 7, finger qpos 2, gripper-site position 3, quaternion (wxyz) 4
+
+
+def task_class(name):
+    from . import TASKS
+
+    if name == "lift-barrier":
+        from .tasks.lift_barrier import LiftBarrier
+
+        return LiftBarrier
+    if name == "place-food":
+        from .tasks.place_food import PlaceFood
+
+        return PlaceFood
+    raise ValueError(f"unknown manipulation task {name!r}; choose one of {', '.join(TASKS)}")
+
+
+class BimanualEnv(ParallelEnv):
+    metadata = {"name": "mango_manip", "render_modes": ["rgb_array"], "is_parallelizable": True}
+
+    def __init__(self, name, image_size=64, render_size=(256, 256), proprio=False, fancy=False, goals=True,
+                 max_episode_steps=HORIZON):
+        if not 1 <= max_episode_steps <= HORIZON:
+            raise ValueError(f"max_episode_steps must be in 1..{HORIZON}, got {max_episode_steps}")
+        self.task = task_class(name)(horizon=max_episode_steps)
+        self.task_name = name
+        self.goal_names = tuple(self.task.goal_names)
+        self.image_size, self.render_size, self.proprio, self.fancy = image_size, tuple(render_size), proprio, fancy
+        self.compute_goals = goals  # False skips the expert snapshot rollout on reset (dataset generation)
+        self.max_episode_steps = max_episode_steps
+        self.render_mode = "rgb_array"
+        self.possible_agents = list(AGENTS)
+        self.agents = []
+        image = Box(0, 255, (image_size, image_size, 3), np.uint8)
+        obs = Dict({"image": image, "proprio": Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float64)}) if proprio else image
+        self._obs_spaces = {a: obs for a in AGENTS}
+        self._act_spaces = {a: Box(-1.0, 1.0, (8,), np.float32) for a in AGENTS}
+        self._agent_cam = self._global_cam = None
+        self._goal_cache = {}
+        self.goal_images = None  # (5, 2, H, W, 3) uint8 for the current episode
+        self.seed_value = None
+        self._np_random = np.random.default_rng()
+
+    @functools.lru_cache(maxsize=None)
+    def observation_space(self, agent):
+        return self._obs_spaces[agent]
+
+    @functools.lru_cache(maxsize=None)
+    def action_space(self, agent):
+        return self._act_spaces[agent]
+
+    # simulator access ----------------------------------------------------------------------------
+    @property
+    def model(self):
+        return self.task.sim.model._model
+
+    @property
+    def data(self):
+        return self.task.sim.data._data
+
+    def state(self) -> np.ndarray:
+        """Global simulator state ``qpos || qvel`` (enough to restore and re-render any frame)."""
+        return np.concatenate([self.data.qpos, self.data.qvel]).copy()
+
+    def set_state(self, state):
+        import mujoco
+
+        state = np.asarray(state, dtype=np.float64)
+        nq, nv = self.model.nq, self.model.nv
+        if state.shape != (nq + nv,):
+            raise ValueError(f"state for {self.task_name} must have shape ({nq + nv},), got {state.shape}")
+        self.data.qpos[:], self.data.qvel[:] = state[:nq], state[nq:]
+        mujoco.mj_forward(self.model, self.data)
+
+    def proprioception(self, i):
+        robot = self.task.robots[i]
+        d = self.data
+        site = robot.eef_site_id["right"]
+        import mujoco
+
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, d.site_xmat[site])
+        return np.concatenate([
+            d.qpos[robot._ref_joint_pos_indexes], d.qvel[robot._ref_joint_vel_indexes],
+            d.qpos[robot._ref_gripper_joint_pos_indexes["right"]], d.site_xpos[site], quat,
+        ])
+
+    # rendering -------------------------------------------------------------------------------------
+    def agent_images(self):
+        """Both agents' camera images now, (2, H, W, 3) uint8."""
+        from .render import Camera
+
+        if self._agent_cam is None:
+            self._agent_cam = Camera(self.model, self.image_size, self.image_size, fancy=self.fancy)
+        return np.stack([self._agent_cam.render(self.data, cam) for cam in AGENT_CAMERAS])
+
+    def render(self):
+        """The global camera at ``render_size`` (width, height), with shadows: for videos."""
+        from .render import Camera
+
+        if self._global_cam is None:
+            self._global_cam = Camera(self.model, *self.render_size, fancy=True)
+        return self._global_cam.render(self.data, GLOBAL_CAMERA)
+
+    def _observe(self):
+        images = self.agent_images()
+        if not self.proprio:
+            return {a: images[i] for i, a in enumerate(AGENTS)}
+        return {a: {"image": images[i], "proprio": self.proprioception(i)} for i, a in enumerate(AGENTS)}
+
+    # goals -------------------------------------------------------------------------------------------
+    def _reset_task(self, seed):
+        self.task.task_rng = np.random.default_rng(seed)
+        self.task.reset()
+        self._memo = {}
+
+    def expert_goal_images(self, seed):
+        """Run the noise-free expert from ``seed``'s initial state; images when each goal first holds in order."""
+        if seed in self._goal_cache:
+            return self._goal_cache[seed]
+        from .expert import make_expert
+
+        self._reset_task(seed)
+        expert = make_expert(self, seed=seed)
+        n = len(self.goal_names)
+        snaps = [None] * n
+        k = 0
+        for _ in range(self.max_episode_steps):
+            a = expert.act()
+            self.task.step(np.concatenate([a["agent_0"], a["agent_1"]]))
+            holds = self.task.goal_checks(self._memo)
+            while k < n and holds[k]:
+                snaps[k] = self.agent_images()
+                k += 1
+            if k == n:
+                break
+        if k < n:
+            raise RuntimeError(
+                f"the {self.task_name} expert did not reach goal {self.goal_names[k]!r} from seed {seed}; "
+                "use another seed"
+            )
+        images = np.stack(snaps)
+        self._goal_cache[seed] = images
+        return images
+
+    def set_goal(self, k):
+        if not (isinstance(k, (int, np.integer)) and 0 <= k < len(self.goal_names)):
+            raise ValueError(f"goal must be an integer in 0..{len(self.goal_names) - 1} ({', '.join(self.goal_names)}), got {k!r}")
+        self.active_goal = int(k)
+
+    def _infos(self, holds):
+        k = min(self.active_goal, len(self.goal_names) - 1)
+        infos = {}
+        for i, a in enumerate(AGENTS):
+            infos[a] = {
+                "goal_index": k,
+                "goal_name": self.goal_names[k],
+                "stage": self.stage,
+                "success": float(self.success),
+                "holds": list(holds),
+                "reached": list(self.reached),
+            }
+            if self.goal_images is not None:
+                infos[a]["goal"] = self.goal_images[k, i]
+        return infos
+
+    # PettingZoo API ----------------------------------------------------------------------------------
+    def reset(self, seed=None, options=None):
+        options = dict(options or {})
+        unknown = set(options) - {"goal", "sequential", "goals"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; use goal=<0..4>, sequential=<bool>, goals=<bool>")
+        if seed is None:
+            seed = int(self._np_random.integers(2**31))
+        if not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        self.seed_value = int(seed)
+        want_goals = options.get("goals", self.compute_goals)
+        self.goal_images = self.expert_goal_images(self.seed_value) if want_goals else None
+        self._reset_task(self.seed_value)
+        self.set_goal(options.get("goal", 0))
+        self.start_goal = self.active_goal
+        self.sequential = bool(options.get("sequential", True))
+        self.reached = [False] * len(self.goal_names)
+        self.stage = self.active_goal  # goals before the starting one count as given
+        self.success = False
+        self.steps = 0
+        self.agents = list(AGENTS)
+        return self._observe(), self._infos([False] * len(self.goal_names))
+
+    def task_action(self, actions) -> np.ndarray:
+        """Validate the agents' actions and concatenate them in robosuite's order (arm 0, arm 1)."""
+        if not isinstance(actions, dict) or set(actions) != set(AGENTS):
+            got = sorted(actions) if isinstance(actions, dict) else type(actions).__name__
+            raise ValueError(f"actions must be a dict with keys {list(AGENTS)}, got {got}")
+        parts = []
+        for a in AGENTS:
+            act = np.asarray(actions[a], dtype=np.float64)
+            if act.shape != (8,):
+                raise ValueError(f"action for {a} must have shape (8,) (7 joint deltas + gripper), got {act.shape}")
+            if not np.all(np.isfinite(act)):
+                raise ValueError(f"action for {a} contains NaN or inf: {act}")
+            parts.append(np.clip(act, -1.0, 1.0))
+        return np.concatenate(parts)
+
+    def step(self, actions):
+        if not self.agents:
+            raise ValueError("step() called on a finished episode; call reset() first")
+        self.task.step(self.task_action(actions))
+        self.steps += 1
+        holds = self.task.goal_checks(self._memo)
+        k = self.active_goal
+        if not self.success and holds[k]:
+            self.reached[k] = True
+            if self.sequential and k + 1 < len(self.goal_names):
+                self.active_goal = k + 1
+                self.stage = k + 1
+            else:
+                self.stage = len(self.goal_names) if self.sequential else self.stage
+                self.success = True
+        obs = self._observe()
+        infos = self._infos(holds)
+        terminated = self.success
+        truncated = self.steps >= self.max_episode_steps and not terminated
+        rewards = {a: float(self.success) - 1.0 for a in AGENTS}
+        terms = {a: terminated for a in AGENTS}
+        truncs = {a: truncated for a in AGENTS}
+        if terminated or truncated:
+            self.agents = []
+        return obs, rewards, terms, truncs, infos
+
+    def close(self):
+        for cam in (self._agent_cam, self._global_cam):
+            if cam is not None:
+                cam.close()
+        self._agent_cam = self._global_cam = None
+        self.task.close()
+
+
+def make_env(name: str, **kwargs) -> BimanualEnv:
+    """The two-agent env of a manipulation task, e.g. ``make_env("lift-barrier")``."""
+    return BimanualEnv(name, **kwargs)

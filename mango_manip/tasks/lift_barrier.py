@@ -1,0 +1,119 @@
+"""lift-barrier: both arms lift a 0.6 m bar together, each by the grasp region at its own end.
+
+The bar lies along the line joining the two bases (the y axis) in the middle of the table; agent 0
+(at -y) owns the -y end, agent 1 the +y end. One arm alone cannot satisfy *lift*: it needs both ends
+raised while both grippers hold the bar.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from robosuite.models.objects import CompositeObject
+
+from ..arena import TABLE_TOP_Z, TwoPandaTable
+
+BAR_HALF = (0.018, 0.30, 0.02)  # half sizes (m): 3.6 cm wide (fits the 8 cm gripper), 0.6 m long
+GRASP_OFFSET = 0.22  # grasp regions' centres along the bar (m from its centre)
+GRASP_HALF_LEN = 0.04
+
+DESCEND_HEIGHT = (0.04, 0.12)  # gripper this far above its grasp region (m)
+XY_TOL = 0.025
+DOCK_Z_TOL = 0.02
+OPEN_MIN = 0.06  # finger gap that counts as open (m)
+LIFT_HEIGHT = 0.10  # both ends raised by at least this (m)
+LEVEL_TOL = 0.04  # |z(end0) - z(end1)| while holding (m)
+HOLD_STEPS = 20  # consecutive lifted-and-level steps for *hold*
+
+GOALS = ("descend", "dock", "grab", "lift", "hold")
+
+
+def make_bar():
+    """The bar: a grey middle and two coloured grasp regions (agent 0's red, agent 1's blue)."""
+    hx, hy, hz = BAR_HALF
+    inner = GRASP_OFFSET - GRASP_HALF_LEN
+    outer_len = hy - GRASP_OFFSET - GRASP_HALF_LEN
+    pieces = [  # (centre y, half length y, rgba, name)
+        (0.0, inner, (0.55, 0.55, 0.55, 1), "middle"),
+        (-GRASP_OFFSET, GRASP_HALF_LEN, (0.85, 0.15, 0.1, 1), "grip0"),
+        (GRASP_OFFSET, GRASP_HALF_LEN, (0.1, 0.3, 0.9, 1), "grip1"),
+        (-(hy - outer_len / 2), outer_len / 2, (0.55, 0.55, 0.55, 1), "tip0"),
+        (hy - outer_len / 2, outer_len / 2, (0.55, 0.55, 0.55, 1), "tip1"),
+    ]
+    return CompositeObject(
+        name="bar",
+        total_size=BAR_HALF,
+        geom_types=["box"] * len(pieces),
+        geom_locations=[(0.0, y, 0.0) for y, _, _, _ in pieces],
+        geom_sizes=[(hx, h, hz) for _, h, _, _ in pieces],
+        geom_rgbas=[c for _, _, c, _ in pieces],
+        geom_names=[n for _, _, _, n in pieces],
+        geom_frictions=[(1.5, 0.01, 0.001)] * len(pieces),
+        density=1500.0,  # ~1.3 kg: held at one end it tips, so a single arm cannot raise both ends
+        locations_relative_to_center=True,
+    )
+
+
+class LiftBarrier(TwoPandaTable):
+    task_name = "lift-barrier"
+    goal_names = GOALS
+
+    def objects(self):
+        self.bar = make_bar()
+        return [self.bar]
+
+    def _setup_references(self):
+        super()._setup_references()
+        self.bar_body = self.sim.model.body_name2id(self.bar.root_body)
+
+    def place_objects(self, rng):
+        # small shifts and a small yaw keep every episode reachable by both arms
+        pos = np.array([rng.uniform(-0.06, 0.06), rng.uniform(-0.03, 0.03), TABLE_TOP_Z + BAR_HALF[2]])
+        self.set_free_pose(self.bar, pos, yaw=rng.uniform(-0.25, 0.25))
+
+    # quantities the predicates and the expert read ---------------------------------------------
+    def end_pos(self, i):
+        """World position of agent i's grasp region centre."""
+        body = self.sim.data
+        mat = body.body_xmat[self.bar_body].reshape(3, 3)
+        local = np.array([0.0, (-1.0 if i == 0 else 1.0) * GRASP_OFFSET, 0.0])
+        return body.body_xpos[self.bar_body] + mat @ local
+
+    def bar_yaw(self):
+        mat = self.sim.data.body_xmat[self.bar_body].reshape(3, 3)
+        return float(np.arctan2(-mat[0, 1], mat[1, 1]))  # angle of the bar's long (y) axis from world y
+
+    def grasp_geoms(self):
+        return self.bar.contact_geoms
+
+    # goal predicates, in order; ``memo`` carries the hold counter between steps -------------------
+    def descend(self, i):
+        d = self.grip_pos(i) - self.end_pos(i)
+        return np.hypot(d[0], d[1]) < XY_TOL and DESCEND_HEIGHT[0] < d[2] < DESCEND_HEIGHT[1] and (
+            self.gripper_opening(i) > OPEN_MIN
+        )
+
+    def dock(self, i):
+        d = self.grip_pos(i) - self.end_pos(i)
+        return np.hypot(d[0], d[1]) < XY_TOL and abs(d[2]) < DOCK_Z_TOL and self.gripper_opening(i) > OPEN_MIN
+
+    def grab(self, i):
+        return self.grasping(i, self.grasp_geoms()) and self.gripper_opening(i) < OPEN_MIN
+
+    def lifted(self):
+        rest = TABLE_TOP_Z + BAR_HALF[2]
+        return all(self.end_pos(i)[2] > rest + LIFT_HEIGHT for i in (0, 1)) and all(self.grab(i) for i in (0, 1))
+
+    def level(self):
+        return abs(self.end_pos(0)[2] - self.end_pos(1)[2]) < LEVEL_TOL
+
+    def goal_checks(self, memo):
+        """Which of the five goals hold now. Call once per control step: *hold* counts steps."""
+        lifted = self.lifted()
+        memo["hold"] = memo.get("hold", 0) + 1 if (lifted and self.level()) else 0
+        return [
+            self.descend(0) and self.descend(1),
+            self.dock(0) and self.dock(1),
+            self.grab(0) and self.grab(1),
+            lifted,
+            memo["hold"] >= HOLD_STEPS,
+        ]

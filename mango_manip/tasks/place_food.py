@@ -1,0 +1,161 @@
+"""place-food: agent 0 lifts the lid off a pot and sets it aside; agent 1 puts the food in the pot.
+
+The pot stands a little toward agent 0 (at -y) with its lid on; the food (a small cube) lies on agent
+1's side. Every goal is a joint stage of both arms: the lid-arm's part and the food-arm's part.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from robosuite.models.objects import BoxObject, CompositeObject
+
+from ..arena import TABLE_TOP_Z, TwoPandaTable
+
+POT_RADIUS = 0.085  # outer radius of the wall (m)
+POT_WALL = 0.01
+POT_HEIGHT = 0.07  # rim height above the table (m)
+LID_RADIUS = 0.095
+LID_HALF_THICK = 0.006
+KNOB_HALF = (0.014, 0.03, 0.025)  # the lid's handle; fingers close across its 2.8 cm width
+FOOD_HALF = 0.02
+
+INNER_RADIUS = POT_RADIUS - POT_WALL
+DESCEND_HEIGHT = (0.04, 0.12)
+XY_TOL = 0.025
+OPEN_MIN = 0.045  # finger gap that counts as open (m), wider than the knob and the food
+LIFT_HEIGHT = 0.06  # lid and food raised by at least this above where they rested (m)
+LID_CLEAR = POT_RADIUS + LID_RADIUS  # lid centre this far (xy) from the pot's: the pot is uncovered
+
+GOALS = ("descend", "grab", "lift", "move", "place")
+
+
+def make_pot(segments=16):
+    """A round pot: a disc bottom and a ring of box segments for the wall."""
+    wall_h = (POT_HEIGHT - 0.01) / 2
+    mid_r = POT_RADIUS - POT_WALL / 2
+    seg_half_len = mid_r * np.tan(np.pi / segments) + 0.002
+    types, locs, sizes, quats, names = ["cylinder"], [(0, 0, -POT_HEIGHT / 2 + 0.005)], [(POT_RADIUS, 0.005)], [(1, 0, 0, 0)], ["bottom"]
+    for k in range(segments):
+        a = 2 * np.pi * k / segments
+        types.append("box")
+        locs.append((mid_r * np.cos(a), mid_r * np.sin(a), -POT_HEIGHT / 2 + 0.01 + wall_h))
+        sizes.append((POT_WALL / 2, seg_half_len, wall_h))
+        quats.append((np.cos(a / 2), 0, 0, np.sin(a / 2)))
+        names.append(f"wall{k}")
+    return CompositeObject(
+        name="pot",
+        total_size=(POT_RADIUS, POT_RADIUS, POT_HEIGHT / 2),
+        geom_types=types,
+        geom_locations=locs,
+        geom_sizes=sizes,
+        geom_quats=quats,
+        geom_names=names,
+        geom_rgbas=[(0.25, 0.25, 0.28, 1)] * len(types),
+        density=1500.0,  # heavy enough that lifting the lid or a brush of the food does not move the pot
+        locations_relative_to_center=True,
+    )
+
+
+def make_lid():
+    total_half_h = LID_HALF_THICK + KNOB_HALF[2]
+    return CompositeObject(
+        name="lid",
+        total_size=(LID_RADIUS, LID_RADIUS, total_half_h),
+        geom_types=["cylinder", "box"],
+        geom_locations=[(0, 0, -total_half_h + LID_HALF_THICK), (0, 0, -total_half_h + 2 * LID_HALF_THICK + KNOB_HALF[2])],
+        geom_sizes=[(LID_RADIUS, LID_HALF_THICK), KNOB_HALF],
+        geom_rgbas=[(0.7, 0.55, 0.2, 1), (0.9, 0.15, 0.1, 1)],
+        geom_names=["plate", "knob"],
+        geom_frictions=[(1.0, 0.01, 0.001), (1.5, 0.01, 0.001)],
+        density=300.0,
+        locations_relative_to_center=True,
+    )
+
+
+class PlaceFood(TwoPandaTable):
+    task_name = "place-food"
+    goal_names = GOALS
+
+    def objects(self):
+        self.pot, self.lid = make_pot(), make_lid()
+        self.food = BoxObject(
+            name="food", size=[FOOD_HALF] * 3, rgba=(0.2, 0.75, 0.2, 1), density=300.0, friction=(1.5, 0.01, 0.001)
+        )
+        return [self.pot, self.lid, self.food]
+
+    def _setup_references(self):
+        super()._setup_references()
+        body = self.sim.model.body_name2id
+        self.pot_body, self.lid_body, self.food_body = body(self.pot.root_body), body(self.lid.root_body), body(self.food.root_body)
+        self.knob_geoms = [g for g in self.lid.contact_geoms if "knob" in g]
+        self.knob_geom = self.sim.model.geom_name2id(self.knob_geoms[0])
+
+    def place_objects(self, rng):
+        pot = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.12, -0.06), TABLE_TOP_Z + POT_HEIGHT / 2 + 0.001])
+        self.set_free_pose(self.pot, pot)
+        lid_z = TABLE_TOP_Z + POT_HEIGHT + LID_HALF_THICK + KNOB_HALF[2] + 0.002
+        self.set_free_pose(self.lid, np.array([pot[0], pot[1], lid_z]), yaw=rng.uniform(-0.3, 0.3))
+        food = np.array([rng.uniform(-0.10, 0.10), rng.uniform(0.18, 0.26), TABLE_TOP_Z + FOOD_HALF + 0.001])
+        self.set_free_pose(self.food, food, yaw=rng.uniform(-0.4, 0.4))
+        self.sim.forward()
+        self.rest = {"lid": self.knob_pos()[2], "food": self.food_pos()[2]}
+        self.lid_rest_z = TABLE_TOP_Z + LID_HALF_THICK + KNOB_HALF[2]  # lid centre when it lies on the table
+        self.aside = np.array([pot[0] + 0.24, pot[1] - 0.08, 0.0])  # where the lid-arm sets the lid down
+
+    # quantities the predicates and the expert read ---------------------------------------------
+    def pot_pos(self):
+        return np.array(self.sim.data.body_xpos[self.pot_body])
+
+    def knob_pos(self):
+        return np.array(self.sim.data.geom_xpos[self.knob_geom])
+
+    def lid_pos(self):
+        return np.array(self.sim.data.body_xpos[self.lid_body])
+
+    def food_pos(self):
+        return np.array(self.sim.data.body_xpos[self.food_body])
+
+    def yaw_of(self, body):
+        mat = self.sim.data.body_xmat[body].reshape(3, 3)
+        return float(np.arctan2(mat[1, 0], mat[0, 0]))
+
+    def rim_z(self):
+        return self.pot_pos()[2] + POT_HEIGHT / 2
+
+    def food_over_pot(self):
+        d = self.food_pos() - self.pot_pos()
+        return np.hypot(d[0], d[1]) < INNER_RADIUS - FOOD_HALF * 0.5
+
+    def lid_clear(self):
+        d = self.lid_pos() - self.pot_pos()
+        return np.hypot(d[0], d[1]) > LID_CLEAR
+
+    # goal predicates, in order -------------------------------------------------------------------
+    def _above(self, i, target):
+        d = self.grip_pos(i) - target
+        return np.hypot(d[0], d[1]) < XY_TOL and DESCEND_HEIGHT[0] < d[2] < DESCEND_HEIGHT[1] and (
+            self.gripper_opening(i) > OPEN_MIN
+        )
+
+    def descend(self):
+        return self._above(0, self.knob_pos()) and self._above(1, self.food_pos())
+
+    def grab(self):
+        lid = self.grasping(0, self.knob_geoms) and self.gripper_opening(0) < OPEN_MIN
+        food = self.grasping(1, self.food.contact_geoms) and self.gripper_opening(1) < OPEN_MIN
+        return lid and food
+
+    def lifted(self):
+        return (self.knob_pos()[2] > self.rest["lid"] + LIFT_HEIGHT and self.food_pos()[2] > self.rest["food"] + LIFT_HEIGHT
+                and self.grab())
+
+    def moved(self):
+        food_above_rim = self.food_pos()[2] - FOOD_HALF > self.rim_z()
+        return self.lid_clear() and self.food_over_pot() and food_above_rim and self.grab()
+
+    def placed(self):
+        food_in = self.food_over_pot() and self.food_pos()[2] < self.rim_z()
+        return food_in and self.lid_clear() and not self.grasping(1, self.food.contact_geoms)
+
+    def goal_checks(self, memo):
+        return [self.descend(), self.grab(), self.lifted(), self.moved(), self.placed()]
