@@ -1,0 +1,140 @@
+"""Training loop: checkpoints, exact resume, CLI errors, and (slow) learning on the real pointmaze task."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from baselines import train as T  # noqa: E402
+from mangobench.cli import main  # noqa: E402
+
+TASK = "pointmaze-medium-navigate-v0"
+
+
+@pytest.fixture(scope="module")
+def pm_file(tmp_path_factory):
+    """A small oracle dataset of the real 2x1 pointmaze (noise 0.5), written by the dev-data helper."""
+    from baselines.devdata import generate
+
+    o, a, t = generate(TASK, "2x1", episodes=4, noise=0.5, seed=0, progress=False)
+    path = tmp_path_factory.mktemp("data") / "pm.npz"
+    np.savez(path, observations=o, actions=a, terminals=t, name=TASK, agent_conf="2x1")
+    return path
+
+
+def tiny_config(pm_file, algo="ihiql", steps=6, **kw):
+    over = {"steps": steps, "batch_size": 32, "hidden": 16, "layers": 1, "log_every": 2, "save_every": 3,
+            "final_eval_episodes": 0, "eval_every": 0, **kw}
+    return T.resolve_config(str(pm_file), "2x1", algo, TASK, over)
+
+
+@pytest.mark.parametrize("algo", ["gcmbc", "icrl", "ihiql", "hiql_ctde"])
+def test_checkpoint_roundtrip_gives_identical_actions(pm_file, tmp_path, algo):
+    cfg = tiny_config(pm_file, algo)
+    T.train(cfg, tmp_path / "run", progress=False)
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["agent"]["hidden"] == 16
+    agent, config, step = T.load_agent(tmp_path / "run")
+    assert step == 6
+    ref, _ = T.build(cfg, T.load_dataset(str(pm_file), "2x1"))
+    ref.load_state_dict(torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["agent"])
+    obs, goals = torch.randn(2, 7, 2), torch.randn(2, 7, 2)
+    assert torch.equal(agent.act(obs, goals), ref.act(obs, goals))
+    policy = T.make_policy(agent, config)
+    out = policy.act({"agent_0": np.zeros(2), "agent_1": np.ones(2)}, {"agent_0": np.ones(2), "agent_1": np.zeros(2)})
+    assert set(out) == {"agent_0", "agent_1"} and out["agent_0"].shape == (1,)
+
+
+def test_resume_equals_uninterrupted_run(pm_file, tmp_path):
+    full = tiny_config(pm_file, "ihiql", steps=8)
+    T.train(full, tmp_path / "full", progress=False)
+    T.train({**full, "steps": 5}, tmp_path / "part", progress=False)  # stops at 5 (checkpoint at 3 and 5)
+    T.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
+    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
+    assert a["step"] == b["step"] == 8
+    for k in a["agent"]:
+        assert torch.equal(a["agent"][k], b["agent"][k]), k
+    assert torch.equal(a["sampler"]["generator"], b["sampler"]["generator"])
+    rows = (tmp_path / "part" / "metrics.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["2", "4", "5", "6", "8"]
+
+
+def test_existing_run_without_resume_is_refused(pm_file, tmp_path):
+    cfg = tiny_config(pm_file, "gcmbc", steps=2)
+    T.train(cfg, tmp_path / "r", progress=False)
+    with pytest.raises(ValueError, match="--resume"):
+        T.train(cfg, tmp_path / "r", progress=False)
+
+
+def test_presets_follow_table6():
+    from baselines.presets import preset
+
+    p = preset("antmaze-giant-navigate-v0", "ihiql")
+    assert p["train"] == {"steps": 1_000_000, "batch_size": 1024}
+    assert p["agent"]["discount"] == 0.995 and p["agent"]["subgoal_steps"] == 25 and p["agent"]["low_alpha"] == 3.0
+    assert preset("antmaze-medium-explore-v0", "hiql_ctde")["agent"]["high_alpha"] == 10.0
+    assert preset("antmaze-medium-explore-v0", "icrl")["agent"]["alpha"] == 0.003
+    assert preset("antsoccer-arena-stitch-v0", "icrl")["agent"]["alpha"] == 0.3
+    m = preset("lift-barrier", "icrl")
+    assert m["train"] == {"steps": 15000, "batch_size": 256} and m["agent"]["actor_loss"] == "awr"
+    assert preset("place-food", "ihiql")["agent"]["subgoal_steps"] == 10
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--algo", "sac"], "unknown algo 'sac'"),
+    (["--dataset", "no-such-dataset-v0"], "no-such-dataset-v0"),
+    (["--agent-conf", "2x4"], "'2x4'"),
+    (["--set", "bogus=1"], "unknown setting 'bogus'"),
+])
+def test_cli_bad_input_is_one_clear_line(pm_file, tmp_path, capsys, argv, needle):
+    base = {"--dataset": str(pm_file), "--agent-conf": "2x1", "--algo": "ihiql", "--out": str(tmp_path / "x")}
+    extra = []
+    for i in range(0, len(argv), 2):
+        if argv[i] in base:
+            base[argv[i]] = argv[i + 1]
+        else:
+            extra += argv[i:i + 2]
+    args = ["train", *sum(([k, v] for k, v in base.items()), []), "--steps", "1", *extra]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+
+
+def test_cli_missing_checkpoint(tmp_path, capsys):
+    assert main(["eval", "--run", str(tmp_path / "nothing")]) == 2
+    err = capsys.readouterr().err
+    assert "no checkpoint" in err and "nothing" in err
+    assert main(["train", "--dataset", "x", "--agent-conf", "2x1", "--algo", "ihiql", "--resume",
+                 "--out", str(tmp_path / "nothing")]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_ihiql_learns_pointmaze_beyond_random(tmp_path):
+    """A tiny IHIQL trained for <= ~2.5 minutes on real oracle data reaches goals a random policy does not."""
+    import time
+
+    from baselines.devdata import generate
+    from eval.loco import evaluate_goals
+    from mango_loco import make_env
+    from mango_loco.oracle import RandomPolicy
+
+    o, a, t = generate(TASK, "2x1", episodes=60, noise=0.5, seed=1, progress=False)
+    path = tmp_path / "pm.npz"
+    np.savez(path, observations=o, actions=a, terminals=t, name=TASK, agent_conf="2x1")
+    cfg = T.resolve_config(str(path), "2x1", "ihiql", TASK, {
+        "steps": 1500, "batch_size": 128, "hidden": 64, "layers": 2, "log_every": 500, "save_every": 1500,
+        "final_eval_episodes": 0, "threads": 1})
+    t0 = time.time()
+    T.train(cfg, tmp_path / "run", progress=False)
+    assert time.time() - t0 < 180
+    agent, config, _ = T.load_agent(tmp_path / "run")
+    learned = T.evaluate(agent, config, episodes=3, seed=7)
+    env = make_env(TASK, "2x1")
+    random_report, _ = evaluate_goals(env, RandomPolicy(env, seed=0), 3, seed=7, progress=False)
+    env.close()
+    assert learned.mean >= random_report.mean + 0.3, (learned.lines(), random_report.lines())
