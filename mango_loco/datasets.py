@@ -18,13 +18,16 @@ from pathlib import Path
 
 import numpy as np
 
-from mangobench.h5store import check_episode_ends, check_finite, check_shape, fail, read_h5, require_keys
+from mangobench.h5store import (
+    check_episode_ends, check_finite, check_finite_unread, check_shape, fail, h5_shapes, read_h5, require_keys,
+)
 
 from . import tasks
 
 FORMAT = "mangobench-loco-v1"
 REQUIRED_KEYS = ("observations", "actions", "terminals", "qpos", "qvel", "episode_ends")
 NPZ_REQUIRED_KEYS = ("observations", "actions", "terminals")
+VIEW_KEYS = ("observations", "actions", "terminals", "episode_ends")  # what the multi-agent view needs
 OGBENCH_DIR = Path("~/.ogbench/data")
 
 
@@ -108,19 +111,24 @@ def _read_npz(path: Path) -> tuple[dict, dict]:
         fail(path, f"not a readable .npz file, probably truncated or corrupt ({str(exc).splitlines()[0][:120]})")
 
 
-def validate(path, arrays: dict, attrs: dict, name: str) -> np.ndarray:
-    """Every check a file must pass before anything trains on it; returns the episode ends."""
+def validate(path, arrays: dict, attrs: dict, name: str, shapes: dict | None = None) -> np.ndarray:
+    """Every check a file must pass before anything trains on it; returns the episode ends.
+
+    ``arrays`` may be a subset of the file (``shapes`` then gives every key's shape): the keys not read
+    are checked for presence and shape only.
+    """
     ours = path.suffix != ".npz"
-    require_keys(path, arrays, REQUIRED_KEYS if ours else NPZ_REQUIRED_KEYS)
+    shapes = {k: a.shape for k, a in arrays.items()} if shapes is None else shapes
+    require_keys(path, shapes, REQUIRED_KEYS if ours else NPZ_REQUIRED_KEYS)
     dims = expected_dims(name)
-    n = len(arrays["terminals"])
-    check_shape(path, "terminals", arrays["terminals"], (None,))
+    n = shapes["terminals"][0] if len(shapes["terminals"]) else 0
+    check_shape(path, "terminals", shapes["terminals"], (None,))
     for key in ("observations", "actions", "qpos", "qvel"):
-        if key in arrays:
-            check_shape(path, key, arrays[key], (n, dims[key]))
+        if key in shapes:
+            check_shape(path, key, shapes[key], (n, dims[key]))
     check_finite(path, arrays)
-    acts = arrays["actions"]
-    if acts.size and (acts.min() < -1.0 - 1e-6 or acts.max() > 1.0 + 1e-6):
+    acts = arrays.get("actions")
+    if acts is not None and acts.size and (acts.min() < -1.0 - 1e-6 or acts.max() > 1.0 + 1e-6):
         fail(path, f"'actions' leave [-1, 1] (min {acts.min():.3g}, max {acts.max():.3g})")
     ends = check_episode_ends(path, arrays["terminals"].astype(np.int64), arrays.get("episode_ends"))
     if ours:
@@ -132,12 +140,25 @@ def validate(path, arrays: dict, attrs: dict, name: str) -> np.ndarray:
     return ends
 
 
-def load_arrays(name_or_path, split: str = "train") -> tuple[dict, dict]:
-    """Validated global arrays and attributes of a dataset file: ``(arrays, attrs)``; attrs has 'path', 'name'."""
+def load_arrays(name_or_path, split: str = "train", keys=None) -> tuple[dict, dict]:
+    """Validated global arrays and attributes of a dataset file: ``(arrays, attrs)``; attrs has 'path', 'name'.
+
+    ``keys`` limits what is read (``terminals`` and ``episode_ends`` always are); every key is still checked
+    for presence and shape, and every array read for NaN/inf.
+    """
     path = find_file(name_or_path, split)
-    arrays, attrs = _read_npz(path) if path.suffix == ".npz" else read_h5(path)
+    if path.suffix == ".npz":
+        arrays, attrs = _read_npz(path)
+        shapes = None
+    else:
+        shapes = h5_shapes(path)
+        if keys is not None:
+            keys = list(dict.fromkeys([*keys, "terminals", "episode_ends"]))
+        arrays, attrs = read_h5(path, keys)
     name = _name_of(path, attrs)
-    ends = validate(path, arrays, attrs, name)
+    ends = validate(path, arrays, attrs, name, shapes)
+    if shapes is not None:
+        check_finite_unread(path, [k for k in shapes if k not in arrays])
     if "episode_ends" not in arrays:
         arrays["episode_ends"] = ends
     attrs = {**attrs, "path": str(path), "name": name}
@@ -159,7 +180,7 @@ def load_dataset(name_or_path, agent_conf: str, split: str = "train", generate: 
         from .datagen import generate_small
 
         generate_small(str(name_or_path))
-    arrays, attrs = load_arrays(name_or_path, split)
+    arrays, attrs = load_arrays(name_or_path, split, keys=VIEW_KEYS)
     name = attrs["name"]
     tasks.check_conf(name, agent_conf)
     if attrs.get("small_default"):
@@ -201,7 +222,7 @@ def stats(name_or_path, split: str = "train") -> dict:
     import gymnasium
     import ogbench.locomaze  # noqa: F401
 
-    arrays, attrs = load_arrays(name_or_path, split)
+    arrays, attrs = load_arrays(name_or_path, split, keys=("observations", "qpos", "infos/success"))
     name = attrs["name"]
     ends = arrays["episode_ends"]
     obs = arrays["observations"]

@@ -125,6 +125,27 @@ def list_keys(h5) -> list[str]:
     return keys
 
 
+def h5_shapes(path) -> dict:
+    """{dataset path: shape} of every array in a file, without reading any data."""
+    with open_h5(path) as h5:
+        return {k: h5[k].shape for k in list_keys(h5)}
+
+
+def check_finite_unread(path, keys, rows: int = 1 << 16) -> None:
+    """NaN/inf check of arrays a reader does not keep, block by block so they never sit in memory whole."""
+    with open_h5(path) as h5:
+        for key in keys:
+            ds = h5[key]
+            if not np.issubdtype(ds.dtype, np.floating):
+                continue
+            for start in range(0, ds.shape[0], rows):
+                try:
+                    block = ds[start:start + rows]
+                except (OSError, ValueError) as exc:
+                    fail(path, f"cannot read {key!r}, the file is probably truncated ({_short(exc)}); regenerate it")
+                check_finite(path, {key: block}, row_offset=start)
+
+
 def read_h5(path, keys=None, attrs_only: bool = False) -> tuple[dict, dict]:
     """(arrays, attrs) of a file; reading errors (a truncated data block) name the file and the key."""
     with open_h5(path) as h5:
@@ -150,21 +171,22 @@ def require_keys(path, present, required) -> None:
         fail(path, f"missing key(s) {', '.join(missing)} (found: {', '.join(sorted(present)) or 'none'})")
 
 
-def check_shape(path, key: str, array: np.ndarray, shape: tuple) -> None:
-    """``shape`` may hold None for any size; e.g. (T, 29) or (None, 8)."""
-    ok = array.ndim == len(shape) and all(s is None or s == a for s, a in zip(shape, array.shape))
+def check_shape(path, key: str, array, shape: tuple) -> None:
+    """``array``: an array or just its shape; ``shape`` may hold None for any size, e.g. (T, 29) or (None, 8)."""
+    have = tuple(getattr(array, "shape", array))
+    ok = len(have) == len(shape) and all(s is None or s == a for s, a in zip(shape, have))
     if not ok:
         want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        fail(path, f"{key!r} has shape {array.shape}, expected {want}")
+        fail(path, f"{key!r} has shape {have}, expected {want}")
 
 
-def check_finite(path, arrays: dict, keys=None) -> None:
+def check_finite(path, arrays: dict, keys=None, row_offset: int = 0) -> None:
     for key in keys if keys is not None else arrays:
         a = arrays.get(key)
         if a is not None and np.issubdtype(a.dtype, np.floating):
             bad = ~np.isfinite(a)
             if bad.any():
-                row = int(np.argwhere(bad)[0][0])
+                row = row_offset + int(np.argwhere(bad)[0][0])
                 fail(path, f"{key!r} contains {int(bad.sum())} NaN/inf value(s), the first at row {row}")
 
 
