@@ -358,7 +358,13 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
     common = dict(name=name, noise=noise, seed=seed, expert=ctrl["expert_path"] or None)
     splits = [("train", episodes)] + ([("val", val_episodes)] if val_episodes else [])
     jobs = [j for split, n in splits for j in plan_jobs(split, n, steps, chunk_episodes, **common)]
-    result = run_jobs(generate_chunk, jobs, parts_dir, workers=workers, desc=f"datagen {name}", progress=progress)
+    try:
+        result = run_jobs(generate_chunk, jobs, parts_dir, workers=workers, desc=f"datagen {name}", progress=progress)
+    except BaseException:
+        done = len([p for p in parts_dir.glob("*.hdf5") if ".tmp-" not in p.name]) if parts_dir.is_dir() else 0
+        print(f"datagen {name}: stopped; {done}/{len(jobs)} finished parts kept in {parts_dir}, "
+              "the same command resumes from them", file=sys.stderr)
+        raise
 
     paths = []
     created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
