@@ -6,13 +6,23 @@ needs, so ``Camera(fancy=False)`` turns both off; the global video camera keeps 
 
 from __future__ import annotations
 
+import atexit
 import os
+import weakref
 
 import mujoco
 import numpy as np
 
 _BACKENDS = ("egl", "osmesa")
 _chosen = None
+_LIVE = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all():
+    # free GL contexts while the GL libraries are still loaded; at interpreter teardown they are not
+    for cam in list(_LIVE):
+        cam.close()
 
 
 def _context_class(name):
@@ -73,14 +83,24 @@ class Camera:
         self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._viewport = mujoco.MjrRect(0, 0, width, height)
         self._buf = np.empty((height, width, 3), dtype=np.uint8)
+        self._scratch = mujoco.MjData(model)
+        _LIVE.add(self)
 
     def render(self, data: mujoco.MjData, camera: str) -> np.ndarray:
         cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if cam_id < 0:
             raise ValueError(f"no camera named {camera!r} in the model")
+        # After mj_step, data's poses are those of the qpos *before* the last substep. Render the poses of the
+        # current qpos instead, on a scratch copy so the simulation itself is untouched: an image then
+        # matches the stored state exactly, and re-rendering a dataset row reproduces its image.
+        s = self._scratch
+        s.qpos[:], s.mocap_pos[:], s.mocap_quat[:] = data.qpos, data.mocap_pos, data.mocap_quat
+        mujoco.mj_kinematics(self.model, s)
+        mujoco.mj_comPos(self.model, s)
+        mujoco.mj_camlight(self.model, s)
         self._ctx.make_current()
         self._cam.fixedcamid = cam_id
-        mujoco.mjv_updateScene(self.model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjv_updateScene(self.model, s, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         mujoco.mjr_render(self._viewport, self._scene, self._con)
         mujoco.mjr_readPixels(self._buf, None, self._viewport, self._con)
         return np.flipud(self._buf).copy()  # OpenGL's origin is the bottom-left corner

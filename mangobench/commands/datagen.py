@@ -18,9 +18,16 @@ def add_arguments(parser):
     parser.add_argument("--expert", default=None, help="ant expert checkpoint (default: assets/ant_expert.pt)")
     parser.add_argument("--chunk-episodes", type=int, default=None, help="episodes per resumable part file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--keep-failed", action="store_true", help="manipulation: keep failed expert episodes too")
 
 
 def run(args):
+    import mango_manip
+
+    if args.name in mango_manip.TASKS:
+        from mango_manip.datagen import run_cli
+
+        return run_cli(args)
     from mango_loco import tasks
 
     if args.name not in tasks.LOCO_TASKS:

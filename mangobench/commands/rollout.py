@@ -5,8 +5,10 @@ HELP = "run a scripted policy (maze oracle or random) on every predefined goal; 
 
 def add_arguments(parser):
     parser.add_argument("name", help="task name, e.g. pointmaze-medium-navigate-v0 (see `mango envs`)")
-    parser.add_argument("--agent-conf", required=True, help="factorization: 2x4, 2x4d, 4x2 (ant) or 2x1 (pointmaze)")
-    parser.add_argument("--policy", choices=["oracle", "random"], default="oracle")
+    parser.add_argument("--agent-conf", default=None,
+                        help="factorization: 2x4, 2x4d, 4x2 (ant) or 2x1 (pointmaze); not used by manipulation tasks")
+    parser.add_argument("--policy", choices=["oracle", "random", "expert"], default=None,
+                        help="oracle (locomotion, default), expert (manipulation, default) or random")
     parser.add_argument("--episodes", type=int, default=1, help="episodes per goal (default 1)")
     parser.add_argument("--noise", type=float, default=0.0, help="Gaussian action noise of the oracle")
     parser.add_argument("--seed", type=int, default=0)
@@ -15,6 +17,17 @@ def add_arguments(parser):
 
 
 def run(args):
+    import mango_manip
+
+    if args.name in mango_manip.TASKS:
+        from mango_manip.rollout import run_cli
+
+        return run_cli(args)
+    if args.agent_conf is None:
+        raise ValueError(f"--agent-conf is required for {args.name}: one of 2x4, 2x4d, 4x2 (ant) or 2x1 (pointmaze)")
+    args.policy = args.policy or "oracle"
+    if args.policy == "expert":
+        raise ValueError("--policy expert is for manipulation tasks; use oracle or random for locomotion")
     from mango_loco import make_env
     from mango_loco.oracle import OraclePolicy, RandomPolicy
     from mangobench.io import write_video

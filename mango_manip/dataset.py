@@ -1,0 +1,164 @@
+"""Manipulation dataset files (``format = "mangobench-manip-v1"``): layout, validated loading, merging.
+
+Flat arrays in time order, episodes back to back; row ``t`` holds what each agent saw before step ``t``
+and the action it took there; ``terminals[t] == 1`` at each episode's last row. Keys (T rows, E episodes):
+
+  images/agent_i   (T, 64, 64, 3) uint8   agent i's head-camera image (gzip, one chunk per 64 rows)
+  proprio/agent_i  (T, 23) float32        agent i's joints, fingers and gripper pose (env.PROPRIO_DIM)
+  actions/agent_i  (T, 8) float32         agent i's 7 joint deltas + gripper, in [-1, 1], noise included
+  qpos, qvel       (T, nq), (T, nv) float64  simulator state before step t: restore it to re-render
+  stages           (T,) int8              goals reached, in order, before step t (0..5)
+  holds            (T, 5) uint8           which goal predicates hold before step t
+  terminals        (T,) uint8             1 at each episode's last row
+  episode_ends     (E,) int64             row of each episode's last step == flatnonzero(terminals)
+  episode_seeds    (E,) int64             the env seed each episode was reset with (its goal images' seed)
+  episode_attempts (E,) int64             attempt number within the split's random stream
+
+Root attributes: format, name, split, num_episodes, num_steps, seed, noise, jitter, attempts, successes,
+expert_success_rate (before filtering), keep_failed, generator, expert_sha256, versions, created_utc.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+from mangobench.h5store import check_episode_ends, check_finite, check_shape, fail, open_h5, read_h5, require_keys
+from mangobench.io import atomic_path
+
+FORMAT = "mangobench-manip-v1"
+AGENTS = ("agent_0", "agent_1")
+IMAGE_CHUNK_ROWS = 64
+
+
+def keys():
+    per_agent = [f"{g}/{a}" for g in ("images", "proprio", "actions") for a in AGENTS]
+    return per_agent + ["qpos", "qvel", "stages", "holds", "terminals", "episode_ends", "episode_seeds", "episode_attempts"]
+
+
+STEP_KEYS = [k for k in keys() if not k.startswith("episode_")]
+EPISODE_KEYS = ["episode_ends", "episode_seeds", "episode_attempts"]
+
+
+def expert_sha256() -> str:
+    """Checksum of the code that decides what the demonstrations are (expert + task definitions)."""
+    here = Path(__file__).parent
+    h = hashlib.sha256()
+    for p in [here / "expert.py", here / "arena.py", *sorted((here / "tasks").glob("*.py"))]:
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _create(h5, key, shape, dtype):
+    import h5py  # noqa: F401
+
+    kwargs = {}
+    if shape[0] > 0:
+        rows = IMAGE_CHUNK_ROWS if len(shape) == 4 else min(shape[0], 4096)
+        kwargs = dict(chunks=(min(rows, shape[0]),) + tuple(shape[1:]), compression="gzip", compression_opts=4,
+                      shuffle=True)
+    return h5.create_dataset(key, shape=shape, dtype=dtype, **kwargs)
+
+
+def write_episodes(path, episodes, attrs):
+    """Write a list of episode dicts (step arrays + ``seed``/``attempt``) as one file, atomically."""
+    import h5py
+
+    from mangobench.h5store import _attr_value
+
+    lengths = [len(e["terminals"]) for e in episodes]
+    total = sum(lengths)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as h5:
+            first = episodes[0] if episodes else None
+            for k in STEP_KEYS:
+                shape = (total,) + (first[k].shape[1:] if first is not None else ())
+                dtype = first[k].dtype if first is not None else np.float32
+                ds = _create(h5, k, shape, dtype)
+                row = 0
+                for e in episodes:
+                    ds[row:row + len(e[k])] = e[k]
+                    row += len(e[k])
+            h5.create_dataset("episode_ends", data=np.cumsum(lengths, dtype=np.int64) - 1)
+            h5.create_dataset("episode_seeds", data=np.array([e["seed"] for e in episodes], dtype=np.int64))
+            h5.create_dataset("episode_attempts", data=np.array([e["attempt"] for e in episodes], dtype=np.int64))
+            for k, v in attrs.items():
+                h5.attrs[k] = _attr_value(v)
+    return Path(path)
+
+
+def read_episodes(path):
+    """The episodes of a file (part or final) as a list of dicts, the inverse of ``write_episodes``."""
+    arrays, attrs = read_h5(path)
+    ends = arrays["episode_ends"]
+    starts = np.concatenate([[0], ends[:-1] + 1]) if len(ends) else ends
+    out = []
+    for j, (s, e) in enumerate(zip(starts, ends)):
+        ep = {k: arrays[k][s:e + 1] for k in STEP_KEYS}
+        ep["seed"], ep["attempt"] = int(arrays["episode_seeds"][j]), int(arrays["episode_attempts"][j])
+        out.append(ep)
+    return out, attrs
+
+
+def validate(path, arrays, attrs, name=None, nq=None, nv=None, image_size=64):
+    """Every check a manipulation file must pass; returns the episode ends. Errors name the file and the problem."""
+    if attrs.get("format") != FORMAT:
+        fail(path, f"format attribute is {attrs.get('format')!r}, expected {FORMAT!r}; not a manipulation dataset")
+    if name is not None and attrs.get("name") != name:
+        fail(path, f"holds task {attrs.get('name')!r}, expected {name!r}")
+    require_keys(path, arrays, keys())
+    n = len(arrays["terminals"])
+    for a in AGENTS:
+        check_shape(path, f"images/{a}", arrays[f"images/{a}"], (n, image_size, image_size, 3))
+        check_shape(path, f"proprio/{a}", arrays[f"proprio/{a}"], (n, None))
+        check_shape(path, f"actions/{a}", arrays[f"actions/{a}"], (n, 8))
+        if arrays[f"images/{a}"].dtype != np.uint8:
+            fail(path, f"'images/{a}' has dtype {arrays[f'images/{a}'].dtype}, expected uint8")
+    check_shape(path, "qpos", arrays["qpos"], (n, nq))
+    check_shape(path, "qvel", arrays["qvel"], (n, nv))
+    check_shape(path, "stages", arrays["stages"], (n,))
+    check_shape(path, "holds", arrays["holds"], (n, None))
+    check_finite(path, arrays)
+    for a in AGENTS:
+        act = arrays[f"actions/{a}"]
+        if np.abs(act).max(initial=0.0) > 1.0 + 1e-6:
+            fail(path, f"'actions/{a}' has values outside [-1, 1] (max |a| = {np.abs(act).max():.3g})")
+    ends = check_episode_ends(path, arrays["terminals"], arrays["episode_ends"])
+    for k in ("episode_seeds", "episode_attempts"):
+        if len(arrays[k]) != len(ends):
+            fail(path, f"{k!r} has {len(arrays[k])} entries for {len(ends)} episodes")
+    if int(attrs.get("num_episodes", len(ends))) != len(ends):
+        fail(path, f"num_episodes attribute says {attrs.get('num_episodes')}, the arrays hold {len(ends)} episodes")
+    stages = arrays["stages"]
+    if stages.min(initial=0) < 0 or stages.max(initial=0) > arrays["holds"].shape[1]:
+        fail(path, f"'stages' values must be in 0..{arrays['holds'].shape[1]}")
+    return ends
+
+
+def load(path, name=None):
+    """(arrays, attrs) of a validated manipulation dataset file."""
+    from . import TASKS, task_dims
+
+    path = Path(path).expanduser()
+    arrays, attrs = read_h5(path)
+    task = name or attrs.get("name")
+    if task not in TASKS:
+        fail(path, f"holds task {task!r}, not a manipulation task ({', '.join(TASKS)})")
+    dims = task_dims(task)
+    nq = arrays["qpos"].shape[1] if "qpos" in arrays and arrays["qpos"].ndim == 2 else None
+    nv = dims["state_dim"] - nq if nq is not None else None
+    validate(path, arrays, attrs, name=task, nq=nq, nv=nv)
+    return arrays, attrs
+
+
+def info(path) -> dict:
+    with open_h5(path):
+        pass
+    arrays, attrs = load(path)
+    ends = arrays["episode_ends"]
+    lengths = np.diff(np.concatenate([[-1], ends]))
+    return {"path": str(path), "name": attrs["name"], "split": attrs.get("split"), "episodes": len(ends),
+            "steps": int(len(arrays["terminals"])), "mean_length": float(lengths.mean()),
+            "expert_success_rate": attrs.get("expert_success_rate"), "noise": attrs.get("noise")}

@@ -1,0 +1,64 @@
+"""Still images for the docs: each agent's view at reset and the five goal images, for both tasks.
+
+    python -m mango_manip.stills [--out assets/manip] [--seed 0]
+
+Writes, per task, the raw 64x64 PNGs (``TASK/agentI_view.png``, ``TASK/agentI_goalK_NAME.png``), the two
+views side by side (``TASK_views.png``) and a grid ``TASK_goals.png`` (rows: agent 0, agent 1; columns: the
+five goals), both scaled 3x for the docs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
+
+
+def _save(path, image):
+    import imageio.v2 as imageio
+
+    from mangobench.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        imageio.imwrite(tmp, image)
+
+
+def stills(name, out, seed=0):
+    from .env import make_env
+
+    out = Path(out)
+    env = make_env(name)
+    obs, _ = env.reset(seed=seed)
+    goals = env.goal_images
+    for i, a in enumerate(env.possible_agents):
+        _save(out / name / f"agent{i}_view.png", obs[a])
+        for k, g in enumerate(env.goal_names):
+            _save(out / name / f"agent{i}_goal{k}_{g}.png", goals[k, i])
+    views = np.concatenate([obs[a] for a in env.possible_agents], axis=1)
+    _save(out / f"{name}_views.png", np.kron(views, np.ones((3, 3, 1), np.uint8)))
+    sep = np.full((64, 4, 3), 255, np.uint8)
+    rows = [np.concatenate(sum([[goals[k, i], sep] for k in range(len(env.goal_names))], [])[:-1], axis=1) for i in (0, 1)]
+    grid = np.concatenate([rows[0], np.full((4, rows[0].shape[1], 3), 255, np.uint8), rows[1]], axis=0)
+    _save(out / f"{name}_goals.png", np.kron(grid, np.ones((3, 3, 1), np.uint8)))
+    env.close()
+
+
+def main(argv=None):
+    from . import TASKS
+
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="assets/manip")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
+    a = p.parse_args(argv)
+    for name in a.tasks:
+        stills(name, a.out, a.seed)
+        print(f"{name}: stills in {a.out}/{name}/ and {a.out}/{name}_goals.png")
+
+
+if __name__ == "__main__":
+    main()

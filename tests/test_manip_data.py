@@ -1,0 +1,151 @@
+"""Manipulation datasets and CLI: HDF5 round trip, re-rendering from stored states, corruption errors,
+resume without duplicates, and `mango rollout ... --video`. One tiny dataset per module (2 episodes)."""
+
+import os
+import shutil
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import h5py
+import numpy as np
+import pytest
+
+from mango_manip import dataset, datagen
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("manip") / "lb.hdf5"
+    r = datagen.generate("lift-barrier", episodes=2, val_episodes=0, workers=1, out=out, chunk_attempts=1,
+                         progress=False, keep_parts=True)
+    return out, r
+
+
+def test_round_trip(generated):
+    out, r = generated
+    arrays, attrs = dataset.load(out)
+    assert attrs["format"] == dataset.FORMAT and attrs["name"] == "lift-barrier" and attrs["num_episodes"] == 2
+    assert attrs["attempts"] >= 2 and 0 < attrs["expert_success_rate"] <= 1
+    n = len(arrays["terminals"])
+    for a in dataset.AGENTS:
+        assert arrays[f"images/{a}"].shape == (n, 64, 64, 3) and arrays[f"images/{a}"].dtype == np.uint8
+        assert arrays[f"actions/{a}"].shape == (n, 8) and arrays[f"proprio/{a}"].shape == (n, 23)
+    assert not np.array_equal(arrays["images/agent_0"], arrays["images/agent_1"])
+    ends = arrays["episode_ends"]
+    assert len(ends) == 2 and ends[-1] == n - 1 and arrays["terminals"].sum() == 2
+    assert len(set(arrays["episode_seeds"])) == 2
+    starts = np.r_[0, ends[:-1] + 1]
+    for s, e in zip(starts, ends):
+        st = arrays["stages"][s:e + 1]
+        assert st[0] == 0 and np.all(np.diff(st) >= 0) and st[-1] >= 4  # goals are reached in order
+    with h5py.File(out) as h5:
+        assert h5["images/agent_0"].compression == "gzip"
+    assert not out.with_name("lb-val.hdf5").exists()
+
+
+def test_stored_states_re_render_the_images(generated):
+    import mango_manip
+
+    out, _ = generated
+    arrays, _ = dataset.load(out)
+    env = mango_manip.make_env("lift-barrier", goals=False)
+    env.reset(seed=0)
+    nq = env.model.nq
+    for row in (0, 40, len(arrays["terminals"]) - 1):
+        env.set_state(np.r_[arrays["qpos"][row], arrays["qvel"][row]])
+        imgs = env.agent_images()
+        np.testing.assert_array_equal(imgs[0], arrays["images/agent_0"][row])
+        np.testing.assert_array_equal(imgs[1], arrays["images/agent_1"][row])
+    assert arrays["qpos"].shape[1] == nq
+    env.close()
+
+
+def test_resume_reuses_parts_without_duplicates(generated):
+    out, first = generated
+    before, _ = dataset.load(out)
+    parts = sorted(out.parent.glob("lb.hdf5.parts-*/*.hdf5"))
+    assert len(parts) == 2
+    parts[1].unlink()  # as if the run had been killed before its second job finished
+    r = datagen.generate("lift-barrier", episodes=2, val_episodes=0, workers=1, out=out, chunk_attempts=1,
+                         progress=False, keep_parts=True)
+    assert r["reused_parts"] == 1
+    after, _ = dataset.load(out)
+    assert sorted(after["episode_attempts"]) == sorted(set(after["episode_attempts"]))
+    for k in ("qpos", "actions/agent_1", "images/agent_0", "episode_seeds"):
+        np.testing.assert_array_equal(before[k], after[k])  # the redone episode is the same episode
+
+
+def _corrupt(src, dst, fn):
+    shutil.copy(src, dst)
+    with h5py.File(dst, "r+") as h5:
+        fn(h5)
+    return dst
+
+
+@pytest.mark.parametrize("case, match", [
+    ("missing_key", "missing key"),
+    ("nan_action", "NaN"),
+    ("bad_ends", "episode_ends"),
+    ("bad_format", "format"),
+    ("image_dtype", "uint8"),
+])
+def test_corrupted_files_name_the_problem(generated, tmp_path, case, match):
+    out, _ = generated
+
+    def missing_key(h5):
+        del h5["qvel"]
+
+    def nan_action(h5):
+        a = h5["actions/agent_0"][...]
+        a[3, 2] = np.nan
+        h5["actions/agent_0"][...] = a
+
+    def bad_ends(h5):
+        e = h5["episode_ends"][...]
+        e[0] += 1
+        h5["episode_ends"][...] = e
+
+    def bad_format(h5):
+        h5.attrs["format"] = "something-else"
+
+    def image_dtype(h5):
+        img = h5["images/agent_1"][...]
+        del h5["images/agent_1"]
+        h5.create_dataset("images/agent_1", data=img.astype(np.float32))
+
+    bad = _corrupt(out, tmp_path / f"{case}.hdf5", locals()[case])
+    with pytest.raises(ValueError, match=match) as err:
+        dataset.load(bad)
+    assert str(bad) in str(err.value)
+
+
+def test_truncated_file(generated, tmp_path):
+    out, _ = generated
+    bad = tmp_path / "truncated.hdf5"
+    bad.write_bytes(out.read_bytes()[: out.stat().st_size // 2])
+    with pytest.raises(ValueError, match="truncated|corrupt") as err:
+        dataset.load(bad)
+    assert str(bad) in str(err.value)
+
+
+def test_generate_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="unknown manipulation task"):
+        datagen.generate("lift-barrel", out=tmp_path / "x.hdf5")
+    with pytest.raises(ValueError, match="--noise"):
+        datagen.generate("lift-barrier", noise=3.0, out=tmp_path / "x.hdf5")
+    with pytest.raises(ValueError, match=r"\.hdf5"):
+        datagen.generate("lift-barrier", out=tmp_path / "x.npz")
+
+
+@pytest.mark.slow
+def test_cli_rollout_writes_video(tmp_path, capsys):
+    import imageio.v2 as imageio
+
+    from mangobench.cli import main
+
+    video = tmp_path / "lb.mp4"
+    assert main(["rollout", "lift-barrier", "--policy", "expert", "--video", str(video)]) == 0
+    text = capsys.readouterr().out
+    assert "hold" in text and "task     100.0%" in text
+    frames = imageio.mimread(video, memtest=False)
+    assert len(frames) > 50 and frames[0].shape[1] == 512  # global view beside the 2x2 agent/goal grid
