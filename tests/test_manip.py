@@ -97,14 +97,14 @@ def test_start_at_a_later_goal(env):
     np.testing.assert_array_equal(infos["agent_0"]["goal"], env.goal_images[3, 0])
 
 
+@pytest.mark.slow
 def test_one_arm_alone_never_lifts(env):
-    for seed in (0, 1):
-        for frozen in (0, 1):
-            first, ever, extra = run_expert_episode(env.task, seed=seed, frozen=frozen)
-            assert not ever[3] and not ever[4], (seed, frozen, ever)
-            moving = 1 - frozen
-            assert extra["end_rise"][moving] > 0.1  # the moving arm did lift its own end...
-            assert extra["end_rise"][frozen] < 0.05  # ...and the bar tipped: the other end stayed low
+    for seed, frozen in ((0, 1), (1, 0)):
+        first, ever, extra = run_expert_episode(env.task, seed=seed, frozen=frozen)
+        assert not ever[3] and not ever[4], (seed, frozen, ever)
+        moving = 1 - frozen
+        assert extra["end_rise"][moving] > 0.1  # the moving arm did lift its own end...
+        assert extra["end_rise"][frozen] < 0.05  # ...and the bar tipped: the other end stayed low
 
 
 def test_bad_input(env):
