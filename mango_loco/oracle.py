@@ -29,16 +29,18 @@ def random_controller(rng: np.random.Generator, action_dim: int):
 
 
 def default_ant_controller(env, rng: np.random.Generator):
-    """The committed learned expert (a DribbleController over it in antsoccer); random actions if none is committed."""
+    """The committed learned expert (in antsoccer a DribbleController over it and the committed dribbler, if any);
+    random actions if no expert is committed."""
     from mango_loco.expert import expert_available, load_expert
 
     if not expert_available():
         return random_controller(rng, env.partition.global_action_dim)
     expert = load_expert(model=env.maze.model)
     if env.family == "antsoccer":
-        from mango_loco.expert.dribble import DribbleController
+        from mango_loco.expert.dribble import DEFAULT_DRIBBLER, DribbleController, load_dribbler
 
-        return DribbleController(env.maze, expert)
+        dribbler = load_dribbler(model=env.maze.model) if DEFAULT_DRIBBLER.is_file() else None
+        return DribbleController(env.maze, expert, dribbler)
     return expert
 
 

@@ -45,8 +45,11 @@ def maze_success(maze: str, checkpoint=None, episodes: int = 50, seed: int = 0, 
 
 
 def soccer_success(maze: str, checkpoint=None, episodes: int = 50, seed: int = 0, noise: float = 0.0,
-                   max_steps: int | None = None, progress: bool = True) -> tuple[float, int]:
-    """Episodes cycle through ogbench's evaluation tasks 1..5 (so 50 = 10 per task)."""
+                   max_steps: int | None = None, progress: bool = True, dribbler="default") -> tuple[float, int]:
+    """Episodes cycle through ogbench's evaluation tasks 1..5 (so 50 = 10 per task).
+
+    ``dribbler``: a dribbler checkpoint, "default" (the committed one if it exists) or None (planner only).
+    """
     from mango_loco import make_env
     from mango_loco.oracle import OraclePolicy
 
@@ -55,7 +58,12 @@ def soccer_success(maze: str, checkpoint=None, episodes: int = 50, seed: int = 0
 
     env = make_env(f"antsoccer-{maze}-navigate-v0", "2x4")
     controller = load_expert(checkpoint, model=env.maze.model)
-    policy = OraclePolicy(env, controller=DribbleController(env.maze, controller), noise=noise, seed=seed)
+    from .dribble import DEFAULT_DRIBBLER, load_dribbler
+
+    if dribbler == "default":
+        dribbler = DEFAULT_DRIBBLER if DEFAULT_DRIBBLER.is_file() else None
+    learned = load_dribbler(dribbler, model=env.maze.model) if dribbler is not None else None
+    policy = OraclePolicy(env, controller=DribbleController(env.maze, controller, learned), noise=noise, seed=seed)
     results = []
     for ep in tqdm(range(episodes), desc=f"antsoccer-{maze}", disable=not progress, leave=False):
         results.append(_rollout(env, policy, {"task_id": ep % env.num_tasks + 1}, seed + ep, max_steps))

@@ -62,7 +62,7 @@ def policy_payload(actor: Actor, hidden: int, layers: int, steps: int, config: d
     """The policy-only checkpoint: weights (float32) and the few numbers needed to rebuild the net."""
     return {
         "format": FORMAT,
-        "obs_dim": OBS_DIM,
+        "obs_dim": actor.body[0].in_features,
         "act_dim": ACT_DIM,
         "hidden": hidden,
         "layers": layers,

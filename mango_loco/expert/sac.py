@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from mangobench.io import atomic_path
 
 from .directional import DT, evaluate_speed, make_direction_env
-from .policy import ACT_DIM, OBS_DIM, Actor, NumpyPolicy, policy_payload
+from .policy import ACT_DIM, Actor, NumpyPolicy, load_actor, policy_payload
 
 LOG_FIELDS = [
     "step", "episodes", "train_speed", "eval_speed", "eval_falls", "q_loss", "actor_loss", "alpha", "entropy",
@@ -52,6 +52,12 @@ class SACConfig:
     checkpoint_every: int = 10_000
     seed: int = 0
     device: str = "cpu"
+    # "direction": the walking expert; "dribble": the soccer dribbler (see dribble.py), fine-tuned from one.
+    task: str = "direction"
+    init_actor: str = ""  # policy checkpoint whose weights start the actor (new inputs get zero weights)
+    actor_delay: int = 0  # critic-only updates first, so a pretrained actor is not steered by a random critic
+    init_alpha: float = 1.0
+    random_warmup: bool = True  # uniform actions before learning_starts (off when starting from a pretrained actor)
 
 
 class EnsembleLinear(nn.Module):
@@ -79,6 +85,44 @@ class TwinQ(nn.Module):
         for layer in self.layers:
             h = F.relu(layer(h))
         return self.out(h).squeeze(-1)
+
+
+def task_obs_dim(task: str) -> int:
+    from .dribble import DRIBBLE_OBS_DIM
+    from .policy import OBS_DIM
+
+    return {"direction": OBS_DIM, "dribble": DRIBBLE_OBS_DIM}[task]
+
+
+def make_task_env(cfg: "SACConfig"):
+    if cfg.task == "dribble":
+        from .dribble import make_dribble_env
+
+        return make_dribble_env()
+    return make_direction_env(cfg.resample_interval)
+
+
+def evaluate_task(cfg: "SACConfig", policy, seed: int):
+    """The figure that picks best_policy.pt: speed (m/s) for walking, ball-to-goal success for dribbling."""
+    if cfg.task == "dribble":
+        from .dribble import evaluate_dribble
+
+        return evaluate_dribble(policy, cfg.eval_episodes, seed=seed)
+    speed, _, falls = evaluate_speed(policy, cfg.eval_episodes, seed=seed)
+    return speed, falls
+
+
+def _init_from(actor: Actor, path) -> None:
+    """Copy a pretrained policy into ``actor``; inputs it did not have start with zero weights (no effect)."""
+    src, _ = load_actor(path)
+    sd = src.state_dict()
+    w = actor.body[0].weight
+    with torch.no_grad():
+        w.zero_()
+        w[:, : sd["body.0.weight"].shape[1]] = sd["body.0.weight"]
+        for k, v in actor.state_dict().items():
+            if k != "body.0.weight":
+                v.copy_(sd[k])
 
 
 class ReplayBuffer:
@@ -111,12 +155,16 @@ class SAC:
         self.cfg = cfg
         dev = torch.device(cfg.device)
         self.device = dev
-        self.actor = Actor(OBS_DIM, ACT_DIM, cfg.hidden, cfg.layers).to(dev)
-        self.q = TwinQ(OBS_DIM, ACT_DIM, cfg.hidden, cfg.layers).to(dev)
-        self.q_target = TwinQ(OBS_DIM, ACT_DIM, cfg.hidden, cfg.layers).to(dev)
+        self.obs_dim = obs_dim = task_obs_dim(cfg.task)
+        self.actor = Actor(obs_dim, ACT_DIM, cfg.hidden, cfg.layers).to(dev)
+        if cfg.init_actor:
+            _init_from(self.actor, cfg.init_actor)
+        self.q = TwinQ(obs_dim, ACT_DIM, cfg.hidden, cfg.layers).to(dev)
+        self.q_target = TwinQ(obs_dim, ACT_DIM, cfg.hidden, cfg.layers).to(dev)
+        self.n_updates = 0
         self.q_target.load_state_dict(self.q.state_dict())
         self.q_target.requires_grad_(False)
-        self.log_alpha = torch.zeros((), device=dev, requires_grad=True)
+        self.log_alpha = torch.tensor(float(np.log(cfg.init_alpha)), device=dev, requires_grad=True)
         self.target_entropy = -float(ACT_DIM)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=cfg.lr)
@@ -133,6 +181,12 @@ class SAC:
         self.q_opt.zero_grad(set_to_none=True)
         q_loss.backward()
         self.q_opt.step()
+        self.n_updates += 1
+        if self.n_updates <= self.cfg.actor_delay:
+            with torch.no_grad():
+                for p, tp in zip(self.q.parameters(), self.q_target.parameters()):
+                    tp.lerp_(p, self.cfg.tau)
+            return {"q_loss": q_loss.item(), "alpha": alpha.item()}
 
         new_act, logp = self.actor.sample(obs)
         actor_loss = (alpha * logp - self.q(obs, new_act).min(0).values).mean()
@@ -227,11 +281,11 @@ def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) 
     if ckpt is not None:
         agent.load_state_dict(ckpt["sac"])
         _set_rng_state(ckpt["rng"], np_rng)
-    buffer = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), OBS_DIM, ACT_DIM, np_rng)
+    buffer = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), agent.obs_dim, ACT_DIM, np_rng)
     # After a resume the buffer is empty: refill it with the current policy before updating again.
     warmup_until = step + (cfg.learning_starts if resume else 0)
 
-    env = make_direction_env(cfg.resample_interval)
+    env = make_task_env(cfg)
     obs, _ = env.reset(seed=int(np_rng.integers(2**31)))
     ep_ret, ep_len, recent = 0.0, 0, []
     stats, t0, n_updates, t_upd = {}, time.time(), 0, time.time()
@@ -259,20 +313,21 @@ def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) 
     bar = tqdm(total=cfg.total_steps, initial=step, desc="expert SAC", disable=not progress, dynamic_ncols=True)
     try:
         while step < cfg.total_steps:
-            if step < cfg.learning_starts:
+            if step < cfg.learning_starts and cfg.random_warmup:
                 action = np_rng.uniform(-1.0, 1.0, ACT_DIM)
             else:
                 action = agent.act(obs)
             next_obs, reward, terminated, truncated, _ = env.step(action)
             # Time-limit truncation is not a terminal state: bootstrap through it.
-            buffer.add(obs, action, reward / DT, next_obs, float(terminated))
+            buffer.add(obs, action, reward / DT if cfg.task == "direction" else reward, next_obs, float(terminated))
             obs = next_obs
             ep_ret += reward
             ep_len += 1
             step += 1
             if terminated or truncated:
                 episodes += 1
-                recent = (recent + [ep_ret / (ep_len * DT)])[-20:]
+                # walking: mean speed along the direction (m/s); dribbling: the episode's shaped return
+                recent = (recent + [ep_ret / (ep_len * DT) if cfg.task == "direction" else ep_ret])[-20:]
                 obs, _ = env.reset(seed=int(np_rng.integers(2**31)))
                 ep_ret, ep_len = 0.0, 0
 
@@ -284,7 +339,7 @@ def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) 
                 eval_speed, falls = "", ""
                 if step % cfg.eval_every == 0 or step == cfg.total_steps:
                     policy = NumpyPolicy(agent.actor)
-                    eval_speed, _, falls = evaluate_speed(policy, cfg.eval_episodes, seed=10_000 + step)
+                    eval_speed, falls = evaluate_task(cfg, policy, seed=10_000 + step)
                     if eval_speed > best_speed:
                         best_speed = eval_speed
                         with atomic_path(out / "best_policy.pt") as tmp:

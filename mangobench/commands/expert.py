@@ -20,6 +20,10 @@ def add_arguments(parser):
     t.add_argument("--checkpoint-every", type=int, default=None, help="env steps between checkpoints (default 10000)")
     t.add_argument("--eval-every", type=int, default=None, help="env steps between speed evaluations (default 20000)")
     t.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    t.add_argument("--task", choices=["direction", "dribble"], default="direction",
+                   help="direction: the walking expert; dribble: the soccer dribbler, fine-tuned from --init-actor")
+    t.add_argument("--init-actor", default=None,
+                   help="dribble: walking policy to start from (default assets/ant_expert.pt)")
 
     e = sub.add_parser("eval", help="speed along commanded directions, and success when driven by the maze oracle")
     e.add_argument("--checkpoint", default=None, help="policy or training checkpoint (default: assets/ant_expert.pt)")
@@ -32,6 +36,9 @@ def add_arguments(parser):
     e.add_argument("--max-steps", type=int, default=None, help="steps per maze episode (default: the task's limit)")
     e.add_argument("--noise", type=float, default=0.0, help="Gaussian action noise added to the expert")
     e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--dribbler", default="default",
+                   help="antsoccer: dribbler checkpoint, 'default' (assets/ant_expert_dribble.pt if present) or "
+                   "'none' (the planner over the walking expert only)")
 
 
 def _train(args):
@@ -53,6 +60,17 @@ def _train(args):
             "checkpoint_every": args.checkpoint_every, "eval_every": args.eval_every,
         }.items() if v is not None
     }
+    if args.task == "dribble":
+        from mango_loco.expert import DEFAULT_CHECKPOINT
+
+        init = args.init_actor or str(DEFAULT_CHECKPOINT)
+        # Start from the walker: critic-only updates first, a small entropy weight like the walker's.
+        overrides = {"learning_starts": 5_000, "eval_every": 10_000, "eval_episodes": 20, **overrides,
+                     "task": "dribble", "init_actor": init, "actor_delay": 5_000, "init_alpha": 0.02,
+                     "random_warmup": False}
+        from mango_loco.expert.policy import load_actor
+
+        load_actor(init)  # fail now, with the fix, if the walker is missing
     cfg = SACConfig(total_steps=args.steps, seed=args.seed, device=args.device, **overrides)
     summary = train(cfg, args.out, resume=args.resume)
     print(
@@ -89,8 +107,9 @@ def _eval(args):
                                    max_steps=args.max_steps)
             print(f"  {task}: oracle + expert success {100 * rate:.1f}% ({n} episodes, random start/goal cells)")
         else:
+            dribbler = None if args.dribbler == "none" else args.dribbler
             rate, n = soccer_success(task.split("-")[1], path, args.episodes, seed=args.seed, noise=args.noise,
-                                     max_steps=args.max_steps)
+                                     max_steps=args.max_steps, dribbler=dribbler)
             print(f"  {task}: dribble success {100 * rate:.1f}% ({n} episodes, ogbench's evaluation tasks)")
     return 0
 
