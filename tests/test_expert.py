@@ -12,6 +12,7 @@ import torch
 
 import ogbench.locomaze  # noqa: F401
 from mango_loco.expert import DEFAULT_CHECKPOINT, ExpertController, load_expert
+from mango_loco.expert.dribble import load_dribbler
 from mango_loco.expert.policy import Actor, policy_payload
 from mango_loco.expert.sac import SACConfig, load_training_checkpoint, train
 
@@ -124,6 +125,14 @@ def test_missing_and_corrupt_checkpoints_fail_clearly(tmp_path):
     torch.save({"weights": torch.zeros(3)}, other)
     with pytest.raises(ValueError, match="other.pt is not a mango-ant-expert"):
         load_expert(other)
+    walker, dribbler = tmp_path / "walker.pt", tmp_path / "dribbler.pt"
+    torch.save(policy_payload(Actor(hidden=16), 16, 2, steps=1, config={}), walker)
+    torch.save(policy_payload(Actor(obs_dim=33, hidden=16), 16, 2, steps=1, config={}), dribbler)
+    with pytest.raises(ValueError, match="33-input policy, not the 29-input walking expert"):
+        load_expert(dribbler)
+    with pytest.raises(ValueError, match="29-input policy, not the 33-input dribbler"):
+        load_dribbler(walker)
+    assert load_dribbler(dribbler)(np.zeros(42), np.zeros(6)).shape == (8,)
     with pytest.raises(FileNotFoundError, match="start a run without --resume"):
         train(SACConfig(total_steps=10), tmp_path / "fresh", resume=True, progress=False)
 
