@@ -75,8 +75,17 @@ def sha256_of(path) -> str:
     return h.hexdigest()
 
 
-def controller_info(family: str, expert=None) -> dict:
-    """What drives the robot, recorded in the file: controller name, checkpoint path and sha256."""
+def dribbler_checkpoint(path=None) -> Path | None:
+    """The learned soccer dribbler to use: ``path``, else the committed one if it exists, else None (planner only)."""
+    if path is not None:
+        return Path(path).expanduser()
+    from .expert.dribble import DEFAULT_DRIBBLER
+
+    return DEFAULT_DRIBBLER if DEFAULT_DRIBBLER.is_file() else None
+
+
+def controller_info(family: str, expert=None, dribbler=None) -> dict:
+    """What drives the robot, recorded in the file: controller name, checkpoint paths and sha256s."""
     if family == "pointmaze":
         return {"controller": "mango_loco.oracle.point_controller", "expert_path": "", "expert_sha256": ""}
     try:
@@ -87,15 +96,25 @@ def controller_info(family: str, expert=None) -> dict:
         raise FileNotFoundError(
             f"{path}: no ant expert checkpoint; train one with `mango expert train` or pass --expert PATH"
         )
-    return {"controller": "mango_loco.expert.load_expert", "expert_path": str(path), "expert_sha256": sha256_of(path)}
+    info = {"controller": "mango_loco.expert.load_expert", "expert_path": str(path), "expert_sha256": sha256_of(path)}
+    if family == "antsoccer":
+        drib = dribbler_checkpoint(dribbler)
+        if drib is not None and not drib.is_file():
+            raise FileNotFoundError(f"{drib}: no dribbler checkpoint; train one with "
+                                    "`mango expert train --task dribble` or leave --dribbler out")
+        info["controller"] += " + mango_loco.expert.dribble.DribbleController"
+        info["dribbler_path"] = "" if drib is None else str(drib)
+        info["dribbler_sha256"] = "" if drib is None else sha256_of(drib)
+    return info
 
 
-def controller_for(family: str, expert=None, maze=None):
+def controller_for(family: str, expert=None, maze=None, dribbler=None):
     """``controller(global_obs, direction) -> action`` for a family (the one place generation picks it).
 
     Pointmaze: the oracle direction is the action. Ant: the learned directional expert (joints looked up in
     ``maze.model`` when given). AntSoccer returns ``(walk, dribble)``: the expert for walking and a
-    ``mango_loco.expert.dribble.DribbleController`` (``act(global_obs, goal_xy)``) over it for dribbling.
+    ``mango_loco.expert.dribble.DribbleController`` (``act(global_obs, goal_xy)``) for dribbling, over the
+    learned dribbler when one is committed or given, else over the walking expert.
     """
     if family == "pointmaze":
         from .oracle import point_controller
@@ -103,14 +122,16 @@ def controller_for(family: str, expert=None, maze=None):
         return point_controller
     from .expert import load_expert
 
-    walk = load_expert(expert_checkpoint(expert), model=None if maze is None else maze.model)
+    model = None if maze is None else maze.model
+    walk = load_expert(expert_checkpoint(expert), model=model)
     if family == "antmaze":
         return walk
-    from .expert.dribble import DribbleController
+    from .expert.dribble import DribbleController, load_dribbler
 
     if maze is None:
         raise ValueError("antsoccer dribbling needs the maze env: controller_for('antsoccer', maze=env)")
-    return walk, DribbleController(maze, walk)
+    drib = dribbler_checkpoint(dribbler)
+    return walk, DribbleController(maze, walk, None if drib is None else load_dribbler(drib, model=model))
 
 
 # --------------------------------------------------------------------------------------------- episodes
@@ -243,7 +264,7 @@ def soccer_episode(env, guide: Guide, controllers, kind: str, steps: int, noise:
             action = walk(ob, direction)
         else:  # the dribble planner picks the ball's next cell itself (ogbench's oracle from the ball)
             direction = dribble.direction(ob, goal_xy)
-            action = walk(ob, direction)
+            action = dribble.act(ob, goal_xy)
         action = np.clip(np.asarray(action, dtype=np.float64) + rng.normal(0.0, noise, 8), -1.0, 1.0)
         rec.obs[t], rec.act[t], rec.goal[t], rec.direction[t] = ob, action, goal_xy, direction
         rec.qpos[t], rec.qvel[t] = env.data.qpos, env.data.qvel
@@ -265,23 +286,23 @@ def soccer_episode(env, guide: Guide, controllers, kind: str, steps: int, noise:
 _WORKER_STATE: dict = {}
 
 
-def _worker_env(name: str, expert):
+def _worker_env(name: str, expert, dribbler=None):
     """One env + controller per process, reused across chunks (building them costs ~1 s)."""
-    key = (name, str(expert))
+    key = (name, str(expert), str(dribbler))
     if key not in _WORKER_STATE:
         import gymnasium
         import ogbench.locomaze  # noqa: F401
 
         env = gymnasium.make(tasks.ogbench_env_id(name), terminate_at_goal=False).unwrapped
         fam = tasks.family(name)
-        _WORKER_STATE[key] = (env, Guide(env), controller_for(fam, expert, maze=env))
+        _WORKER_STATE[key] = (env, Guide(env), controller_for(fam, expert, maze=env, dribbler=dribbler))
     return _WORKER_STATE[key]
 
 
 def generate_chunk(report, name: str, split: str, first: int, last: int, steps: int, noise: float, seed: int,
-                   expert=None) -> tuple[dict, dict]:
+                   expert=None, dribbler=None) -> tuple[dict, dict]:
     """Episodes ``first..last-1`` of a split as one block of arrays (a job of ``mangobench.h5store.run_jobs``)."""
-    env, guide, controller = _worker_env(name, expert)
+    env, guide, controller = _worker_env(name, expert, dribbler)
     _, _, kind = tasks.parse(name)
     episode_fn = soccer_episode if tasks.family(name) == "antsoccer" else maze_episode
     blocks = []
@@ -322,8 +343,8 @@ def plan_jobs(split: str, episodes: int, steps: int, chunk_episodes: int, **kwar
 
 
 def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, workers: int = 1, out=None,
-             val_episodes=None, chunk_episodes=None, expert=None, progress: bool = True, small_default=False,
-             keep_parts: bool = False) -> dict:
+             val_episodes=None, chunk_episodes=None, expert=None, dribbler=None, progress: bool = True,
+             small_default=False, keep_parts: bool = False) -> dict:
     """Generate a task's train (and ``-val``) dataset files; defaults reproduce OGBench's full-size ones.
 
     Returns ``{"paths": [...], "steps": total steps, "wall_s", "steps_per_s", "reused_parts"}``. An
@@ -349,13 +370,15 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
     out = Path(out).expanduser() if out is not None else default_path(name)
     if out.suffix not in (".hdf5", ".h5"):
         raise ValueError(f"--out {out}: the dataset file name must end in .hdf5")
-    ctrl = controller_info(fam, expert)
+    ctrl = controller_info(fam, expert, dribbler)
     config = {"format": FORMAT, "name": name, "steps": steps, "noise": noise, "seed": seed,
-              "chunk_episodes": chunk_episodes, "expert_sha256": ctrl["expert_sha256"]}
+              "chunk_episodes": chunk_episodes, "expert_sha256": ctrl["expert_sha256"],
+              "dribbler_sha256": ctrl.get("dribbler_sha256", "")}
     digest = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:10]
     parts_dir = out.with_name(f"{out.name}.parts-{digest}")
 
-    common = dict(name=name, noise=noise, seed=seed, expert=ctrl["expert_path"] or None)
+    common = dict(name=name, noise=noise, seed=seed, expert=ctrl["expert_path"] or None,
+                  dribbler=ctrl.get("dribbler_path") or None)
     splits = [("train", episodes)] + ([("val", val_episodes)] if val_episodes else [])
     jobs = [j for split, n in splits for j in plan_jobs(split, n, steps, chunk_episodes, **common)]
     try:

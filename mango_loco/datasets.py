@@ -250,7 +250,7 @@ def stats(name_or_path, split: str = "train") -> dict:
         arrivals = np.add.reduceat(success * (1 - before), starts)
         out["episode_success"] = float(np.mean(per_episode > 0))  # reached (at least) its first goal
         out["goals_reached_per_episode"] = float(np.mean(arrivals))
-    for key in ("seed", "noise", "controller", "expert_sha256", "small_default"):
+    for key in ("seed", "noise", "controller", "expert_sha256", "dribbler_sha256", "small_default"):
         if key in attrs:
             out[key] = attrs[key]
     return out

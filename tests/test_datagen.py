@@ -164,14 +164,30 @@ def expert_ckpt(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope="module")
+def dribbler_ckpt(tmp_path_factory):
+    import torch
+    from mango_loco.expert.dribble import DRIBBLE_OBS_DIM
+    from mango_loco.expert.policy import Actor, policy_payload
+
+    torch.manual_seed(1)
+    path = tmp_path_factory.mktemp("dribbler") / "random_dribbler.pt"
+    payload = policy_payload(Actor(obs_dim=DRIBBLE_OBS_DIM), 256, 2, 0, {})
+    torch.save(payload, path)
+    return path
+
+
 @pytest.mark.parametrize("name,conf,local_dim", [("antmaze-medium-navigate-v0", "2x4", 21),
                                                   ("antmaze-large-explore-v0", "2x4d", 21),
                                                   ("antsoccer-arena-navigate-v0", "4x2", 30)])
-def test_ant_datasets_record_the_expert_checksum(tmp_path, expert_ckpt, name, conf, local_dim):
+def test_ant_datasets_record_the_expert_checksum(tmp_path, expert_ckpt, dribbler_ckpt, name, conf, local_dim):
+    soccer = name.startswith("antsoccer")
     result = generate(name, episodes=2, steps=40, val_episodes=0, out=tmp_path / "ant.hdf5", expert=expert_ckpt,
-                      progress=False)
+                      dribbler=dribbler_ckpt if soccer else None, progress=False)
     ds = load_dataset(result["paths"][0], conf)
-    assert ds.meta["expert_sha256"] == datagen.sha256_of(expert_ckpt) and ds.meta["controller"].endswith("load_expert")
+    assert ds.meta["expert_sha256"] == datagen.sha256_of(expert_ckpt) and "load_expert" in ds.meta["controller"]
+    if soccer:
+        assert ds.meta["dribbler_sha256"] == datagen.sha256_of(dribbler_ckpt)
     assert ds.meta["noise"] == datagen.recipe(name)["noise"]
     assert ds.local_observations[0].shape == (80, local_dim)
     assert np.abs(ds.observations[1:40, :2] - ds.observations[0, :2]).max() > 0.01  # the ant moved

@@ -16,6 +16,8 @@ def add_arguments(parser):
                              "or ~/.mangobench/data/NAME.hdf5")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--expert", default=None, help="ant expert checkpoint (default: assets/ant_expert.pt)")
+    parser.add_argument("--dribbler", default=None,
+                        help="antsoccer dribbler checkpoint (default: assets/ant_expert_dribble.pt if committed)")
     parser.add_argument("--chunk-episodes", type=int, default=None, help="episodes per resumable part file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--keep-failed", action="store_true", help="manipulation: keep failed expert episodes too")
@@ -38,7 +40,8 @@ def run(args):
 
     result = generate(args.name, episodes=args.episodes, steps=args.steps, noise=args.noise, seed=args.seed,
                       workers=args.workers, out=args.out, val_episodes=args.val_episodes,
-                      chunk_episodes=args.chunk_episodes, expert=args.expert, progress=not args.no_progress)
+                      chunk_episodes=args.chunk_episodes, expert=args.expert, dribbler=args.dribbler,
+                      progress=not args.no_progress)
     reused = f", {result['reused_parts']} parts reused" if result["reused_parts"] else ""
     print(f"{args.name}: {result['steps']} steps in {result['wall_s']:.1f} s "
           f"({result['steps_per_s']:.0f} steps/s on {args.workers} worker(s){reused})")

@@ -25,7 +25,7 @@ def run(args):
     else:
         print(f"{s['name']} ({s['recipe']})")
         print(format_stats(s))
-        extra = {k: s[k] for k in ("seed", "noise", "controller", "expert_sha256", "small_default") if k in s}
+        extra = {k: s[k] for k in ("seed", "noise", "controller", "expert_sha256", "dribbler_sha256", "small_default") if k in s}
         if extra:
             print("  " + ", ".join(f"{k}={v}" for k, v in extra.items()))
     return 0
