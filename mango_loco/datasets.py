@@ -249,7 +249,8 @@ def stats(name_or_path, split: str = "train") -> dict:
         before[starts] = 0  # an arrival is a rising edge of success within one episode
         arrivals = np.add.reduceat(success * (1 - before), starts)
         out["episode_success"] = float(np.mean(per_episode > 0))  # reached (at least) its first goal
-        out["goals_reached_per_episode"] = float(np.mean(arrivals))
+        if out["recipe"] == "navigate":  # stitch has one goal: its "arrivals" would count wobbles in and out
+            out["goals_reached_per_episode"] = float(np.mean(arrivals))
     for key in ("seed", "noise", "controller", "expert_sha256", "dribbler_sha256", "small_default"):
         if key in attrs:
             out[key] = attrs[key]

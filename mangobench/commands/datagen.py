@@ -56,6 +56,7 @@ def format_stats(s: dict) -> str:
     if "ball_cells_visited_share" in s:
         line += f", ball cells {100 * s['ball_cells_visited_share']:.0f}%"
     if "episode_success" in s:
-        line += (f", episode success {100 * s['episode_success']:.1f}%, "
-                 f"goals reached/episode {s['goals_reached_per_episode']:.2f}")
+        line += f", episode success {100 * s['episode_success']:.1f}%"
+    if "goals_reached_per_episode" in s:
+        line += f", goals reached/episode {s['goals_reached_per_episode']:.2f}"
     return line
