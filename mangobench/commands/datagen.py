@@ -33,7 +33,8 @@ def run(args):
     from mango_loco import tasks
 
     if args.name not in tasks.LOCO_TASKS:
-        raise ValueError(f"unknown dataset {args.name!r}; valid names: {', '.join(tasks.LOCO_TASKS)}")
+        valid = tuple(tasks.LOCO_TASKS) + tuple(mango_manip.TASKS)
+        raise ValueError(f"unknown dataset {args.name!r}; valid names: {', '.join(valid)}")
 
     from mango_loco.datagen import generate
     from mango_loco.datasets import stats
