@@ -142,18 +142,11 @@ def make_policy(agent, config, temperature=0.0):
 
 
 def evaluate(agent, config, episodes: int, seed: int = 0, progress=False):
-    """GoalReport over the task's five goals (Table 8's metric is its mean)."""
-    from eval.loco import evaluate_goals
-    from mango_loco import make_env
+    """GoalReport over the task's five goals (Table 8's metric is its mean); episodes run in lockstep with
+    batched policy calls (``baselines.evaluate``), same seeds as ``eval.loco.evaluate_goals``."""
+    from .evaluate import evaluate_batched
 
-    env = make_env(config["task"], config["agent_conf"])
-    try:
-        was_training = agent.training
-        report, _ = evaluate_goals(env, make_policy(agent, config), episodes, seed=seed, progress=progress)
-        agent.train(was_training)
-    finally:
-        env.close()
-    return report
+    return evaluate_batched(agent, config, episodes, seed=seed, progress=progress)
 
 
 class _CSV:
