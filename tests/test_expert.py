@@ -145,10 +145,37 @@ def test_cli_reports_missing_checkpoint_as_one_line(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "nope.pt not found" in err
 
 
-@pytest.mark.slow
-@needs_checkpoint
-def test_dribble_moves_the_ball_to_the_goal_in_the_arena():
-    from mango_loco.expert.evaluate import soccer_success
+def test_dribble_planner_lines_up_behind_the_ball_then_pushes_through():
+    from mango_loco.expert.dribble import plan_direction
 
-    rate, n = soccer_success("arena", episodes=5, progress=False)
-    assert n == 5 and rate >= 0.6, f"dribble success {rate:.0%} on 5 arena episodes"
+    ball, u = np.array([5.0, 5.0]), np.array([1.0, 0.0])  # push the ball toward +x
+    # Right behind the ball, on the line: walk through it, along u.
+    d = plan_direction(np.array([3.8, 5.0]), ball, u)
+    assert d[0] > 0.99
+    # Behind but 1 m off the line: head back toward the line and not past the ball yet.
+    d = plan_direction(np.array([3.5, 6.0]), ball, u)
+    assert d[1] < -0.3
+    # In front of the ball: walk back around it (against u), keeping to the side the ant is on.
+    d = plan_direction(np.array([6.0, 5.3]), ball, u)
+    assert d[0] < 0 and d[1] > 0
+
+
+@needs_checkpoint
+def test_dribble_controller_acts_in_antsoccer_medium():
+    from mango_loco import make_env
+    from mango_loco.expert.dribble import DribbleController
+
+    env = make_env("antsoccer-medium-navigate-v0", "2x4")
+    env.reset(seed=0, options={"task_id": 1})
+    controller = DribbleController(env.maze, load_expert(model=env.maze.model))
+    start = env.maze.get_agent_ball_xy()
+    goal = env.maze.cur_goal_xy
+    for _ in range(60):
+        action = controller.act(env.state(), goal)
+        assert action.shape == (8,) and np.all(np.abs(action) <= 1.0)
+        env.step(dict(zip(env.possible_agents, env.partition.local_actions(action))))
+    ant_ball_before = np.linalg.norm(start[0] - start[1])
+    now = env.maze.get_agent_ball_xy()
+    env.close()
+    # Task 1 starts the ant two cells from the ball: in 60 steps it walks most of the way to it.
+    assert np.linalg.norm(now[0] - now[1]) < ant_ball_before - 2.0

@@ -68,18 +68,21 @@ class DribbleController:
 
     def ball_target(self, ball_xy: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
         maze = self.maze
-        if maze.xy_to_ij(ball_xy) == maze.xy_to_ij(goal_xy):
+        # Straight at the goal when nothing is in the way (cell-centre subgoals zig-zag in the open arena).
+        if maze.xy_to_ij(ball_xy) == maze.xy_to_ij(goal_xy) or self._free_segment(ball_xy, goal_xy, margin=0.6):
             return np.asarray(goal_xy, dtype=np.float64)
         return np.asarray(maze.get_oracle_subgoal(ball_xy, goal_xy)[0], dtype=np.float64)
 
-    def _free_segment(self, a: np.ndarray, b: np.ndarray) -> bool:
-        """Whether the straight walk a -> b stays in free cells (checked every 0.5 m)."""
+    def _free_segment(self, a: np.ndarray, b: np.ndarray, margin: float = 0.0) -> bool:
+        """Whether the straight path a -> b, widened by ``margin`` on each side, stays in free cells (every 0.5 m)."""
         n = int(np.linalg.norm(b - a) / 0.5) + 2
         shape = self.maze.maze_map.shape
+        normal = _unit(np.array([a[1] - b[1], b[0] - a[0]]))
         for t in np.linspace(0.0, 1.0, n):
-            i, j = self.maze.xy_to_ij(a + t * (b - a))
-            if not (0 <= i < shape[0] and 0 <= j < shape[1]) or self.maze.maze_map[i, j] != 0:
-                return False
+            for off in ((0.0, -margin, margin) if margin else (0.0,)):
+                i, j = self.maze.xy_to_ij(a + t * (b - a) + off * normal)
+                if not (0 <= i < shape[0] and 0 <= j < shape[1]) or self.maze.maze_map[i, j] != 0:
+                    return False
         return True
 
     def _inputs(self, global_obs, goal_xy):
