@@ -18,11 +18,15 @@ _chosen = None
 _LIVE = weakref.WeakSet()
 
 
-@atexit.register
 def _close_all():
-    # free GL contexts while the GL libraries are still loaded; at interpreter teardown they are not
+    # Free our GL contexts before mujoco.egl's own exit hook terminates the EGL display (atexit runs hooks
+    # last-registered first, and this one is registered after mujoco.egl is imported); freeing them later,
+    # at interpreter teardown, prints EGL_NOT_INITIALIZED tracebacks.
     for cam in list(_LIVE):
-        cam.close()
+        try:
+            cam.close()
+        except Exception:
+            cam._ctx = None
 
 
 def _context_class(name):
@@ -49,6 +53,7 @@ def backend() -> str:
                 errors.append(f"{name}: {type(exc).__name__}: {exc}")
                 continue
             _chosen = name
+            atexit.register(_close_all)
             break
         else:
             raise RuntimeError(
