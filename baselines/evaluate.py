@@ -21,7 +21,8 @@ def _stack(per_env: list[dict], names, width) -> torch.Tensor:
     return torch.from_numpy(x)
 
 
-def evaluate_batched(agent, config, episodes: int, seed: int = 0, parallel: int = 25, progress: bool = False):
+def evaluate_batched(agent, config, episodes: int, seed: int = 0, parallel: int = 25, progress: bool = False,
+                     **env_kwargs):
     """GoalReport of ``agent`` on the task's goals, ``episodes`` per goal, temperature 0."""
     from eval.loco import GoalReport
     from mango_loco import make_env
@@ -29,7 +30,7 @@ def evaluate_batched(agent, config, episodes: int, seed: int = 0, parallel: int 
     names, action_dims = config["agents"], config["action_dims"]
     width = agent.spec.obs_dim
     device = next(agent.parameters()).device
-    envs = [make_env(config["task"], config["agent_conf"]) for _ in range(min(parallel, episodes))]
+    envs = [make_env(config["task"], config["agent_conf"], **env_kwargs) for _ in range(min(parallel, episodes))]
     report = GoalReport(envs[0].task_name, envs[0].agent_conf)
     was_training = agent.training
     agent.eval()

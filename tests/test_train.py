@@ -141,3 +141,18 @@ def test_tiny_training_on_pointmaze_beats_random(tmp_path):
     env.close()
     print("\n".join(learned.lines() + random_report.lines()))
     assert learned.mean >= random_report.mean + 0.2, (learned.lines(), random_report.lines())
+
+
+def test_batched_evaluation_matches_sequential_evaluate_goals(pm_file, tmp_path):
+    from eval.loco import evaluate_goals
+    from mango_loco import make_env
+
+    T.train(tiny_config(pm_file, "gcmbc", steps=30), tmp_path / "run", progress=False)
+    agent, config, _ = T.load_agent(tmp_path / "run")
+    from baselines.evaluate import evaluate_batched
+
+    batched = evaluate_batched(agent, config, episodes=2, seed=3, max_episode_steps=60)  # short: test cost
+    env = make_env(TASK, "2x1", max_episode_steps=60)
+    sequential, _ = evaluate_goals(env, T.make_policy(agent, config), 2, seed=3, progress=False)
+    env.close()
+    assert batched.per_goal == sequential.per_goal
