@@ -115,7 +115,7 @@ def test_cli_missing_checkpoint(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_tiny_training_on_pointmaze_beats_random(tmp_path):
-    """A tiny GCMBC (2x64 MLP, batch 128) trained < 2 minutes on real oracle data reaches goals a random
+    """A tiny GCMBC (2x128 MLP, batch 256, 4000 steps) trained < 3 minutes on real oracle data reaches goals a random
     policy does not. (GCMBC, not IHIQL: on this shared CPU IHIQL needs far more than 3 minutes to propagate
     values across the maze; IHIQL's learning is shown by the background run in docs/baselines.md.)"""
     import time
@@ -129,7 +129,7 @@ def test_tiny_training_on_pointmaze_beats_random(tmp_path):
     path = tmp_path / "pm.npz"
     np.savez(path, observations=o, actions=a, terminals=t, name=TASK, agent_conf="2x1")
     cfg = T.resolve_config(str(path), "2x1", "gcmbc", TASK, {
-        "steps": 2500, "batch_size": 128, "hidden": 64, "layers": 2, "log_every": 500, "save_every": 2500,
+        "steps": 4000, "batch_size": 256, "hidden": 128, "layers": 2, "log_every": 500, "save_every": 4000,
         "final_eval_episodes": 0, "threads": 1})
     t0 = time.time()
     T.train(cfg, tmp_path / "run", progress=False)
@@ -140,7 +140,7 @@ def test_tiny_training_on_pointmaze_beats_random(tmp_path):
     random_report, _ = evaluate_goals(env, RandomPolicy(env, seed=0), 2, seed=7, progress=False)
     env.close()
     print("\n".join(learned.lines() + random_report.lines()))
-    assert learned.mean >= random_report.mean + 0.2, (learned.lines(), random_report.lines())
+    assert learned.mean >= random_report.mean + 0.3, (learned.lines(), random_report.lines())
 
 
 def test_batched_evaluation_matches_sequential_evaluate_goals(pm_file, tmp_path):
