@@ -115,8 +115,8 @@ def test_cli_missing_checkpoint(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_tiny_training_on_pointmaze_beats_random(tmp_path):
-    """A tiny GCMBC (2x128 MLP, batch 256, 4000 steps) trained < 3 minutes on real oracle data reaches goals a random
-    policy does not. (GCMBC, not IHIQL: on this shared CPU IHIQL needs far more than 3 minutes to propagate
+    """A tiny GCMBC (2x128 MLP, batch 256, 4000 steps) trained < 3 minutes on real oracle data reaches goals
+    a random policy does not. (GCMBC, not IHIQL: on this shared CPU IHIQL needs far more than 3 minutes to propagate
     values across the maze; IHIQL's learning is shown by the background run in docs/baselines.md.)"""
     import time
 
