@@ -1,6 +1,7 @@
-"""`mango rollout`: drive a locomotion task's predefined goals with a scripted policy, print success, write a video."""
+"""`mango rollout`: drive a task's predefined goals with a scripted policy, print success, write a video."""
 
-HELP = "run a scripted policy (maze oracle or random) on every predefined goal; print success, write an mp4"
+HELP = ("run a scripted policy (maze oracle + ant expert, manipulation expert, or random) on every predefined goal; "
+        "print success, write an mp4")
 
 
 def add_arguments(parser):
