@@ -35,6 +35,18 @@ def awr_weights(adv: torch.Tensor, alpha: float, max_weight: float = 100.0) -> t
     return torch.exp(alpha * adv).clamp(max=max_weight)
 
 
+def hierarchical_actor_losses(low_actor, high_actor, obs, low_rep, high_goals, high_target, actions,
+                              adv_low, adv_high, low_alpha, high_alpha):
+    """AWR losses of HIQL's low-level (eq. 8) and high-level (eq. 7) policies, summed over agents."""
+    low_logp = low_actor.log_prob(torch.cat([obs, low_rep], -1), actions)  # (A, B)
+    low_loss = -(awr_weights(adv_low, low_alpha) * low_logp).mean(-1).sum()
+    high_logp = high_actor.log_prob(torch.cat([obs, high_goals], -1), high_target)
+    high_loss = -(awr_weights(adv_high, high_alpha) * high_logp).mean(-1).sum()
+    info = {"low_actor/loss": low_loss.detach(), "high_actor/loss": high_loss.detach(),
+            "low_actor/adv": adv_low.mean(), "high_actor/adv": adv_high.mean()}
+    return low_loss + high_loss, info
+
+
 def hidden(cfg) -> tuple[int, ...]:
     return (cfg.hidden,) * cfg.layers
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, awr_weights, hidden
+from .common import Agent, hidden, hierarchical_actor_losses
 from .ihiql import IHIQL, IHIQLConfig
 from .networks import GaussianActor, GoalRep, GoalValue, length_normalize
 
@@ -70,13 +70,11 @@ class HIQLCTDE(Agent):
         low_rep = self.local_rep(obs, batch["low_goals"])  # gradient from the low actor trains phi^local
         with torch.no_grad():
             high_target = self.local_rep(obs, batch["high_targets"])
-        low_logp = self.low_actor.log_prob(torch.cat([obs, low_rep], -1), batch["actions"])  # (A, B)
-        low_loss = -(awr_weights(adv_low, c.low_alpha) * low_logp).mean(-1).sum()
-        high_logp = self.high_actor.log_prob(torch.cat([obs, batch["high_goals"]], -1), high_target)
-        high_loss = -(awr_weights(adv_high, c.high_alpha) * high_logp).mean(-1).sum()
-        info.update({"low_actor/loss": low_loss.detach(), "high_actor/loss": high_loss.detach(),
-                     "low_actor/adv": adv_low.mean(), "high_actor/adv": adv_high.mean()})
-        return value_loss + low_loss + high_loss, info
+        actor_loss, actor_info = hierarchical_actor_losses(
+            self.low_actor, self.high_actor, obs, low_rep, batch["high_goals"], high_target, batch["actions"],
+            adv_low, adv_high, c.low_alpha, c.high_alpha)
+        info.update(actor_info)
+        return value_loss + actor_loss, info
 
     @torch.no_grad()
     def act(self, obs, goals, temperature=0.0, generator=None):
