@@ -149,3 +149,17 @@ def test_cli_rollout_writes_video(tmp_path, capsys):
     assert "hold" in text and "task     100.0%" in text
     frames = imageio.mimread(video, memtest=False)
     assert len(frames) > 50 and frames[0].shape[1] == 512  # global view beside the 2x2 agent/goal grid
+
+
+def test_dataset_info_cli_reads_manipulation_files(generated, tmp_path, monkeypatch, capsys):
+    import json
+
+    from mangobench.cli import main
+
+    out, _ = generated
+    assert main(["dataset", "info", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["name"] == "lift-barrier" and info["episodes"] == 2 and info["steps"] == len(dataset.load(out)[0]["terminals"])
+    monkeypatch.setenv("MANGOBENCH_DATA", str(tmp_path))
+    assert main(["dataset", "info", "lift-barrier"]) == 2
+    assert "mango datagen lift-barrier" in capsys.readouterr().err

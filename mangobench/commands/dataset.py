@@ -12,6 +12,29 @@ def add_arguments(parser):
     info.add_argument("--json", action="store_true", help="print one JSON object")
 
 
+def _manip_file(target: str, split: str):
+    """The path of a manipulation dataset named or given by ``target``, else None."""
+    from pathlib import Path
+
+    from mango_manip import TASKS
+    from mangobench.h5store import read_h5
+
+    path = Path(target).expanduser()
+    if target in TASKS:
+        from mango_manip.datagen import default_path, val_path
+
+        path = default_path(target)
+        path = val_path(path) if split == "val" else path
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: no such file; generate it with `mango datagen {target}`")
+        return path
+    if path.suffix in (".hdf5", ".h5") and path.is_file():
+        _, attrs = read_h5(path, attrs_only=True)
+        if str(attrs.get("format", "")).startswith("mangobench-manip"):
+            return path
+    return None
+
+
 def run(args):
     import json
 
@@ -19,6 +42,16 @@ def run(args):
 
     from .datagen import format_stats
 
+    manip = _manip_file(args.target, args.split)
+    if manip is not None:
+        from mango_manip.dataset import info
+
+        s = info(manip)
+        print(json.dumps(s, default=str) if args.json else
+              f"{s['name']} (manipulation, {s['split']}): {s['episodes']} episodes, {s['steps']} steps, "
+              f"mean length {s['mean_length']:.0f}, expert success before filtering "
+              f"{s['expert_success_rate']}, noise {s['noise']}\n  {s['path']}")
+        return 0
     s = stats(args.target, args.split)
     if args.json:
         print(json.dumps(s, default=str))
