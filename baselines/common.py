@@ -3,7 +3,9 @@ where torch supports it), target-network updates and the loss primitives the equ
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
+import sys
 from dataclasses import dataclass
 
 import torch
@@ -47,6 +49,33 @@ def hierarchical_actor_losses(low_actor, high_actor, obs, low_rep, high_goals, h
     return low_loss + high_loss, info
 
 
+_ALLOCATOR_TUNED = None
+
+
+def keep_freed_memory() -> bool:
+    """Make glibc's malloc keep freed memory in the process instead of returning it to the kernel.
+
+    A CPU training step allocates and frees many 16-64 MB activations ((S, 4B, 512) float32). glibc serves
+    each one above its mmap threshold (at most 32 MB) with a fresh ``mmap`` and trims freed heap tops, so
+    every step touches fresh pages: ~10^5-10^6 minor page faults per step, the kernel zeroing each page,
+    which made LayerNorm/GELU/affine passes on those tensors 3-6x slower than on warm memory. Here large
+    blocks come from the heap (``M_MMAP_MAX = 0``) and freed memory stays there (``M_TRIM_THRESHOLD``
+    near 2 GB), so after the first steps the same pages are reused. Process-wide and idempotent; the
+    resident size stays at the step's peak. A no-op (False) where glibc's ``mallopt`` is unavailable."""
+    global _ALLOCATOR_TUNED
+    if _ALLOCATOR_TUNED is None:
+        _ALLOCATOR_TUNED = False
+        if sys.platform.startswith("linux"):
+            try:
+                mallopt = ctypes.CDLL("libc.so.6").mallopt
+                mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+                m_trim_threshold, m_mmap_max = -1, -4
+                _ALLOCATOR_TUNED = bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, 2**31 - 1))
+            except (OSError, AttributeError):
+                pass
+    return _ALLOCATOR_TUNED
+
+
 def hidden(cfg) -> tuple[int, ...]:
     return (cfg.hidden,) * cfg.layers
 
@@ -68,6 +97,8 @@ class Agent(nn.Module):
     def configure_optimizer(self):
         params = [p for p in self.parameters() if p.requires_grad]
         fused = params[0].device.type in ("cpu", "cuda")
+        if params[0].device.type == "cpu":
+            keep_freed_memory()  # training on CPU: no page faults on the step's large activations
         self.optimizer = torch.optim.Adam(params, lr=self.cfg.lr, fused=fused)
         return self.optimizer
 

@@ -62,9 +62,36 @@ class StackedMLP(nn.Module):
             layers.append(StackedLinear(stack, d, out_dim, init_scale=final_init_scale))
         self.net = nn.Sequential(*layers)
         self.stack, self.in_dim, self.out_dim = stack, in_dim, out_dim
+        # plain tuples (not registered twice): ((linear, layer norm or None) per block, output linear or None)
+        step = 3 if layer_norm else 2
+        self._plan = (tuple((layers[j], layers[j + 2] if layer_norm else None)
+                            for j in range(0, len(hidden_dims) * step, step)),
+                      layers[-1] if out_dim is not None else None)
 
     def forward(self, x):
-        return self.net(x)
+        """Same function as ``self.net(x)``, with each LayerNorm's per-member affine folded into the next
+        linear layer: ``(n * g + beta) @ W + b = n @ (g^T * W) + (beta @ W + b)``. The fold costs weight-sized
+        work instead of an activation-sized pass forward and three backward (the affine's multiply, its
+        gradient and the gamma reduction), which matters on CPU where the (S, B, 512) activations leave
+        the caches."""
+        blocks, out = self._plan
+        h, affine = x, None
+        for lin, ln in blocks:
+            h = F.gelu(_folded_linear(lin, affine, h))
+            if ln is not None:
+                h, affine = F.layer_norm(h, h.shape[-1:], eps=ln.eps), (ln.weight, ln.bias)
+        if out is not None:
+            return _folded_linear(out, affine, h)
+        return h if affine is None else torch.addcmul(affine[1], h, affine[0])
+
+
+def _folded_linear(lin: StackedLinear, affine, h):
+    """``lin(h * g + beta)`` for a pending LayerNorm affine ``(g, beta)`` of shape (S, 1, in), without
+    materializing the affine output."""
+    if affine is None:
+        return torch.baddbmm(lin.bias, h, lin.weight)
+    g, beta = affine
+    return torch.baddbmm(torch.baddbmm(lin.bias, beta, lin.weight), h, g.transpose(1, 2) * lin.weight)
 
 
 def repeat_stack(x: torch.Tensor, times: int) -> torch.Tensor:

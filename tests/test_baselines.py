@@ -234,6 +234,25 @@ def test_stacked_mlp_equals_per_agent_networks():
         assert torch.allclose(out[i], h, atol=1e-5)
 
 
+@pytest.mark.parametrize("layer_norm,out_dim", [(True, 2), (True, None), (False, 2), (False, None)])
+def test_stacked_mlp_fold_equals_layer_by_layer(layer_norm, out_dim):
+    """forward folds each LayerNorm's per-member affine into the next linear layer; with non-trivial
+    affine parameters it must give the same outputs and gradients as running ``net`` layer by layer."""
+    torch.manual_seed(0)
+    mlp = StackedMLP(3, 5, (7, 7), out_dim, layer_norm=layer_norm)
+    with torch.no_grad():
+        for p in mlp.parameters():
+            p.normal_()
+    x = torch.randn(3, 4, 5, requires_grad=True)
+    fast, ref = mlp(x), mlp.net(x)
+    assert torch.allclose(fast, ref, atol=1e-5, rtol=1e-5)
+    g = torch.randn_like(ref)
+    grads_fast = torch.autograd.grad(fast, [x, *mlp.parameters()], g)
+    grads_ref = torch.autograd.grad(ref, [x, *mlp.parameters()], g)
+    for a, b in zip(grads_fast, grads_ref):
+        assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
+
+
 def test_goal_value_ensemble_shapes():
     v, rep = GoalValue(2, 3, (8,), 10, ensemble=2)(torch.randn(2, 6, 3), torch.randn(2, 6, 3))
     assert v.shape == (2, 2, 6) and rep.shape == (2, 6, 10)
