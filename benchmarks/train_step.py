@@ -3,23 +3,30 @@
 One run prints everything with ratios, since the shared CPU's absolute speed varies from minute to minute:
 
     python benchmarks/train_step.py                 # Table 6 locomotion config (batch 1024, hidden 512)
+    python benchmarks/train_step.py --steps 3 --repeats 5 --breakdown
     python benchmarks/train_step.py --steps 3 --device cuda
 
 A step = sample a batch from a GoalSampler over an ant-sized synthetic dataset (on the same device) +
 forward/backward of all IHIQL losses + fused Adam + target update. FLOPs are counted by torch's
 FlopCounterMode on one step (matmuls only, forward and backward). The matmul peak is measured in the same
 run with a stacked (2, 1024, 512) x (2, 512, 512) bmm.
+
+Every variant is built first; then ``--repeats`` rounds each time ``--steps`` steps of every variant in
+turn (interleaved, so a busy minute hits all of them), and the printed figures are medians over rounds,
+ratios included (the median of the per-round ratios).
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 
 import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from baselines import common
 from baselines.common import Spec
 from baselines.ihiql import IHIQL, IHIQLConfig
 from baselines.sampler import GoalSampler
@@ -56,9 +63,7 @@ class LoopIHIQL:
             a.update({k: (v[i:i + 1] if v.dim() == 3 else v) for k, v in batch.items()})
 
 
-def timed(agent, sampler, batch_size, steps, warmup=2):
-    for _ in range(warmup):
-        agent.update(agent.sample(sampler, batch_size))
+def timed(agent, sampler, batch_size, steps):
     sync()
     t = time.perf_counter()
     for _ in range(steps):
@@ -92,22 +97,52 @@ def matmul_peak():
     return n * 2 * 2 * 1024 * 512 * 512 / (time.perf_counter() - t) / 1e9
 
 
+def breakdown(agent, sampler, batch_size, steps):
+    """Median seconds per phase of a step: sampling, loss forward, backward, Adam, target update."""
+    phases = {k: [] for k in ("sample", "forward", "backward", "adam", "target")}
+    for _ in range(steps):
+        marks = [time.perf_counter()]
+        batch = agent.sample(sampler, batch_size)
+        sync(), marks.append(time.perf_counter())
+        loss, _ = agent.losses(batch)
+        sync(), marks.append(time.perf_counter())
+        agent.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        sync(), marks.append(time.perf_counter())
+        agent.optimizer.step()
+        sync(), marks.append(time.perf_counter())
+        agent.update_targets()
+        sync(), marks.append(time.perf_counter())
+        for k, a, b in zip(phases, marks, marks[1:]):
+            phases[k].append(b - a)
+    return {k: statistics.median(v) for k, v in phases.items()}
+
+
 def main():
     global DEVICE
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=5, help="timed steps per measurement")
+    p.add_argument("--steps", type=int, default=5, help="timed steps per variant per round")
+    p.add_argument("--repeats", type=int, default=3, help="interleaved rounds; figures are medians over rounds")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--breakdown", action="store_true", help="also time the phases of the 2x4 Table 6 step")
+    p.add_argument("--glibc-default-malloc", action="store_true",
+                   help="do not apply baselines.common.keep_freed_memory (for A/B runs in separate processes)")
     args = p.parse_args()
     DEVICE = torch.device(args.device)
     if args.threads:
         torch.set_num_threads(args.threads)
+    if args.glibc_default_malloc:
+        common._ALLOCATOR_TUNED = False  # configure_optimizer then leaves malloc alone
+    elif DEVICE.type == "cpu":
+        common.keep_freed_memory()
     torch.manual_seed(0)
-    print(f"device {DEVICE}, torch {torch.__version__}, threads {torch.get_num_threads()}")
+    print(f"device {DEVICE}, torch {torch.__version__}, threads {torch.get_num_threads()}, "
+          f"malloc keeps freed memory: {bool(common._ALLOCATOR_TUNED)}, steps {args.steps} x {args.repeats} rounds")
     peak0 = matmul_peak()
-    print(f"reference bmm (2x1024x512 @ 512x512) now: {peak0:.0f} GFLOP/s")
+    print(f"reference bmm (2x1024x512 @ 512x512) now: {peak0:.0f} GFLOP/s", flush=True)
 
-    results = {}
+    variants = {}  # (batch, hidden, conf, kind) -> (agent, sampler, flops)
     for batch_size, hidden in ((1024, 512), (256, 256)):
         for conf, (n, d, a) in CONFS.items():
             ds = synthetic_dataset(n, d, a)
@@ -115,26 +150,51 @@ def main():
             cfg = IHIQLConfig(hidden=hidden)
             agent = IHIQL(Spec.from_sampler(sampler), cfg).to(DEVICE)
             agent.configure_optimizer()
-            flops = step_flops(agent, sampler, batch_size)
-            sps = timed(agent, sampler, batch_size, args.steps)
-            results[(batch_size, hidden, conf, "stacked")] = sps
-            print(f"IHIQL {conf} batch {batch_size} hidden {hidden} stacked: {sps:6.2f} steps/s, "
-                  f"{flops / 1e9:6.1f} GFLOP/step, {sps * flops / 1e9:6.1f} GFLOP/s", flush=True)
+            variants[(batch_size, hidden, conf, "stacked")] = (agent, sampler, step_flops(agent, sampler, batch_size))
             if conf == "4x2" and batch_size == 1024:
                 loop = LoopIHIQL(n, Spec.from_sampler(sampler), cfg)
-                sps_loop = timed(loop, sampler, batch_size, args.steps)
-                results[(batch_size, hidden, conf, "loop")] = sps_loop
-                print(f"IHIQL {conf} batch {batch_size} hidden {hidden} per-agent loop: {sps_loop:6.2f} steps/s", flush=True)
+                variants[(batch_size, hidden, conf, "loop")] = (loop, sampler, None)
+    for (batch_size, *_), (agent, sampler, _) in variants.items():  # warm-up
+        timed(agent, sampler, batch_size, 2)
+
+    rounds = {k: [] for k in variants}
+    for _ in range(args.repeats):
+        for k, (agent, sampler, _) in variants.items():
+            rounds[k].append(timed(agent, sampler, k[0], args.steps))
+    med = {k: statistics.median(v) for k, v in rounds.items()}
+    for k, sps in med.items():
+        batch_size, hidden, conf, kind = k
+        flops = variants[k][2]
+        spread = f"[{min(rounds[k]):.2f}-{max(rounds[k]):.2f}]"
+        if kind == "stacked":
+            print(f"IHIQL {conf} batch {batch_size} hidden {hidden} stacked: {sps:6.2f} steps/s {spread}, "
+                  f"{flops / 1e9:6.1f} GFLOP/step, {sps * flops / 1e9:6.1f} GFLOP/s", flush=True)
+        else:
+            print(f"IHIQL {conf} batch {batch_size} hidden {hidden} per-agent loop: {sps:6.2f} steps/s {spread}", flush=True)
+    if args.breakdown:
+        agent, sampler, flops = variants[(1024, 512, "2x4", "stacked")]
+        ph = breakdown(agent, sampler, 1024, max(3, args.steps))
+        total = sum(ph.values())
+        print("2x4 batch 1024 hidden 512 step phases (median s): " +
+              ", ".join(f"{k} {v:.3f} ({v / total:.0%})" for k, v in ph.items()) + f"; total {total:.3f}")
     peak1 = matmul_peak()
     print(f"reference bmm after: {peak1:.0f} GFLOP/s")
-    big = {k[2:]: v for k, v in results.items() if k[:2] == (1024, 512)}
-    t24, t42 = 1 / big[("2x4", "stacked")], 1 / big[("4x2", "stacked")]
+
+    def ratio(a, b):  # median over rounds of time(a) / time(b)
+        return statistics.median(rb / ra for ra, rb in zip(rounds[a], rounds[b]))
+
+    s24, s42 = (1024, 512, "2x4", "stacked"), (1024, 512, "4x2", "stacked")
+    loop42 = (1024, 512, "4x2", "loop")
+    peak = (peak0 + peak1) / 2
+    f24, f42 = variants[s24][2], variants[s42][2]
     print("--- summary (Table 6 locomotion config: batch 1024, hidden 512) ---")
-    print(f"2x4: {big[('2x4', 'stacked')]:.2f} steps/s  (per-agent parity target 2.2, aim 2.7 on an idle 2-core CPU)")
-    print(f"4x2 / 2x4 step time: {t42 / t24:.2f}x  (target <= 1.5x)")
-    print(f"stacked vs per-agent loop at 4 agents: {big[('4x2', 'stacked')] / big[('4x2', 'loop')]:.2f}x faster  (target >= 1.5x)")
-    print(f"batch 256 hidden 256: 2x4 {results[(256, 256, '2x4', 'stacked')]:.2f} steps/s, "
-          f"4x2 {results[(256, 256, '4x2', 'stacked')]:.2f} steps/s")
+    print(f"2x4: {med[s24]:.2f} steps/s  (per-agent parity target 2.2, aim 2.7 on an idle 2-core CPU); "
+          f"{med[s24] * f24 / 1e9:.0f} GFLOP/s = {med[s24] * f24 / 1e9 / peak:.0%} of the reference bmm; "
+          f"a step at the reference bmm rate would be {peak * 1e9 / f24:.2f} steps/s")
+    print(f"4x2 / 2x4 step time: {ratio(s42, s24):.2f}x  (target <= 1.5x; FLOP ratio {f42 / f24:.2f}x)")
+    print(f"stacked vs per-agent loop at 4 agents: {ratio(loop42, s42):.2f}x faster  (target >= 1.5x)")
+    print(f"batch 256 hidden 256: 2x4 {med[(256, 256, '2x4', 'stacked')]:.2f} steps/s, "
+          f"4x2 {med[(256, 256, '4x2', 'stacked')]:.2f} steps/s")
 
 
 DEVICE = torch.device("cpu")
