@@ -32,7 +32,22 @@ class StackedLinear(nn.Module):
         self.bias = nn.Parameter(torch.zeros(stack, 1, out_dim))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.baddbmm(self.bias, x, self.weight)
+        return stacked_affine(x, self.weight, self.bias)
+
+
+NARROW_OUT = 32  # outputs at most this wide are computed transposed (see stacked_affine)
+
+
+def stacked_affine(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """``bias + x @ weight`` for stacks x (S, B, in), weight (S, in, out), bias (S, 1, out).
+
+    Narrow outputs (value heads: 1, goal representations: 10, actions) are computed as
+    ``(bias^T + weight^T @ x^T)^T``: MKL's batched GEMM with a 1-10 column output runs 2x slower than the
+    same product with the long B axis as its column dimension. Same products and sums per output; the
+    result is a transposed view (S, B, out)."""
+    if weight.shape[-1] <= NARROW_OUT:
+        return torch.baddbmm(bias.transpose(1, 2), weight.transpose(1, 2), x.transpose(1, 2)).transpose(1, 2)
+    return torch.baddbmm(bias, x, weight)
 
 
 class StackedLayerNorm(nn.Module):
@@ -89,9 +104,9 @@ def _folded_linear(lin: StackedLinear, affine, h):
     """``lin(h * g + beta)`` for a pending LayerNorm affine ``(g, beta)`` of shape (S, 1, in), without
     materializing the affine output."""
     if affine is None:
-        return torch.baddbmm(lin.bias, h, lin.weight)
+        return stacked_affine(h, lin.weight, lin.bias)
     g, beta = affine
-    return torch.baddbmm(torch.baddbmm(lin.bias, beta, lin.weight), h, g.transpose(1, 2) * lin.weight)
+    return stacked_affine(h, g.transpose(1, 2) * lin.weight, torch.baddbmm(lin.bias, beta, lin.weight))
 
 
 def repeat_stack(x: torch.Tensor, times: int) -> torch.Tensor:
@@ -175,7 +190,7 @@ class GoalValue(nn.Module):
     def forward(self, obs, goals):
         rep = self.goal_rep(obs, goals)
         v = self.heads(repeat_stack(torch.cat([obs, rep], -1), self.ensemble))
-        return v.view(self.stack, self.ensemble, -1), rep
+        return v.reshape(self.stack, self.ensemble, -1), rep
 
 
 class BilinearCritic(nn.Module):
@@ -195,7 +210,7 @@ class BilinearCritic(nn.Module):
         phi = self.phi(repeat_stack(x, self.ensemble))
         psi = self.psi(repeat_stack(goals, self.ensemble))
         shape = (self.stack, self.ensemble, obs.shape[1], self.latent_dim)
-        return phi.view(shape), psi.view(shape)
+        return phi.reshape(shape), psi.reshape(shape)
 
     def forward(self, obs, goals, actions=None):
         """Matched pairs: f for each sample, (A, E, B)."""
