@@ -179,3 +179,70 @@ def test_dribble_controller_acts_in_antsoccer_medium():
     env.close()
     # Task 1 starts the ant two cells from the ball: in 60 steps it walks most of the way to it.
     assert np.linalg.norm(now[0] - now[1]) < ant_ball_before - 2.0
+
+
+@needs_checkpoint
+def test_symmetric_walker_sees_a_physically_identical_ant_and_walks_with_every_front():
+    import mujoco
+
+    from mango_loco import make_env
+    from mango_loco.expert.dribble import SymmetricWalker
+
+    env = make_env("antsoccer-arena-navigate-v0", "2x4")
+    env.reset(seed=0, options={"task_id": 1})
+    maze = env.maze
+    walker = SymmetricWalker(maze.model, load_expert(model=maze.model))
+    for _ in range(20):  # a mid-stride pose with velocities
+        env.step(dict(zip(env.possible_agents, env.partition.local_actions(walker(env.state(), np.array([1.0, 0.0]))))))
+    ankles = ["left_ankle_geom", "right_ankle_geom", "third_ankle_geom", "fourth_ankle_geom"]
+    ids = [mujoco.mj_name2id(maze.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in ankles]
+
+    def feet(obs):
+        data = mujoco.MjData(maze.model)
+        data.qpos[:], data.qvel[:] = obs[:maze.model.nq], obs[maze.model.nq:]
+        mujoco.mj_forward(maze.model, data)
+        vel = np.zeros((4, 6))
+        for r, g in enumerate(ids):
+            mujoco.mj_objectVelocity(maze.model, data, mujoco.mjtObj.mjOBJ_GEOM, g, vel[r], 0)
+        return np.concatenate([data.geom_xpos[ids] - data.qpos[:3], vel], axis=1)
+
+    real = feet(env.state())
+    for k in range(4):
+        virtual, turn = walker.virtual_obs(env.state(), k)
+        seen = feet(virtual)
+        # The expert's view is the real ant turned by -turn about z, its legs relabelled: the same feet.
+        back = seen.copy()
+        for cols in ((0, 1), (3, 4), (6, 7)):  # feet position, angular and linear velocity xy
+            back[:, cols] = seen[:, cols] @ np.array([[np.cos(turn), np.sin(turn)], [-np.sin(turn), np.cos(turn)]])
+        for leg in back:
+            assert np.min(np.linalg.norm(real - leg, axis=1)) < 1e-6
+    for k in range(4):
+        env.reset(seed=1, options={"task_id": 1})
+        start = env.maze.get_agent_ball_xy()[0]
+        for _ in range(40):
+            action = walker(env.state(), np.array([0.0, 1.0]), k)  # the ant starts by the arena's -y wall
+            env.step(dict(zip(env.possible_agents, env.partition.local_actions(action))))
+        moved = env.maze.get_agent_ball_xy()[0] - start
+        assert moved[1] > 2.0 and abs(moved[0]) < moved[1], f"front {k}: commanded +y, moved {moved}"
+    env.close()
+
+
+@needs_checkpoint
+def test_dribble_controller_moves_the_ball_toward_the_goal_in_the_arena():
+    from mango_loco import make_env
+    from mango_loco.expert.dribble import DribbleController
+    from mango_loco.oracle import OraclePolicy
+
+    env = make_env("antsoccer-arena-navigate-v0", "2x4")
+    env.reset(seed=0, options={"task_id": 1})
+    policy = OraclePolicy(env, controller=DribbleController(env.maze, load_expert(model=env.maze.model)))
+    goal = env.maze.cur_goal_xy
+    before = np.linalg.norm(env.maze.get_agent_ball_xy()[1] - goal)
+    pushed = 0
+    for _ in range(600):
+        env.step(policy.act())
+        pushed += policy.controller.mode == "push"
+    after = np.linalg.norm(env.maze.get_agent_ball_xy()[1] - goal)
+    env.close()
+    # Task 1: the ant walks ~12 m to the ball, then pushes it; the ball starts 13 m from the goal.
+    assert pushed > 100 and after < before - 3.0, (pushed, before, after)

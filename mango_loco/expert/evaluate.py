@@ -3,6 +3,7 @@
 ``maze_success``: random start cell -> random other free cell, the ``OraclePolicy`` giving directions and the
 expert walking them; success is ogbench's own test (within 0.5 of the goal). ``soccer_success``: ogbench's
 five evaluation tasks of antsoccer, the ``DribbleController`` moving the ball; success = ball within 0.5.
+Episodes run to ogbench's own limit (``max_episode_steps`` = 1000 for antsoccer arena and medium).
 """
 
 from __future__ import annotations
@@ -63,9 +64,11 @@ def soccer_success(maze: str, checkpoint=None, episodes: int = 50, seed: int = 0
     if dribbler == "default":
         dribbler = DEFAULT_DRIBBLER if DEFAULT_DRIBBLER.is_file() else None
     learned = load_dribbler(dribbler, model=env.maze.model) if dribbler is not None else None
-    policy = OraclePolicy(env, controller=DribbleController(env.maze, controller, learned), noise=noise, seed=seed)
+    dribble = DribbleController(env.maze, controller, learned)
+    policy = OraclePolicy(env, controller=dribble, noise=noise, seed=seed)
     results = []
     for ep in tqdm(range(episodes), desc=f"antsoccer-{maze}", disable=not progress, leave=False):
+        dribble.reset()  # it also resets itself when the ant jumps or the goal changes
         results.append(_rollout(env, policy, {"task_id": ep % env.num_tasks + 1}, seed + ep, max_steps))
     env.close()
     return float(np.mean(results)), len(results)
