@@ -65,11 +65,11 @@ class LoopIHIQL:
 
 def timed(agent, sampler, batch_size, steps):
     sync()
-    t = time.perf_counter()
+    t = CLOCK()
     for _ in range(steps):
         agent.update(agent.sample(sampler, batch_size))
     sync()
-    return steps / (time.perf_counter() - t)
+    return steps / (CLOCK() - t)
 
 
 def sync():
@@ -90,46 +90,51 @@ def matmul_peak():
     for _ in range(5):
         torch.bmm(a, w)
     sync()
-    n, t = 40, time.perf_counter()
+    n, t = 40, CLOCK()
     for _ in range(n):
         torch.bmm(a, w)
     sync()
-    return n * 2 * 2 * 1024 * 512 * 512 / (time.perf_counter() - t) / 1e9
+    return n * 2 * 2 * 1024 * 512 * 512 / (CLOCK() - t) / 1e9
 
 
 def breakdown(agent, sampler, batch_size, steps):
     """Median seconds per phase of a step: sampling, loss forward, backward, Adam, target update."""
     phases = {k: [] for k in ("sample", "forward", "backward", "adam", "target")}
     for _ in range(steps):
-        marks = [time.perf_counter()]
+        marks = [CLOCK()]
         batch = agent.sample(sampler, batch_size)
-        sync(), marks.append(time.perf_counter())
+        sync(), marks.append(CLOCK())
         loss, _ = agent.losses(batch)
-        sync(), marks.append(time.perf_counter())
+        sync(), marks.append(CLOCK())
         agent.optimizer.zero_grad(set_to_none=True)
         loss.backward()
-        sync(), marks.append(time.perf_counter())
+        sync(), marks.append(CLOCK())
         agent.optimizer.step()
-        sync(), marks.append(time.perf_counter())
+        sync(), marks.append(CLOCK())
         agent.update_targets()
-        sync(), marks.append(time.perf_counter())
+        sync(), marks.append(CLOCK())
         for k, a, b in zip(phases, marks, marks[1:]):
             phases[k].append(b - a)
     return {k: statistics.median(v) for k, v in phases.items()}
 
 
 def main():
-    global DEVICE
+    global DEVICE, CLOCK
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=5, help="timed steps per variant per round")
     p.add_argument("--repeats", type=int, default=3, help="interleaved rounds; figures are medians over rounds")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--breakdown", action="store_true", help="also time the phases of the 2x4 Table 6 step")
+    p.add_argument("--cpu-time", action="store_true",
+                   help="time steps by this process's CPU time instead of wall time: with --threads 1 on a busy "
+                        "machine this measures the work per step, unaffected by other jobs' share of the cores")
     p.add_argument("--glibc-default-malloc", action="store_true",
                    help="do not apply baselines.common.keep_freed_memory (for A/B runs in separate processes)")
     args = p.parse_args()
     DEVICE = torch.device(args.device)
+    if args.cpu_time:
+        CLOCK = time.process_time
     if args.threads:
         torch.set_num_threads(args.threads)
     if args.glibc_default_malloc:
@@ -138,7 +143,8 @@ def main():
         common.keep_freed_memory()
     torch.manual_seed(0)
     print(f"device {DEVICE}, torch {torch.__version__}, threads {torch.get_num_threads()}, "
-          f"malloc keeps freed memory: {bool(common._ALLOCATOR_TUNED)}, steps {args.steps} x {args.repeats} rounds")
+          f"malloc keeps freed memory: {bool(common._ALLOCATOR_TUNED)}, steps {args.steps} x {args.repeats} rounds, "
+          f"clock: {'process CPU time' if args.cpu_time else 'wall'}")
     peak0 = matmul_peak()
     print(f"reference bmm (2x1024x512 @ 512x512) now: {peak0:.0f} GFLOP/s", flush=True)
 
@@ -198,6 +204,7 @@ def main():
 
 
 DEVICE = torch.device("cpu")
+CLOCK = time.perf_counter
 
 if __name__ == "__main__":
     main()
