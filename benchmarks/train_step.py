@@ -157,7 +157,7 @@ def main():
             agent = IHIQL(Spec.from_sampler(sampler), cfg).to(DEVICE)
             agent.configure_optimizer()
             variants[(batch_size, hidden, conf, "stacked")] = (agent, sampler, step_flops(agent, sampler, batch_size))
-            if conf == "4x2" and batch_size == 1024:
+            if conf == "4x2":
                 loop = LoopIHIQL(n, Spec.from_sampler(sampler), cfg)
                 variants[(batch_size, hidden, conf, "loop")] = (loop, sampler, None)
     for (batch_size, *_), (agent, sampler, _) in variants.items():  # warm-up
@@ -199,8 +199,10 @@ def main():
           f"a step at the reference bmm rate would be {peak * 1e9 / f24:.2f} steps/s")
     print(f"4x2 / 2x4 step time: {ratio(s42, s24):.2f}x  (target <= 1.5x; FLOP ratio {f42 / f24:.2f}x)")
     print(f"stacked vs per-agent loop at 4 agents: {ratio(loop42, s42):.2f}x faster  (target >= 1.5x)")
+    small = (256, 256, "4x2")
     print(f"batch 256 hidden 256: 2x4 {med[(256, 256, '2x4', 'stacked')]:.2f} steps/s, "
-          f"4x2 {med[(256, 256, '4x2', 'stacked')]:.2f} steps/s")
+          f"4x2 {med[small + ('stacked',)]:.2f} steps/s, stacked vs per-agent loop at 4 agents "
+          f"{ratio(small + ('loop',), small + ('stacked',)):.2f}x faster")
 
 
 DEVICE = torch.device("cpu")

@@ -106,12 +106,12 @@ class SymmetricWalker:
     frame, its linear velocity (world frame) and the direction with the world.
     """
 
-    def __init__(self, model, expert):
+    def __init__(self, model, expert, quarter: bool = False):
         import mujoco
 
         from mango_loco.partitions import joint_slices
 
-        self.expert = expert
+        self.expert, self.quarter = expert, quarter
         sl = joint_slices(model, observes_qvel=True)
         self.q_root, self.v_root = sl[("qpos", "root")], sl[("qvel", "root")]
         self.q_hip = {i: int(sl[("qpos", f"hip_{i}")][0]) for i in range(1, 5)}
@@ -132,6 +132,8 @@ class SymmetricWalker:
         o = g.copy()
         quat = _qmul(g[self.q_root[3:7]], _qz(k * np.pi / 2))
         turn = yaw_of(quat)
+        if self.quarter:  # keep the yaw within +-45 deg, as the expert walked in training, instead of at 0
+            turn = float(np.round(turn / (np.pi / 2)) * np.pi / 2)
         quat = _qmul(_qz(-turn), quat)
         o[self.q_root[3:7]] = quat if quat[0] >= 0 else -quat  # same rotation; the expert saw w > 0
         vel = g[self.v_root]
@@ -167,18 +169,19 @@ class DribbleController:
     def __init__(self, maze, expert, dribbler=None, c=(0.8, -0.3), K: float = 3.0, s0: float = 0.3,
                  Kx: float = 1.0, smax: float = 0.7, th: float = 0.35, lose_yaw: float = np.radians(55),
                  switch_at: float = np.radians(55), stage: float = 0.7, near: float = 1.5, slow: float = 0.4,
-                 enter_lat: float = 0.5, lose_lat: float = 0.8, **plan_kw):
+                 enter_lat: float = 0.5, lose_lat: float = 0.8, smin: float = 0.1, lose_x: float = 0.2, quarter: bool = False, body_margin: float = 0.7, **plan_kw):
         from mango_loco.partitions import joint_slices
 
         self.maze, self.expert, self.dribbler, self.plan_kw = maze, expert, dribbler, plan_kw
         sl = joint_slices(maze.model, observes_qvel=True)
         self.ant_xy = sl[("qpos", "root")][:2]
         self.ball_xy = sl[("qpos", "ball_root")][:2]
-        self.walker = SymmetricWalker(maze.model, expert)
+        self.walker = SymmetricWalker(maze.model, expert, quarter)
         self.c = np.asarray(c, dtype=np.float64)
         self.K, self.s0, self.Kx, self.smax, self.th = K, s0, Kx, smax, th
         self.lose_yaw, self.switch_at, self.stage, self.near, self.slow = lose_yaw, switch_at, stage, near, slow
-        self.enter_lat, self.lose_lat = enter_lat, lose_lat
+        self.enter_lat, self.lose_lat, self.smin, self.lose_x = enter_lat, lose_lat, smin, lose_x
+        self.body_margin = body_margin  # the ant's half-width, for straight walks past wall corners
         self.reset()
 
     def reset(self):
@@ -207,7 +210,7 @@ class DribbleController:
 
     def _funnel(self, ant, ball, u):
         aim, _ = plan_aim(ant, ball, u, **self.plan_kw)
-        if not self._free_segment(ant, aim):
+        if not self._free_segment(ant, aim, margin=self.body_margin):
             return subgoal_direction(self.maze, ant, aim)
         return plan_direction(ant, ball, u, **self.plan_kw)
 
@@ -233,23 +236,28 @@ class DribbleController:
         rb = frame.T @ (ball - ant)  # the ball in the push frame
         ex, ey = rb[0] - self.c[0], rb[1] - self.c[1]
         if self.pushing:
-            self.pushing = 0.2 < rb[0] < 2.5 and abs(ey) < self.lose_lat
+            self.pushing = self.lose_x < rb[0] < 2.5 and abs(ey) < self.lose_lat
         else:
             self.pushing = 0.3 < rb[0] < 2.0 and abs(ey) < self.enter_lat
         if self.pushing:
             self.mode = "push"
-            speed = float(np.clip(self.s0 + self.Kx * ex, 0.1, self.smax))
-            return speed * (frame @ _unit(np.array([1.0, self.K * ey]))), self.front
+            speed = float(np.clip(self.s0 + self.Kx * ex, self.smin, self.smax))
+            return max(abs(speed), 0.1) * (frame @ _unit(np.array([speed, abs(speed) * self.K * ey]))), self.front
         self.mode = "approach"
         line_ball = ball - frame @ np.array([0.0, self.c[1]])  # the push line passes through the pocket
         v = frame[:, 0]
         kw = dict(behind=self.c[0] + self.stage, push_through=-self.c[0])
         kw.update(self.plan_kw)
         aim, _ = plan_aim(ant, line_ball, v, **kw)
-        if not self._free_segment(ant, aim):
+        moved = False
+        for _ in range(10):  # an aim point in (or at) a wall: slide it toward the ball
+            if self._free_segment(aim, aim, margin=0.5):
+                break
+            aim, moved = aim + 0.2 * _unit(ball - aim), True
+        if not self._free_segment(ant, aim, margin=self.body_margin):
             d = subgoal_direction(self.maze, ant, aim)
         else:
-            d = plan_direction(ant, line_ball, v, **kw)
+            d = _unit(aim - ant) if moved else plan_direction(ant, line_ball, v, **kw)
         staging = line_ball - v * (self.c[0] + self.stage)
         return (self.slow if np.linalg.norm(staging - ant) < self.near else 1.0) * d, self.front
 
