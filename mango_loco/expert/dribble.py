@@ -11,7 +11,9 @@ the yaw it was trained around (0) and cannot be told to turn.
 ``SymmetricWalker`` removes both limits without retraining: the ant is exactly 4-fold symmetric about its
 torso's z axis (legs at 45 + 90 k degrees, hip axes z, ankle axes alternating +/-90 deg from the leg with
 mirrored ranges), so relabelling the legs (with the ankle signs) and rotating the world makes the expert see a
-physically identical state in which its front is any of the four body sides and its yaw is 0. The controller
+physically identical state in which its front is any of the four body sides and its yaw is within +-45 deg of
+0 (``quarter=True``, the default: the world turns by multiples of 90 deg; ``quarter=False`` turns it to yaw 0
+exactly, which pushed slightly worse in pilots). The controller
 then never has to turn the ant: it pushes with whichever of the four fronts points nearest the ball's target
 (at most 45 deg off), leaning the push up to ``th`` toward it.
 
@@ -20,7 +22,8 @@ subgoal from the ball's cell; u is the unit vector ball -> target. *Push* while 
 chosen front: walk along the front at speed s0 + Kx (ahead error) (capped at smax), steering K x (lateral
 error) to keep the ball at ``c`` in the front's frame. Otherwise *approach*: the funnel planner (``plan_aim``)
 over the push line through the pocket, full speed far from the staging point and ``slow`` near it, ogbench's
-maze oracle when a wall is in the way.
+maze oracle when a wall is in the way. When the ant has walked onto the ball (ball under its front) it *backs
+off* straight behind it (speed ``backoff``) instead of walking around it.
 
 With a learned ``dribbler`` (legacy, 33-d input: ant state 27 ‖ planner direction 2 ‖ ball - ant 2 ‖ u 2,
 trained by ``mango expert train --task dribble`` on ``online-antball-v0``) the old funnel planner drives it
@@ -98,7 +101,8 @@ _ANKLE_SIGN = {1: 1.0, 2: -1.0, 3: -1.0, 4: 1.0}
 class SymmetricWalker:
     """The walking expert through the ant's 4-fold symmetry: ``walker(global_obs, direction, k)`` is the action
     that makes the ant walk as the expert does, but with the expert's front (its body +x) on the actual body
-    side at k x 90 deg, and the world rotated so that the expert sees yaw 0.
+    side at k x 90 deg, and the world rotated so that the expert sees yaw 0 (``quarter``: yaw within +-45 deg,
+    the world turned by a multiple of 90 deg).
 
     Leg i of the ant (hip_i, ankle_i) sits at 45 + 90 (i - 1) deg. With the body frame turned by k x 90 deg,
     the expert's leg i is the actual leg j = i + k (mod 4); hips map as they are, ankles with the sign
@@ -169,7 +173,8 @@ class DribbleController:
     def __init__(self, maze, expert, dribbler=None, c=(0.8, -0.3), K: float = 3.0, s0: float = 0.3,
                  Kx: float = 1.0, smax: float = 0.7, th: float = 0.35, lose_yaw: float = np.radians(55),
                  switch_at: float = np.radians(55), stage: float = 0.7, near: float = 1.5, slow: float = 0.4,
-                 enter_lat: float = 0.5, lose_lat: float = 0.8, smin: float = 0.1, lose_x: float = 0.2, quarter: bool = False, body_margin: float = 0.7, **plan_kw):
+                 enter_lat: float = 0.5, lose_lat: float = 0.8, smin: float = 0.1, lose_x: float = 0.2,
+                 quarter: bool = True, body_margin: float = 0.7, backoff: float = 0.5, **plan_kw):
         from mango_loco.partitions import joint_slices
 
         self.maze, self.expert, self.dribbler, self.plan_kw = maze, expert, dribbler, plan_kw
@@ -182,6 +187,7 @@ class DribbleController:
         self.lose_yaw, self.switch_at, self.stage, self.near, self.slow = lose_yaw, switch_at, stage, near, slow
         self.enter_lat, self.lose_lat, self.smin, self.lose_x = enter_lat, lose_lat, smin, lose_x
         self.body_margin = body_margin  # the ant's half-width, for straight walks past wall corners
+        self.backoff = backoff
         self.reset()
 
     def reset(self):
@@ -243,6 +249,9 @@ class DribbleController:
             self.mode = "push"
             speed = float(np.clip(self.s0 + self.Kx * ex, self.smin, self.smax))
             return max(abs(speed), 0.1) * (frame @ _unit(np.array([speed, abs(speed) * self.K * ey]))), self.front
+        if self.backoff and abs(ey) < self.lose_lat and -0.3 < rb[0] < 0.5:
+            self.mode = "back off"  # on top of the ball: step straight back behind it instead of walking around
+            return self.backoff * (frame @ _unit(np.array([-1.0, self.K * ey]))), self.front
         self.mode = "approach"
         line_ball = ball - frame @ np.array([0.0, self.c[1]])  # the push line passes through the pocket
         v = frame[:, 0]
