@@ -6,6 +6,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import sys
+from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
@@ -76,6 +77,15 @@ def keep_freed_memory() -> bool:
     return _ALLOCATOR_TUNED
 
 
+PRECISIONS = ("fp32", "bf16")
+
+
+def check_precision(precision: str) -> str:
+    if precision not in PRECISIONS:
+        raise ValueError(f"unknown precision {precision!r}; choose fp32 (default) or bf16 (bfloat16 matmuls)")
+    return precision
+
+
 def hidden(cfg) -> tuple[int, ...]:
     return (cfg.hidden,) * cfg.layers
 
@@ -85,10 +95,16 @@ class Agent(nn.Module):
 
     ``update`` runs one gradient step over all agents at once (their losses are summed; parameters are
     disjoint per agent, so each agent's gradient is that of its own loss).
+
+    ``precision = "bf16"`` runs the losses under bfloat16 autocast: the hidden-layer matmuls take bfloat16
+    inputs (on CPUs with AVX512-BF16, and on GPUs, about twice the fp32 GEMM rate) while the parameters, the
+    Adam state, the narrow output layers (values, goal representations, action means; see
+    ``networks.stacked_affine``), contrastive logits and the loss arithmetic stay float32.
     """
 
     Config: type = None
     target_pairs: tuple[tuple[str, str], ...] = ()  # (online module, target module) names, Polyak-averaged
+    precision: str = "fp32"
 
     def __init__(self, spec: Spec, config):
         super().__init__()
@@ -112,8 +128,15 @@ class Agent(nn.Module):
     def act(self, obs, goals, temperature: float = 0.0, generator=None) -> torch.Tensor:
         raise NotImplementedError
 
+    def autocast(self):
+        """The context the losses run in: bfloat16 autocast for ``precision == "bf16"``, else nothing."""
+        if self.precision == "bf16":
+            return torch.autocast(next(self.parameters()).device.type, dtype=torch.bfloat16)
+        return nullcontext()
+
     def update(self, batch: dict) -> dict:
-        loss, info = self.losses(batch)
+        with self.autocast():
+            loss, info = self.losses(batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()

@@ -44,8 +44,14 @@ def stacked_affine(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) ->
     Narrow outputs (value heads: 1, goal representations: 10, actions) are computed as
     ``(bias^T + weight^T @ x^T)^T``: MKL's batched GEMM with a 1-10 column output runs 2x slower than the
     same product with the long B axis as its column dimension. Same products and sums per output; the
-    result is a transposed view (S, B, out)."""
+    result is a transposed view (S, B, out).
+
+    Under bfloat16 autocast (``Agent.precision == "bf16"``) narrow outputs stay float32: they are cheap, and
+    values, goal representations and action means need more than bfloat16's 8 significant bits."""
     if weight.shape[-1] <= NARROW_OUT:
+        if torch.is_autocast_enabled(x.device.type):
+            with torch.autocast(x.device.type, enabled=False):
+                return stacked_affine(x.float(), weight.float(), bias.float())
         return torch.baddbmm(bias.transpose(1, 2), weight.transpose(1, 2), x.transpose(1, 2)).transpose(1, 2)
     return torch.baddbmm(bias, x, weight)
 
@@ -215,11 +221,12 @@ class BilinearCritic(nn.Module):
     def forward(self, obs, goals, actions=None):
         """Matched pairs: f for each sample, (A, E, B)."""
         phi, psi = self.phi_psi(obs, goals, actions)
-        return (phi * psi).sum(-1) / math.sqrt(self.latent_dim)
+        return (phi.float() * psi.float()).sum(-1) / math.sqrt(self.latent_dim)
 
     def logits(self, obs, goals, actions=None):
         phi, psi = self.phi_psi(obs, goals, actions)
-        return phi @ psi.transpose(-1, -2) / math.sqrt(self.latent_dim)
+        with torch.autocast(phi.device.type, enabled=False):  # float32 logits also under bf16 autocast
+            return phi.float() @ psi.float().transpose(-1, -2) / math.sqrt(self.latent_dim)
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from mangobench.io import atomic_path
 
-from .common import Spec, config_from_dict
+from .common import Spec, check_precision, config_from_dict
 from .presets import ALGOS, preset
 from .sampler import GoalSampler
 
@@ -35,7 +35,7 @@ ALGO_CLASSES = {
 CHECKPOINT = "checkpoint.pt"
 TRAIN_DEFAULTS = {
     "seed": 0, "device": "cpu", "log_every": 1000, "eval_every": 0, "eval_episodes": 5,
-    "final_eval_episodes": 50, "save_every": 10000, "threads": 0,
+    "final_eval_episodes": 50, "save_every": 10000, "threads": 0, "precision": "fp32",
 }
 
 
@@ -92,6 +92,7 @@ def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, override
         else:
             raise ValueError(f"unknown setting {k!r}; train settings: {sorted(train)}, {algo} settings: {sorted(agent_fields)}")
     config_from_dict(cls.Config, agent)  # validate now, not after the dataset loads
+    check_precision(train["precision"])
     return {"dataset": str(dataset), "agent_conf": agent_conf, "algo": algo, "task": task, **train, "agent": agent}
 
 
@@ -104,6 +105,7 @@ def build(config: dict, ds):
     sampler = GoalSampler(ds, device=device, seed=config["seed"])
     cls = agent_class(config["algo"])
     agent = cls(Spec.from_sampler(sampler), config_from_dict(cls.Config, config["agent"])).to(device)
+    agent.precision = check_precision(config.get("precision", "fp32"))  # runs from before the option: fp32
     agent.configure_optimizer()
     return agent, sampler
 

@@ -5,11 +5,16 @@ One run prints everything with ratios, since the shared CPU's absolute speed var
     python benchmarks/train_step.py                 # Table 6 locomotion config (batch 1024, hidden 512)
     python benchmarks/train_step.py --steps 3 --repeats 5 --breakdown
     python benchmarks/train_step.py --steps 3 --device cuda
+    python benchmarks/train_step.py --precision fp32     # skip the bfloat16-autocast variants
 
 A step = sample a batch from a GoalSampler over an ant-sized synthetic dataset (on the same device) +
 forward/backward of all IHIQL losses + fused Adam + target update. FLOPs are counted by torch's
 FlopCounterMode on one step (matmuls only, forward and backward). The matmul peak is measured in the same
-run with a stacked (2, 1024, 512) x (2, 512, 512) bmm.
+run with a stacked (2, 1024, 512) x (2, 512, 512) bmm, in float32 and in bfloat16.
+
+``--precision fp32,bf16`` (the default) times every variant both ways: bf16 is ``mango train --precision
+bf16``, the losses under bfloat16 autocast (``baselines.common.Agent.autocast``) with float32 parameters,
+optimizer, narrow output layers and losses.
 
 Every variant is built first; then ``--repeats`` rounds each time ``--steps`` steps of every variant in
 turn (interleaved, so a busy minute hits all of them), and the printed figures are medians over rounds,
@@ -49,10 +54,11 @@ def synthetic_dataset(agents, obs_dim, act_dim, steps=100_000, episode=1001, see
 class LoopIHIQL:
     """The same per-agent networks as separate single-agent modules, updated one agent after another."""
 
-    def __init__(self, agents, spec, cfg):
+    def __init__(self, agents, spec, cfg, precision="fp32"):
         self.agents = [IHIQL(Spec(1, spec.obs_dim, spec.action_dim, spec.global_obs_dim), cfg).to(DEVICE)
                        for _ in range(agents)]
         for a in self.agents:
+            a.precision = precision
             a.configure_optimizer()
 
     def sample(self, sampler, batch_size):
@@ -84,9 +90,9 @@ def step_flops(agent, sampler, batch_size):
     return fc.get_total_flops()
 
 
-def matmul_peak():
-    a = torch.randn(2, 1024, 512, device=DEVICE)
-    w = torch.randn(2, 512, 512, device=DEVICE)
+def matmul_peak(dtype=torch.float32):
+    a = torch.randn(2, 1024, 512, device=DEVICE, dtype=dtype)
+    w = torch.randn(2, 512, 512, device=DEVICE, dtype=dtype)
     for _ in range(5):
         torch.bmm(a, w)
     sync()
@@ -104,7 +110,8 @@ def breakdown(agent, sampler, batch_size, steps):
         marks = [CLOCK()]
         batch = agent.sample(sampler, batch_size)
         sync(), marks.append(CLOCK())
-        loss, _ = agent.losses(batch)
+        with agent.autocast():
+            loss, _ = agent.losses(batch)
         sync(), marks.append(CLOCK())
         agent.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -129,9 +136,12 @@ def main():
     p.add_argument("--cpu-time", action="store_true",
                    help="time steps by this process's CPU time instead of wall time: with --threads 1 on a busy "
                         "machine this measures the work per step, unaffected by other jobs' share of the cores")
+    p.add_argument("--precision", default="fp32,bf16",
+                   help="comma list of fp32, bf16: the training precisions to time (default both)")
     p.add_argument("--glibc-default-malloc", action="store_true",
                    help="do not apply baselines.common.keep_freed_memory (for A/B runs in separate processes)")
     args = p.parse_args()
+    precisions = [common.check_precision(x.strip()) for x in args.precision.split(",") if x.strip()]
     DEVICE = torch.device(args.device)
     if args.cpu_time:
         CLOCK = time.process_time
@@ -147,19 +157,24 @@ def main():
           f"clock: {'process CPU time' if args.cpu_time else 'wall'}")
     peak0 = matmul_peak()
     print(f"reference bmm (2x1024x512 @ 512x512) now: {peak0:.0f} GFLOP/s", flush=True)
+    if "bf16" in precisions:
+        print(f"same bmm in bfloat16: {matmul_peak(torch.bfloat16):.0f} GFLOP/s", flush=True)
 
-    variants = {}  # (batch, hidden, conf, kind) -> (agent, sampler, flops)
-    for batch_size, hidden in ((1024, 512), (256, 256)):
-        for conf, (n, d, a) in CONFS.items():
-            ds = synthetic_dataset(n, d, a)
-            sampler = GoalSampler(ds, device=DEVICE, seed=0)
-            cfg = IHIQLConfig(hidden=hidden)
-            agent = IHIQL(Spec.from_sampler(sampler), cfg).to(DEVICE)
-            agent.configure_optimizer()
-            variants[(batch_size, hidden, conf, "stacked")] = (agent, sampler, step_flops(agent, sampler, batch_size))
-            if conf == "4x2":
-                loop = LoopIHIQL(n, Spec.from_sampler(sampler), cfg)
-                variants[(batch_size, hidden, conf, "loop")] = (loop, sampler, None)
+    variants = {}  # (batch, hidden, conf, kind, precision) -> (agent, sampler, flops)
+    for precision in precisions:
+        for batch_size, hidden in ((1024, 512), (256, 256)):
+            for conf, (n, d, a) in CONFS.items():
+                ds = synthetic_dataset(n, d, a)
+                sampler = GoalSampler(ds, device=DEVICE, seed=0)
+                cfg = IHIQLConfig(hidden=hidden)
+                agent = IHIQL(Spec.from_sampler(sampler), cfg).to(DEVICE)
+                agent.precision = precision
+                agent.configure_optimizer()
+                flops = step_flops(agent, sampler, batch_size)
+                variants[(batch_size, hidden, conf, "stacked", precision)] = (agent, sampler, flops)
+                if conf == "4x2":
+                    loop = LoopIHIQL(n, Spec.from_sampler(sampler), cfg, precision)
+                    variants[(batch_size, hidden, conf, "loop", precision)] = (loop, sampler, None)
     for (batch_size, *_), (agent, sampler, _) in variants.items():  # warm-up
         timed(agent, sampler, batch_size, 2)
 
@@ -169,40 +184,46 @@ def main():
             rounds[k].append(timed(agent, sampler, k[0], args.steps))
     med = {k: statistics.median(v) for k, v in rounds.items()}
     for k, sps in med.items():
-        batch_size, hidden, conf, kind = k
+        batch_size, hidden, conf, kind, precision = k
         flops = variants[k][2]
         spread = f"[{min(rounds[k]):.2f}-{max(rounds[k]):.2f}]"
         if kind == "stacked":
-            print(f"IHIQL {conf} batch {batch_size} hidden {hidden} stacked: {sps:6.2f} steps/s {spread}, "
+            print(f"IHIQL {conf} batch {batch_size} hidden {hidden} {precision} stacked: {sps:6.2f} steps/s {spread}, "
                   f"{flops / 1e9:6.1f} GFLOP/step, {sps * flops / 1e9:6.1f} GFLOP/s", flush=True)
         else:
-            print(f"IHIQL {conf} batch {batch_size} hidden {hidden} per-agent loop: {sps:6.2f} steps/s {spread}", flush=True)
+            print(f"IHIQL {conf} batch {batch_size} hidden {hidden} {precision} per-agent loop: {sps:6.2f} steps/s "
+                  f"{spread}", flush=True)
     if args.breakdown:
-        agent, sampler, flops = variants[(1024, 512, "2x4", "stacked")]
-        ph = breakdown(agent, sampler, 1024, max(3, args.steps))
-        total = sum(ph.values())
-        print("2x4 batch 1024 hidden 512 step phases (median s): " +
-              ", ".join(f"{k} {v:.3f} ({v / total:.0%})" for k, v in ph.items()) + f"; total {total:.3f}")
+        for precision in precisions:
+            agent, sampler, flops = variants[(1024, 512, "2x4", "stacked", precision)]
+            ph = breakdown(agent, sampler, 1024, max(3, args.steps))
+            total = sum(ph.values())
+            print(f"2x4 batch 1024 hidden 512 {precision} step phases (median s): " +
+                  ", ".join(f"{k} {v:.3f} ({v / total:.0%})" for k, v in ph.items()) + f"; total {total:.3f}")
     peak1 = matmul_peak()
     print(f"reference bmm after: {peak1:.0f} GFLOP/s")
 
     def ratio(a, b):  # median over rounds of time(a) / time(b)
         return statistics.median(rb / ra for ra, rb in zip(rounds[a], rounds[b]))
 
-    s24, s42 = (1024, 512, "2x4", "stacked"), (1024, 512, "4x2", "stacked")
-    loop42 = (1024, 512, "4x2", "loop")
     peak = (peak0 + peak1) / 2
-    f24, f42 = variants[s24][2], variants[s42][2]
-    print("--- summary (Table 6 locomotion config: batch 1024, hidden 512) ---")
-    print(f"2x4: {med[s24]:.2f} steps/s  (per-agent parity target 2.2, aim 2.7 on an idle 2-core CPU); "
-          f"{med[s24] * f24 / 1e9:.0f} GFLOP/s = {med[s24] * f24 / 1e9 / peak:.0%} of the reference bmm; "
-          f"a step at the reference bmm rate would be {peak * 1e9 / f24:.2f} steps/s")
-    print(f"4x2 / 2x4 step time: {ratio(s42, s24):.2f}x  (target <= 1.5x; FLOP ratio {f42 / f24:.2f}x)")
-    print(f"stacked vs per-agent loop at 4 agents: {ratio(loop42, s42):.2f}x faster  (target >= 1.5x)")
-    small = (256, 256, "4x2")
-    print(f"batch 256 hidden 256: 2x4 {med[(256, 256, '2x4', 'stacked')]:.2f} steps/s, "
-          f"4x2 {med[small + ('stacked',)]:.2f} steps/s, stacked vs per-agent loop at 4 agents "
-          f"{ratio(small + ('loop',), small + ('stacked',)):.2f}x faster")
+    for precision in precisions:
+        s24, s42 = (1024, 512, "2x4", "stacked", precision), (1024, 512, "4x2", "stacked", precision)
+        loop42 = (1024, 512, "4x2", "loop", precision)
+        f24, f42 = variants[s24][2], variants[s42][2]
+        print(f"--- summary, {precision} (Table 6 locomotion config: batch 1024, hidden 512) ---")
+        print(f"2x4: {med[s24]:.2f} steps/s  (per-agent parity target 2.2, aim 2.7 on an idle 2-core CPU); "
+              f"{med[s24] * f24 / 1e9:.0f} GFLOP/s = {med[s24] * f24 / 1e9 / peak:.0%} of the float32 reference bmm; "
+              f"a step at the float32 reference rate would be {peak * 1e9 / f24:.2f} steps/s")
+        print(f"4x2 / 2x4 step time: {ratio(s42, s24):.2f}x  (target <= 1.5x; FLOP ratio {f42 / f24:.2f}x)")
+        print(f"stacked vs per-agent loop at 4 agents: {ratio(loop42, s42):.2f}x faster  (target >= 1.5x)")
+        small = (256, 256, "4x2")
+        print(f"batch 256 hidden 256: 2x4 {med[(256, 256, '2x4', 'stacked', precision)]:.2f} steps/s, "
+              f"4x2 {med[small + ('stacked', precision)]:.2f} steps/s, stacked vs per-agent loop at 4 agents "
+              f"{ratio(small + ('loop', precision), small + ('stacked', precision)):.2f}x faster")
+    if set(precisions) == {"fp32", "bf16"}:
+        key = (1024, 512, "2x4", "stacked")
+        print(f"bf16 vs fp32, 2x4 Table 6 config: {ratio(key + ('fp32',), key + ('bf16',)):.2f}x faster")
 
 
 DEVICE = torch.device("cpu")

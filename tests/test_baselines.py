@@ -214,6 +214,37 @@ def test_agent_i_action_ignores_agent_j_inputs(cls, cfg):
         assert not torch.allclose(agent.critic_value(o, g), agent.critic_value(o2, g))
 
 
+@pytest.mark.parametrize("cls,cfg", [
+    (GCMBC, GCMBCConfig(hidden=64, layers=2)),
+    (ICRL, ICRLConfig(hidden=64, layers=2, latent_dim=64)),
+    (IHIQL, IHIQLConfig(hidden=64, layers=2)),
+    (HIQLCTDE, HIQLCTDEConfig(hidden=64, layers=2)),
+])
+def test_bf16_autocast_losses_match_fp32_and_keep_float32_state(cls, cfg):
+    """precision="bf16": the same batch and weights give losses within bfloat16 rounding of the float32 ones;
+    narrow outputs, parameters and optimizer state stay float32 and an update still moves the weights."""
+    torch.manual_seed(0)
+    sampler = GoalSampler(toy_dataset(), seed=0)
+    agent = cls(Spec.from_sampler(sampler), cfg)
+    agent.configure_optimizer()
+    batch = agent.sample(sampler, 64)
+    loss32, _ = agent.losses(batch)
+    agent.precision = "bf16"
+    with agent.autocast():
+        loss16, _ = agent.losses(batch)
+        v, rep = GoalValue(2, 3, (64,), 10)(torch.randn(2, 8, 3), torch.randn(2, 8, 3))
+        assert torch.is_autocast_enabled("cpu")
+    assert loss16.dtype == torch.float32 and v.dtype == rep.dtype == torch.float32
+    assert not torch.equal(loss16, loss32)  # the matmuls did run in bfloat16
+    assert abs(loss16.item() - loss32.item()) <= 0.05 * abs(loss32.item()) + 1e-3, (loss16.item(), loss32.item())
+    before = [p.detach().clone() for p in agent.parameters()]
+    agent.update(batch)
+    assert all(p.dtype == torch.float32 for p in agent.parameters())
+    assert any(not torch.equal(a, b) for a, b in zip(before, agent.parameters()))
+    state = agent.optimizer.state_dict()["state"]
+    assert all(t.dtype == torch.float32 for s in state.values() for k, t in s.items() if k != "step")
+
+
 # ------------------------------------------------------------------------------------------ networks
 
 

@@ -63,6 +63,23 @@ def test_resume_equals_uninterrupted_run(pm_file, tmp_path):
     assert [r.split(",")[0] for r in rows[1:]] == ["2", "4", "5", "6", "8"]
 
 
+def test_bf16_run_records_its_precision_and_resumes_exactly(pm_file, tmp_path):
+    full = tiny_config(pm_file, "ihiql", steps=6, precision="bf16")
+    T.train(full, tmp_path / "full", progress=False)
+    T.train({**full, "steps": 3}, tmp_path / "part", progress=False)
+    T.train({"steps": 6}, tmp_path / "part", resume=True, progress=False)
+    assert json.loads((tmp_path / "part" / "config.json").read_text())["precision"] == "bf16"
+    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)["agent"]
+    b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)["agent"]
+    fp32 = tiny_config(pm_file, "ihiql", steps=6)
+    T.train(fp32, tmp_path / "fp32", progress=False)
+    c = torch.load(tmp_path / "fp32" / "checkpoint.pt", weights_only=True)["agent"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert any(not torch.equal(a[k], c[k]) for k in a)  # bf16 is not silently ignored
+    with pytest.raises(ValueError, match="unknown precision 'fp16'"):
+        tiny_config(pm_file, "ihiql", precision="fp16")
+
+
 def test_existing_run_without_resume_is_refused(pm_file, tmp_path):
     cfg = tiny_config(pm_file, "gcmbc", steps=2)
     T.train(cfg, tmp_path / "r", progress=False)
@@ -114,9 +131,10 @@ def test_cli_missing_checkpoint(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_tiny_training_on_pointmaze_beats_random(tmp_path):
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_tiny_training_on_pointmaze_beats_random(tmp_path, precision):
     """A tiny GCMBC (2x128 MLP, batch 256, 4000 steps) trained < 3 minutes on real oracle data reaches goals
-    a random policy does not. (GCMBC, not IHIQL: on this shared CPU IHIQL needs far more than 3 minutes to propagate
+    a random policy does not, in float32 and under bfloat16 autocast. (GCMBC, not IHIQL: on this shared CPU IHIQL needs far more than 3 minutes to propagate
     values across the maze; IHIQL's learning is shown by the background run in docs/baselines.md.)"""
     import time
 
@@ -130,7 +148,7 @@ def test_tiny_training_on_pointmaze_beats_random(tmp_path):
     np.savez(path, observations=o, actions=a, terminals=t, name=TASK, agent_conf="2x1")
     cfg = T.resolve_config(str(path), "2x1", "gcmbc", TASK, {
         "steps": 4000, "batch_size": 256, "hidden": 128, "layers": 2, "log_every": 500, "save_every": 4000,
-        "final_eval_episodes": 0, "threads": 1})
+        "final_eval_episodes": 0, "threads": 1, "precision": precision})
     t0 = time.time()
     T.train(cfg, tmp_path / "run", progress=False)
     assert time.time() - t0 < 180

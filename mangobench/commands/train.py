@@ -33,6 +33,9 @@ def add_arguments(parser):
     parser.add_argument("--log-every", type=int, default=None)
     parser.add_argument("--save-every", type=int, default=None)
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    parser.add_argument("--precision", choices=["fp32", "bf16"], default=None,
+                        help="fp32 (default) or bf16: bfloat16 autocast of the hidden-layer matmuls, ~2x faster "
+                        "on GPUs and AVX512-BF16 CPUs; parameters, optimizer and losses stay float32")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override any algorithm setting, e.g. --set low_alpha=10 --set actor_loss=awr")
     parser.add_argument("--no-progress", action="store_true")
@@ -47,7 +50,7 @@ def run(args):
         "steps": args.steps, "batch_size": args.batch_size, "hidden": args.hidden, "layers": args.layers,
         "seed": args.seed, "device": args.device, "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
         "final_eval_episodes": args.final_eval_episodes, "log_every": args.log_every, "save_every": args.save_every,
-        "threads": args.threads, **dict(_kv(s) for s in args.set),
+        "threads": args.threads, "precision": args.precision, **dict(_kv(s) for s in args.set),
     }
     if args.resume:
         if not args.out:
