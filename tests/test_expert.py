@@ -127,12 +127,14 @@ def test_missing_and_corrupt_checkpoints_fail_clearly(tmp_path):
         load_expert(other)
     walker, dribbler = tmp_path / "walker.pt", tmp_path / "dribbler.pt"
     torch.save(policy_payload(Actor(hidden=16), 16, 2, steps=1, config={}), walker)
-    torch.save(policy_payload(Actor(obs_dim=33, hidden=16), 16, 2, steps=1, config={}), dribbler)
-    with pytest.raises(ValueError, match="33-input policy, not the 29-input walking expert"):
+    torch.save(policy_payload(Actor(obs_dim=35, hidden=16), 16, 2, steps=1, config={}), dribbler)
+    with pytest.raises(ValueError, match="35-input policy, not the 29-input walking expert"):
         load_expert(dribbler)
-    with pytest.raises(ValueError, match="29-input policy, not the 33-input dribbler"):
+    with pytest.raises(ValueError, match="29-input policy, not the 35-input dribbler"):
         load_dribbler(walker)
-    assert load_dribbler(dribbler)(np.zeros(42), np.zeros(6)).shape == (8,)
+    state = np.zeros(42)
+    state[3] = 1.0  # identity torso quaternion
+    assert load_dribbler(dribbler)(state, np.zeros(2), np.zeros(2)).shape == (8,)
     with pytest.raises(FileNotFoundError, match="start a run without --resume"):
         train(SACConfig(total_steps=10), tmp_path / "fresh", resume=True, progress=False)
 
@@ -182,6 +184,37 @@ def test_dribble_controller_acts_in_antsoccer_medium():
 
 
 @needs_checkpoint
+def test_dribbler_input_is_the_same_for_the_whole_scene_rotated_about_z():
+    """The learned dribbler sees the scene in the ant's heading frame: turning ant, ball, their velocities and
+    the two commanded directions by any angle about z leaves its 35-d input unchanged, and the yaw is gone."""
+    from mango_loco import make_env
+    from mango_loco.expert.dribble import _qmul, _qz
+    from mango_loco.expert.dribbler import DRIBBLE_OBS_DIM, DribblerInput
+
+    env = make_env("antsoccer-arena-navigate-v0", "2x4")
+    env.reset(seed=0, options={"task_id": 2})
+    rng = np.random.default_rng(0)
+    for _ in range(15):  # a pose with nonzero velocities
+        env.step(dict(zip(env.possible_agents, env.partition.local_actions(rng.uniform(-1, 1, 8)))))
+    model, g = env.maze.model, env.state().copy()
+    env.close()
+    inputs = DribblerInput(model)
+    walk, u = np.array([0.6, -0.8]), np.array([-1.0, 0.0])
+    ref = inputs(g, walk, u)
+    assert ref.shape == (DRIBBLE_OBS_DIM,)
+    nq = model.nq
+    for angle in (0.7, -2.0, np.pi):
+        c, s = np.cos(angle), np.sin(angle)
+        rot = np.array([[c, -s], [s, c]])
+        h = g.copy()
+        for xy in (slice(0, 2), slice(15, 17), slice(nq, nq + 2), slice(nq + 14, nq + 16)):  # positions, lin. vel.
+            h[xy] = rot @ g[xy]
+        for q in (slice(3, 7), slice(18, 22)):  # torso and ball orientations
+            h[q] = _qmul(_qz(angle), g[q])
+        assert np.allclose(inputs(h, rot @ walk, rot @ u), ref, atol=1e-9)
+    assert not np.allclose(inputs(g, walk, -u), ref)  # and it does see the direction
+
+
 def test_symmetric_walker_sees_a_physically_identical_ant_and_walks_with_every_front():
     import mujoco
 
@@ -246,3 +279,29 @@ def test_dribble_controller_moves_the_ball_toward_the_goal_in_the_arena():
     env.close()
     # Task 1: the ant walks ~12 m to the ball, then pushes it; the ball starts 13 m from the goal.
     assert pushed > 100 and after < before - 3.0, (pushed, before, after)
+
+
+def test_dribble_training_task_places_ball_and_goal_as_documented():
+    from mango_loco.expert.dribbler import DRIBBLE_OBS_DIM, make_dribble_env
+
+    env = make_dribble_env(episode_steps=5)
+    base = env.unwrapped
+    starts = []
+    for seed in (0, 1, 2, 0):
+        obs, _ = env.reset(seed=seed)
+        ant, ball = base.get_agent_ball_xy()
+        assert obs.shape == (DRIBBLE_OBS_DIM,) and np.isfinite(obs).all()
+        assert 0.5 - 1e-6 <= np.linalg.norm(ball - ant) <= 4.0 + 1e-6
+        assert 6.0 - 1e-6 <= np.linalg.norm(base.cur_goal_xy - ball) <= 14.0 + 1e-6
+        # the heading-frame ball offset has the world offset's length
+        assert np.isclose(np.linalg.norm(obs[29:31]), np.linalg.norm(ball - ant))
+        starts.append(np.concatenate([ant, ball, base.cur_goal_xy]))
+    assert np.array_equal(starts[0], starts[3]) and not np.array_equal(starts[0], starts[1])  # seeded
+    steps = 0
+    while True:
+        _, _, term, trunc, _ = env.step(np.zeros(8))
+        steps += 1
+        if term or trunc:
+            break
+    assert steps == 5 and trunc
+    env.close()

@@ -25,21 +25,18 @@ over the push line through the pocket, full speed far from the staging point and
 maze oracle when a wall is in the way. When the ant has walked onto the ball (ball under its front) it *backs
 off* straight behind it (speed ``backoff``) instead of walking around it.
 
-With a learned ``dribbler`` (legacy, 33-d input: ant state 27 ‖ planner direction 2 ‖ ball - ant 2 ‖ u 2,
-trained by ``mango expert train --task dribble`` on ``online-antball-v0``) the old funnel planner drives it
-instead.
+With a learned ``dribbler`` (``mango_loco.expert.dribbler``, trained by ``mango expert train --task dribble``)
+the funnel planner gives it its walking direction (ogbench's maze oracle around walls) and it picks the joints.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
 
 from mango_loco.oracle import subgoal_direction
 
-DRIBBLE_OBS_DIM = 27 + 2 + 2 + 2
-DEFAULT_DRIBBLER = Path(__file__).resolve().parents[2] / "assets" / "ant_expert_dribble.pt"
+from .dribbler import DEFAULT_DRIBBLER, DRIBBLE_OBS_DIM, load_dribbler  # noqa: F401  (the learned dribbler)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -110,7 +107,7 @@ class SymmetricWalker:
     frame, its linear velocity (world frame) and the direction with the world.
     """
 
-    def __init__(self, model, expert, quarter: bool = False):
+    def __init__(self, model, expert, quarter: bool = True):
         import mujoco
 
         from mango_loco.partitions import joint_slices
@@ -164,8 +161,8 @@ class SymmetricWalker:
 class DribbleController:
     """``act(global_obs, goal_xy) -> 8-d action`` moving the ball to ``goal_xy`` (see the module docstring).
 
-    ``expert`` is the walking ExpertController; ``dribbler`` (optional, legacy) a learned 33-d-input dribbling
-    policy driven by the funnel planner instead. ``direction(global_obs, goal_xy)`` is the world-frame command
+    ``expert`` is the walking ExpertController; ``dribbler`` (optional) a ``LearnedDribbler`` driven by the
+    funnel planner instead. ``direction(global_obs, goal_xy)`` is the world-frame command
     (length = speed command) that ``act`` gives the walker for the same observation. The controller keeps a
     little state (pushing or not, which front) and resets it by itself when the goal changes or the ant jumps.
     """
@@ -284,78 +281,7 @@ class DribbleController:
     def act(self, global_obs: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
         g, (d, k) = self._cached_plan(global_obs, goal_xy)
         if self.dribbler is not None:
-            ant, ball = g[self.ant_xy], g[self.ball_xy]
+            ball = g[self.ball_xy]
             u = _unit(self.ball_target(ball, np.asarray(goal_xy, dtype=np.float64)) - ball)
-            return self.dribbler(g, np.concatenate([d, ball - ant, u]))
+            return self.dribbler(g, d, u)
         return self.walker(g, d, k)
-
-
-def load_dribbler(path=None, model=None):
-    """The fine-tuned dribbling policy as an ExpertController over its 33-d input (default: the committed one)."""
-    from . import ExpertController
-    from .policy import NumpyPolicy, ant_state_index, load_actor
-
-    actor, payload = load_actor(DEFAULT_DRIBBLER if path is None else path)
-    if payload["obs_dim"] != DRIBBLE_OBS_DIM:
-        raise ValueError(f"{path or DEFAULT_DRIBBLER} is a {payload['obs_dim']}-input policy, not the "
-                         f"{DRIBBLE_OBS_DIM}-input dribbler; train one with `mango expert train --task dribble`")
-    state_index, ctrl_index = ant_state_index(model) if model is not None else (None, None)
-    info = {k: payload[k] for k in ("steps", "hidden", "layers", "config")}
-    return ExpertController(NumpyPolicy(actor), state_index, ctrl_index, info)
-
-
-# --- the training task: ogbench's online-antball-v0 with the planner's inputs ------------------------------
-
-def make_dribble_env():
-    """ogbench's ``online-antball-v0`` (ant near the origin, ball within 2 m, goal within 12 m, 200 steps;
-    reward = 10 x (2.5 x ball-goal progress + ant-ball progress); the ant terminates when it falls or climbs
-    the ball) with the dribbler's 33-d observation."""
-    import gymnasium
-    import ogbench.online_locomotion  # noqa: F401
-
-    from .policy import ant_state_index
-
-    class DribbleTask(gymnasium.ObservationWrapper):
-        def __init__(self, env):
-            super().__init__(env)
-            m = env.unwrapped.model
-            from mango_loco.partitions import joint_slices
-
-            self.state_index, self.ctrl_index = ant_state_index(m)
-            sl = joint_slices(m, observes_qvel=True)
-            self.ball_xy = sl[("qpos", "ball_root")][:2]
-            self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (DRIBBLE_OBS_DIM,), np.float64)
-
-        def observation(self, _):
-            d = self.env.unwrapped.data
-            full = np.concatenate([d.qpos, d.qvel])
-            ant, ball = d.qpos[:2].copy(), full[self.ball_xy]
-            u = _unit(np.asarray(self.env.unwrapped.cur_goal_xy) - ball)
-            return np.concatenate([full[self.state_index], plan_direction(ant, ball, u), ball - ant, u])
-
-        def step(self, action):
-            ctrl = np.empty(8)
-            ctrl[self.ctrl_index] = action  # policy output order -> actuator order
-            return super().step(ctrl)
-
-    # ogbench renders once in its constructor (to place its camera), so a render mode is required.
-    return DribbleTask(gymnasium.make("online-antball-v0", render_mode="rgb_array", width=32, height=32))
-
-
-def evaluate_dribble(policy, episodes: int = 10, seed: int = 0) -> tuple[float, int]:
-    """(success rate of moving the ball within 0.5 m of the goal in 200 steps, number of falls)."""
-    env = make_dribble_env()
-    np.random.seed(seed)  # ogbench draws the ant/ball/goal placement from the global numpy RNG
-    wins, falls = 0, 0
-    for ep in range(episodes):
-        obs, _ = env.reset(seed=seed + ep)
-        while True:
-            obs, _, term, trunc, info = env.step(policy(obs))
-            if info.get("success"):
-                wins += 1
-                break
-            if term or trunc:
-                falls += int(term)
-                break
-    env.close()
-    return wins / episodes, falls

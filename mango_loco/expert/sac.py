@@ -52,7 +52,7 @@ class SACConfig:
     checkpoint_every: int = 10_000
     seed: int = 0
     device: str = "cpu"
-    # "direction": the walking expert; "dribble": the soccer dribbler (see dribble.py), fine-tuned from one.
+    # "direction": the walking expert; "dribble": the soccer dribbler (see dribbler.py), fine-tuned from one.
     task: str = "direction"
     init_actor: str = ""  # policy checkpoint whose weights start the actor (new inputs get zero weights)
     actor_delay: int = 0  # critic-only updates first, so a pretrained actor is not steered by a random critic
@@ -88,7 +88,7 @@ class TwinQ(nn.Module):
 
 
 def task_obs_dim(task: str) -> int:
-    from .dribble import DRIBBLE_OBS_DIM
+    from .dribbler import DRIBBLE_OBS_DIM
     from .policy import OBS_DIM
 
     return {"direction": OBS_DIM, "dribble": DRIBBLE_OBS_DIM}[task]
@@ -96,7 +96,7 @@ def task_obs_dim(task: str) -> int:
 
 def make_task_env(cfg: "SACConfig"):
     if cfg.task == "dribble":
-        from .dribble import make_dribble_env
+        from .dribbler import make_dribble_env
 
         return make_dribble_env()
     return make_direction_env(cfg.resample_interval)
@@ -105,7 +105,7 @@ def make_task_env(cfg: "SACConfig"):
 def evaluate_task(cfg: "SACConfig", policy, seed: int):
     """The figure that picks best_policy.pt: speed (m/s) for walking, ball-to-goal success for dribbling."""
     if cfg.task == "dribble":
-        from .dribble import evaluate_dribble
+        from .dribbler import evaluate_dribble
 
         return evaluate_dribble(policy, cfg.eval_episodes, seed=seed)
     speed, _, falls = evaluate_speed(policy, cfg.eval_episodes, seed=seed)
