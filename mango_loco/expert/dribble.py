@@ -162,7 +162,8 @@ class DribbleController:
     """``act(global_obs, goal_xy) -> 8-d action`` moving the ball to ``goal_xy`` (see the module docstring).
 
     ``expert`` is the walking ExpertController; ``dribbler`` (optional) a ``LearnedDribbler`` driven by the
-    funnel planner instead. ``direction(global_obs, goal_xy)`` is the world-frame command
+    funnel planner instead, within ``handover`` m of the ball (4 m once dribbling; the range it was trained
+    on); farther away the walking expert follows the same planner to the ball. ``direction(global_obs, goal_xy)`` is the world-frame command
     (length = speed command) that ``act`` gives the walker for the same observation. The controller keeps a
     little state (pushing or not, which front) and resets it by itself when the goal changes or the ant jumps.
     """
@@ -171,7 +172,8 @@ class DribbleController:
                  Kx: float = 1.0, smax: float = 0.7, th: float = 0.35, lose_yaw: float = np.radians(55),
                  switch_at: float = np.radians(55), stage: float = 0.7, near: float = 1.5, slow: float = 0.4,
                  enter_lat: float = 0.5, lose_lat: float = 0.8, smin: float = 0.1, lose_x: float = 0.2,
-                 quarter: bool = True, body_margin: float = 0.7, backoff: float = 0.5, **plan_kw):
+                 quarter: bool = True, body_margin: float = 0.7, backoff: float = 0.5, handover: float = 3.0,
+                 **plan_kw):
         from mango_loco.partitions import joint_slices
 
         self.maze, self.expert, self.dribbler, self.plan_kw = maze, expert, dribbler, plan_kw
@@ -185,6 +187,8 @@ class DribbleController:
         self.enter_lat, self.lose_lat, self.smin, self.lose_x = enter_lat, lose_lat, smin, lose_x
         self.body_margin = body_margin  # the ant's half-width, for straight walks past wall corners
         self.backoff = backoff
+        # A learned dribbler was trained with the ball 0.5-4 m away: the walker brings the ant that close first.
+        self.handover = handover
         self.reset()
 
     def reset(self):
@@ -226,6 +230,8 @@ class DribbleController:
         self._last_ant, self._last_goal = ant.copy(), goal_xy.copy()
         u = _unit(self.ball_target(ball, goal_xy) - ball)
         if self.dribbler is not None:
+            near = self.handover + (1.0 if self.mode == "dribble" else 0.0)  # hysteresis
+            self.mode = "dribble" if np.linalg.norm(ball - ant) < near else "approach"
             return self._funnel(ant, ball, u), 0
         psi, phi_u = self.walker.yaw(g), float(np.arctan2(u[1], u[0]))
         errs = [abs(_wrap(phi_u - psi - k * np.pi / 2)) for k in range(4)]
@@ -280,8 +286,10 @@ class DribbleController:
 
     def act(self, global_obs: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
         g, (d, k) = self._cached_plan(global_obs, goal_xy)
-        if self.dribbler is not None:
+        if self.dribbler is not None and self.mode == "dribble":
             ball = g[self.ball_xy]
             u = _unit(self.ball_target(ball, np.asarray(goal_xy, dtype=np.float64)) - ball)
             return self.dribbler(g, d, u)
+        if self.dribbler is not None:
+            return self.expert(g, d)
         return self.walker(g, d, k)
