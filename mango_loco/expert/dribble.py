@@ -163,9 +163,10 @@ class DribbleController:
 
     ``expert`` is the walking ExpertController; ``dribbler`` (optional) a ``LearnedDribbler`` driven by the
     funnel planner instead, within ``handover`` m of the ball (4 m once dribbling; the range it was trained
-    on); farther away the walking expert follows the same planner to the ball. ``direction(global_obs, goal_xy)`` is the world-frame command
-    (length = speed command) that ``act`` gives the walker for the same observation. The controller keeps a
-    little state (pushing or not, which front) and resets it by itself when the goal changes or the ant jumps.
+    on); farther away the walking expert follows the same planner to the ball. ``direction(global_obs,
+    goal_xy)`` is the world-frame command (length = speed command) that ``act`` gives the walker for the same
+    observation. The controller keeps a little state (pushing or not, which front) and resets it by itself
+    when the goal changes or the ant jumps.
     """
 
     def __init__(self, maze, expert, dribbler=None, c=(0.8, -0.3), K: float = 3.0, s0: float = 0.3,
