@@ -305,3 +305,35 @@ def test_dribble_training_task_places_ball_and_goal_as_documented():
             break
     assert steps == 5 and trunc
     env.close()
+
+
+def test_learned_dribbler_takes_over_only_near_the_ball():
+    """Far from the ball the walker follows the planner; within 3 m (4 m once dribbling) the learned dribbler
+    gets the planner's direction and the unit direction from the ball to its target."""
+    from mango_loco import make_env
+    from mango_loco.expert.dribble import DribbleController
+
+    calls = []
+
+    def walker(g, d):
+        calls.append(("walk", np.asarray(d).copy()))
+        return np.zeros(8)
+
+    def dribbler(g, d, u):
+        calls.append(("dribble", np.asarray(u).copy()))
+        return np.ones(8)
+
+    env = make_env("antsoccer-arena-navigate-v0", "2x4")
+    env.reset(seed=0, options={"task_id": 1})
+    maze = env.maze
+    ctrl = DribbleController(maze, walker, dribbler)
+    ant, _ = maze.get_agent_ball_xy()
+    goal = np.array(maze.cur_goal_xy, dtype=float)
+    for dist, expected in ((6.0, "walk"), (2.5, "dribble"), (3.5, "dribble"), (4.5, "walk"), (3.5, "walk")):
+        maze.set_agent_ball_xy(ant, ant + np.array([dist, 0.0]))
+        action = ctrl.act(np.concatenate([maze.data.qpos, maze.data.qvel]), goal)
+        assert calls[-1][0] == expected, (dist, calls[-1][0])
+        assert np.all(action == (1.0 if expected == "dribble" else 0.0))
+        if expected == "dribble":
+            assert np.isclose(np.linalg.norm(calls[-1][1]), 1.0, atol=1e-5)
+    env.close()
