@@ -216,11 +216,20 @@ class DribbleController:
                     return False
         return True
 
+    def _out_of_walls(self, aim, ball):
+        """(aim point, whether it moved): an aim in (or at) a wall slides toward the ball until it is free."""
+        moved = False
+        for _ in range(10):
+            if self._free_segment(aim, aim, margin=0.5):
+                break
+            aim, moved = aim + 0.2 * _unit(ball - aim), True
+        return aim, moved
+
     def _funnel(self, ant, ball, u):
-        aim, _ = plan_aim(ant, ball, u, **self.plan_kw)
+        aim, moved = self._out_of_walls(plan_aim(ant, ball, u, **self.plan_kw)[0], ball)
         if not self._free_segment(ant, aim, margin=self.body_margin):
             return subgoal_direction(self.maze, ant, aim)
-        return plan_direction(ant, ball, u, **self.plan_kw)
+        return _unit(aim - ant) if moved else plan_direction(ant, ball, u, **self.plan_kw)
 
     def _plan(self, g: np.ndarray, goal_xy: np.ndarray) -> tuple[np.ndarray, int]:
         """(world-frame command for the walker, front k); updates the push state."""
@@ -261,12 +270,7 @@ class DribbleController:
         v = frame[:, 0]
         kw = dict(behind=self.c[0] + self.stage, push_through=-self.c[0])
         kw.update(self.plan_kw)
-        aim, _ = plan_aim(ant, line_ball, v, **kw)
-        moved = False
-        for _ in range(10):  # an aim point in (or at) a wall: slide it toward the ball
-            if self._free_segment(aim, aim, margin=0.5):
-                break
-            aim, moved = aim + 0.2 * _unit(ball - aim), True
+        aim, moved = self._out_of_walls(plan_aim(ant, line_ball, v, **kw)[0], ball)
         if not self._free_segment(ant, aim, margin=self.body_margin):
             d = subgoal_direction(self.maze, ant, aim)
         else:
