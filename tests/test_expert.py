@@ -329,8 +329,10 @@ def test_learned_dribbler_takes_over_only_near_the_ball():
     ctrl = DribbleController(maze, walker, dribbler)
     ant, _ = maze.get_agent_ball_xy()
     goal = np.array(maze.cur_goal_xy, dtype=float)
+    toward = (goal - ant) / np.linalg.norm(goal - ant)  # the ball stays inside the arena
+    assert np.linalg.norm(goal - ant) > 7.0
     for dist, expected in ((6.0, "walk"), (2.5, "dribble"), (3.5, "dribble"), (4.5, "walk"), (3.5, "walk")):
-        maze.set_agent_ball_xy(ant, ant + np.array([dist, 0.0]))
+        maze.set_agent_ball_xy(ant, ant + dist * toward)
         action = ctrl.act(np.concatenate([maze.data.qpos, maze.data.qvel]), goal)
         assert calls[-1][0] == expected, (dist, calls[-1][0])
         assert np.all(action == (1.0 if expected == "dribble" else 0.0))

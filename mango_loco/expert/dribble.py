@@ -217,12 +217,16 @@ class DribbleController:
         return True
 
     def _out_of_walls(self, aim, ball):
-        """(aim point, whether it moved): an aim in (or at) a wall slides toward the ball until it is free."""
+        """(aim point, whether it moved): an aim in (or at) a wall slides toward the ball until it is free;
+        one still in a wall or outside the maze after 2 m becomes the ball itself."""
         moved = False
         for _ in range(10):
             if self._free_segment(aim, aim, margin=0.5):
                 break
             aim, moved = aim + 0.2 * _unit(ball - aim), True
+        else:
+            if not self._free_segment(aim, aim):
+                aim = np.array(ball, dtype=np.float64)
         return aim, moved
 
     def _funnel(self, ant, ball, u):
