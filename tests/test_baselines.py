@@ -189,12 +189,15 @@ def test_goals_are_one_state_seen_by_every_agent():
 # ------------------------------------------------------------------------------------ decentralization
 
 
-@pytest.mark.parametrize("cls,cfg", [
-    (GCMBC, GCMBCConfig(hidden=16, layers=2)),
-    (ICRL, ICRLConfig(hidden=16, layers=2, latent_dim=8)),
-    (IHIQL, IHIQLConfig(hidden=16, layers=2)),
-    (HIQLCTDE, HIQLCTDEConfig(hidden=16, layers=2)),
-])
+def every_algo(width: int):
+    """(agent class, small config) of each algorithm, for parametrized tests."""
+    return [(GCMBC, GCMBCConfig(hidden=width, layers=2)),
+            (ICRL, ICRLConfig(hidden=width, layers=2, latent_dim=width // 2)),
+            (IHIQL, IHIQLConfig(hidden=width, layers=2)),
+            (HIQLCTDE, HIQLCTDEConfig(hidden=width, layers=2))]
+
+
+@pytest.mark.parametrize("cls,cfg", every_algo(16))
 def test_agent_i_action_ignores_agent_j_inputs(cls, cfg):
     torch.manual_seed(0)
     agent = cls(Spec(3, 4, 2, 12), cfg)
@@ -214,12 +217,7 @@ def test_agent_i_action_ignores_agent_j_inputs(cls, cfg):
         assert not torch.allclose(agent.critic_value(o, g), agent.critic_value(o2, g))
 
 
-@pytest.mark.parametrize("cls,cfg", [
-    (GCMBC, GCMBCConfig(hidden=64, layers=2)),
-    (ICRL, ICRLConfig(hidden=64, layers=2, latent_dim=64)),
-    (IHIQL, IHIQLConfig(hidden=64, layers=2)),
-    (HIQLCTDE, HIQLCTDEConfig(hidden=64, layers=2)),
-])
+@pytest.mark.parametrize("cls,cfg", every_algo(64))
 def test_bf16_autocast_losses_match_fp32_and_keep_float32_state(cls, cfg):
     """precision="bf16": the same batch and weights give losses within bfloat16 rounding of the float32 ones;
     narrow outputs, parameters and optimizer state stay float32 and an update still moves the weights."""
