@@ -31,7 +31,6 @@ the funnel planner gives it its walking direction (ogbench's maze oracle around 
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from mango_loco.oracle import subgoal_direction
