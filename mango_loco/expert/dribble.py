@@ -36,10 +36,7 @@ import numpy as np
 from mango_loco.oracle import subgoal_direction
 
 from .dribbler import DEFAULT_DRIBBLER, DRIBBLE_OBS_DIM, load_dribbler  # noqa: F401  (the learned dribbler)
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / (np.linalg.norm(v) + 1e-6)
+from .geometry import qmul as _qmul, qz as _qz, rot as _rot, unit as _unit, wrap as _wrap, yaw_of
 
 
 def plan_aim(ant: np.ndarray, ball: np.ndarray, u: np.ndarray, behind: float = 1.2, push_through: float = 0.6,
@@ -63,31 +60,6 @@ def plan_direction(ant: np.ndarray, ball: np.ndarray, u: np.ndarray, clearance: 
     if wrong_side and dist < clearance:  # too close on the wrong side: step away from the ball too
         d = _unit(d + 2.0 * (clearance - dist) / clearance * rel / (dist + 1e-6))
     return d
-
-
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def _qz(angle: float) -> np.ndarray:
-    return np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])
-
-
-def yaw_of(quat: np.ndarray) -> float:
-    w, x, y, z = quat
-    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
-
-
-def _rot(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s], [s, c]])
-
-
-def _wrap(angle: float) -> float:
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
 
 
 # Ankle joint axis = leg direction rotated by +90 deg (sign +1) or -90 deg (sign -1; those legs' ranges are negated).
@@ -234,14 +206,14 @@ class DribbleController:
             return subgoal_direction(self.maze, ant, aim)
         return _unit(aim - ant) if moved else plan_direction(ant, ball, u, **self.plan_kw)
 
-    def _plan(self, g: np.ndarray, goal_xy: np.ndarray) -> tuple[np.ndarray, int]:
-        """(world-frame command for the walker, front k); updates the push state."""
+    def _plan(self, g: np.ndarray, goal_xy: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, int]:
+        """(world-frame command for the walker, front k) for the ball's target direction ``u``; updates the
+        push state."""
         ant, ball = g[self.ant_xy], g[self.ball_xy]
         if (self._last_goal is None or np.linalg.norm(goal_xy - self._last_goal) > 1e-6
                 or np.linalg.norm(ant - self._last_ant) > 1.0):
             self.pushing, self.front = False, None  # a new episode or a new goal
         self._last_ant, self._last_goal = ant.copy(), goal_xy.copy()
-        u = _unit(self.ball_target(ball, goal_xy) - ball)
         if self.dribbler is not None:
             near = self.handover + (1.0 if self.mode == "dribble" else 0.0)  # hysteresis
             self.mode = "dribble" if np.linalg.norm(ball - ant) < near else "approach"
@@ -286,18 +258,16 @@ class DribbleController:
         goal = np.asarray(goal_xy, dtype=np.float64)
         key = (g.tobytes(), goal.tobytes())
         if self._cache is None or self._cache[0] != key:
-            self._cache = (key, self._plan(g, goal))
-        return g, self._cache[1]
+            ball = g[self.ball_xy]
+            u = _unit(self.ball_target(ball, goal) - ball)
+            self._cache = (key, self._plan(g, goal, u), u)
+        return g, self._cache[1], self._cache[2]
 
     def direction(self, global_obs: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
         return self._cached_plan(global_obs, goal_xy)[1][0]
 
     def act(self, global_obs: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
-        g, (d, k) = self._cached_plan(global_obs, goal_xy)
-        if self.dribbler is not None and self.mode == "dribble":
-            ball = g[self.ball_xy]
-            u = _unit(self.ball_target(ball, np.asarray(goal_xy, dtype=np.float64)) - ball)
-            return self.dribbler(g, d, u)
+        g, (d, k), u = self._cached_plan(global_obs, goal_xy)
         if self.dribbler is not None:
-            return self.expert(g, d)
+            return self.dribbler(g, d, u) if self.mode == "dribble" else self.expert(g, d)
         return self.walker(g, d, k)

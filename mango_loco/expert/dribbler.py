@@ -19,18 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .geometry import qmul, qz, rot, unit, yaw_of
+
 DRIBBLE_OBS_DIM = 27 + 2 + 2 + 2 + 2
 DEFAULT_DRIBBLER = Path(__file__).resolve().parents[2] / "assets" / "ant_expert_dribble.pt"
 EPISODE_STEPS = 400
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / (np.linalg.norm(v) + 1e-6)
-
-
-def _rot(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s], [s, c]])
 
 
 class DribblerInput:
@@ -53,11 +46,9 @@ class DribblerInput:
 
     def __call__(self, global_obs: np.ndarray, walk_dir: np.ndarray, u: np.ndarray) -> np.ndarray:
         g = np.asarray(global_obs, dtype=np.float64)
-        w, x, y, z = g[self.quat]
-        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-        c, s = np.cos(yaw / 2), np.sin(yaw / 2)  # q' = q_z(-yaw) * q
-        q = np.array([c * w + s * z, c * x + s * y, c * y - s * x, c * z - s * w])
-        to_heading = _rot(-yaw)
+        yaw = yaw_of(g[self.quat])
+        q = qmul(qz(-yaw), g[self.quat])  # the torso's orientation with its yaw taken out
+        to_heading = rot(-yaw)
         state = g[self.state_index]
         state[self.s_quat] = q if q[0] >= 0 else -q
         state[self.s_vxy] = to_heading @ state[self.s_vxy]
@@ -131,7 +122,7 @@ def make_dribble_env(episode_steps: int = EPISODE_STEPS):
         def _obs(self):
             g = self._global()
             ant, ball = self.inputs.ant_ball(g)
-            u = _unit(np.asarray(self.env.unwrapped.cur_goal_xy) - ball)
+            u = unit(np.asarray(self.env.unwrapped.cur_goal_xy) - ball)
             return self.inputs(g, plan_direction(ant, ball, u), u)
 
         def reset(self, *, seed=None, options=None):
