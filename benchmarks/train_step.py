@@ -161,11 +161,11 @@ def main():
         print(f"same bmm in bfloat16: {matmul_peak(torch.bfloat16):.0f} GFLOP/s", flush=True)
 
     variants = {}  # (batch, hidden, conf, kind, precision) -> (agent, sampler, flops)
+    datasets = {conf: synthetic_dataset(*dims) for conf, dims in CONFS.items()}
     for precision in precisions:
         for batch_size, hidden in ((1024, 512), (256, 256)):
             for conf, (n, d, a) in CONFS.items():
-                ds = synthetic_dataset(n, d, a)
-                sampler = GoalSampler(ds, device=DEVICE, seed=0)
+                sampler = GoalSampler(datasets[conf], device=DEVICE, seed=0)
                 cfg = IHIQLConfig(hidden=hidden)
                 agent = IHIQL(Spec.from_sampler(sampler), cfg).to(DEVICE)
                 agent.precision = precision
