@@ -12,19 +12,48 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from .encoders import make_encoder
+
 
 @dataclass(frozen=True)
 class Spec:
-    """Sizes of one multi-agent problem (local dims padded to the widest agent)."""
+    """Sizes of one multi-agent problem (local dims padded to the widest agent).
+
+    ``obs_shape`` is one agent's observation: ``(obs_dim,)`` for state vectors, ``(H, W, C)`` for images;
+    ``global_obs_shape`` the CTDE critic's (for images: every agent's camera on the channel axis)."""
 
     num_agents: int
     obs_dim: int
     action_dim: int
     global_obs_dim: int
+    obs_shape: tuple | None = None
+    global_obs_shape: tuple | None = None
+
+    def __post_init__(self):  # runs saved before pixels had no shapes: they were vectors
+        object.__setattr__(self, "obs_shape", tuple(self.obs_shape or (self.obs_dim,)))
+        object.__setattr__(self, "global_obs_shape", tuple(self.global_obs_shape or (self.global_obs_dim,)))
 
     @classmethod
     def from_sampler(cls, s):
-        return cls(s.num_agents, s.obs_dim, s.action_dim, s.global_obs_dim)
+        return cls(s.num_agents, s.obs_dim, s.action_dim, s.global_obs_dim, s.obs_shape, s.global_obs_shape)
+
+    @property
+    def pixels(self) -> bool:
+        return len(self.obs_shape) == 3
+
+
+@dataclass
+class EncoderConfig:
+    """The encoder seam every algorithm's config inherits (OGBench: ``encoder``, ``p_aug``)."""
+
+    encoder: str = "mlp"  # "mlp": state vectors as they are; "impala_small": the IMPALA CNN for 64x64 images
+    encoder_dim: int = 512  # width of the image encoder's dense output layer
+    p_aug: float = 0.0  # probability that a batch gets random crops (pad 4; pixels only, Table 6: 0.5)
+
+
+def make_obs_encoder(cfg: EncoderConfig, stack: int, shape: tuple):
+    """A fresh encoder of the config's kind for ``stack`` copies of inputs of ``shape``."""
+    return make_encoder(cfg.encoder, stack, shape, cfg.encoder_dim)
 
 
 def expectile_loss(adv: torch.Tensor, diff: torch.Tensor, expectile: float) -> torch.Tensor:
@@ -38,12 +67,14 @@ def awr_weights(adv: torch.Tensor, alpha: float, max_weight: float = 100.0) -> t
     return torch.exp(alpha * adv).clamp(max=max_weight)
 
 
-def hierarchical_actor_losses(low_actor, high_actor, obs, low_rep, high_goals, high_target, actions,
+def hierarchical_actor_losses(low_actor, high_actor, low_input, high_input, high_target, actions,
                               adv_low, adv_high, low_alpha, high_alpha):
-    """AWR losses of HIQL's low-level (eq. 8) and high-level (eq. 7) policies, summed over agents."""
-    low_logp = low_actor.log_prob(torch.cat([obs, low_rep], -1), actions)  # (A, B)
+    """AWR losses of HIQL's low-level (eq. 8) and high-level (eq. 7) policies, summed over agents.
+
+    ``low_input`` = [s^l(o), phi(o, o^{t+k})] and ``high_input`` = the high actor's encoding of (o, g)."""
+    low_logp = low_actor.log_prob(low_input, actions)  # (A, B)
     low_loss = -(awr_weights(adv_low, low_alpha) * low_logp).mean(-1).sum()
-    high_logp = high_actor.log_prob(torch.cat([obs, high_goals], -1), high_target)
+    high_logp = high_actor.log_prob(high_input, high_target)
     high_loss = -(awr_weights(adv_high, high_alpha) * high_logp).mean(-1).sum()
     info = {"low_actor/loss": low_loss.detach(), "high_actor/loss": high_loss.detach(),
             "low_actor/adv": adv_low.mean(), "high_actor/adv": adv_high.mean()}

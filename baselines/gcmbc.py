@@ -2,6 +2,7 @@
 
   eq. 1  J(theta_i) = E_{(o_i, a_i) ~ D, g_i ~ p_traj(. | tau)} [ log pi_i(a_i | o_i, g_i) ]
 Goals are future states of the same trajectory (uniform offsets, OGBench GCBC's actor_p_trajgoal = 1).
+The actor reads its encoder's features of the early-fused o_i ‖ g_i (pixels: one CNN over both images).
 """
 
 from __future__ import annotations
@@ -10,12 +11,13 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, hidden
+from .common import Agent, EncoderConfig, hidden, make_obs_encoder
+from .encoders import GCEncoder, fused_shape
 from .networks import GaussianActor
 
 
 @dataclass
-class GCMBCConfig:
+class GCMBCConfig(EncoderConfig):
     lr: float = 3e-4
     hidden: int = 512
     layers: int = 3
@@ -33,20 +35,23 @@ class GCMBC(Agent):
 
     def __init__(self, spec, cfg: GCMBCConfig):
         super().__init__(spec, cfg)
-        self.actor = GaussianActor(spec.num_agents, 2 * spec.obs_dim, hidden(cfg), spec.action_dim,
+        n = spec.num_agents
+        self.actor_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(spec.obs_shape)))
+        self.actor = GaussianActor(n, self.actor_encoder.out_dim, hidden(cfg), spec.action_dim,
                                    cfg.const_std, cfg.actor_layer_norm)
 
     def sample(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
         g = s.goal_idxs(t, c.actor_p_curgoal, c.actor_p_trajgoal, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
-        return {"obs": s.local(t), "actions": s.actions(t), "actor_goals": s.local(g)}
+        batch = {"obs": s.local(t), "actions": s.actions(t), "actor_goals": s.local(g)}
+        return s.augment(batch, ("obs", "actor_goals"), c.p_aug)
 
     def losses(self, batch):
-        logp = self.actor.log_prob(torch.cat([batch["obs"], batch["actor_goals"]], -1), batch["actions"])  # (A, B)
+        logp = self.actor.log_prob(self.actor_encoder(batch["obs"], batch["actor_goals"]), batch["actions"])  # (A, B)
         loss = -logp.mean(-1).sum()
         return loss, {"actor/loss": loss.detach(), "actor/log_prob": logp.mean().detach()}
 
     @torch.no_grad()
     def act(self, obs, goals, temperature=0.0, generator=None):
-        return self.actor.sample(torch.cat([obs, goals], -1), temperature, generator).clamp(-1.0, 1.0)
+        return self.actor.sample(self.actor_encoder(obs, goals), temperature, generator).clamp(-1.0, 1.0)

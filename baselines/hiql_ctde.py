@@ -11,6 +11,9 @@
          phi^local_i is learned separately from phi^global: through the low-level actor's loss (the only
          objective that sees it), with the high-level target z_i taken without gradient.
 Execution is decentralized: agent i's action depends on (o_i, g_i) only.
+Pixels: the global observation is every agent's camera image on the channel axis (64x64x6 for two arms), the
+view a centralized critic gets when nothing but the agents' own cameras exists; phi^global reads the fused
+global o ‖ g (12 channels). Encoders otherwise as in IHIQL.
 """
 
 from __future__ import annotations
@@ -20,14 +23,18 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, hidden, hierarchical_actor_losses
-from .ihiql import IHIQL, IHIQLConfig
-from .networks import GaussianActor, GoalRep, GoalValue, length_normalize
+from .common import Agent, hidden, hierarchical_actor_losses, make_obs_encoder
+from .encoders import GCEncoder, fused_shape
+from .ihiql import IHIQL, IMAGE_KEYS, IHIQLConfig, goal_value
+from .networks import GaussianActor, GoalRep, length_normalize
 
 
 @dataclass
 class HIQLCTDEConfig(IHIQLConfig):
     pass  # Table 6 gives HIQL-CTDE the same hyperparameters as IHIQL
+
+
+GLOBAL_KEYS = ("g_obs", "g_next_obs", "g_value_goals", "g_low_goals", "g_high_goals", "g_high_targets")
 
 
 class HIQLCTDE(Agent):
@@ -38,12 +45,15 @@ class HIQLCTDE(Agent):
 
     def __init__(self, spec, cfg: HIQLCTDEConfig):
         super().__init__(spec, cfg)
-        n, d, r = spec.num_agents, spec.obs_dim, cfg.rep_dim
-        self.value = GoalValue(1, spec.global_obs_dim, hidden(cfg), r, ensemble=2)  # V(o, phi^global(o, g))
+        n, d, r, shape = spec.num_agents, spec.obs_dim, cfg.rep_dim, spec.obs_shape
+        self.value = goal_value(cfg, 1, spec.global_obs_dim, spec.global_obs_shape)  # V(o, phi^global(o, g))
         self.target_value = copy.deepcopy(self.value).requires_grad_(False)
-        self.local_rep = GoalRep(n, d, hidden(cfg), r)  # phi^local_i(o_i, g_i)
-        self.low_actor = GaussianActor(n, d + r, hidden(cfg), spec.action_dim, cfg.const_std, cfg.actor_layer_norm)
-        self.high_actor = GaussianActor(n, 2 * d, hidden(cfg), r, cfg.const_std, cfg.actor_layer_norm)
+        self.local_rep = GoalRep(n, d, hidden(cfg), r, encoder=make_obs_encoder(cfg, n, fused_shape(shape)))
+        self.low_encoder = make_obs_encoder(cfg, n, shape)
+        self.low_actor = GaussianActor(n, self.low_encoder.out_dim + r, hidden(cfg), spec.action_dim, cfg.const_std,
+                                       cfg.actor_layer_norm)
+        self.high_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(shape)))
+        self.high_actor = GaussianActor(n, self.high_encoder.out_dim, hidden(cfg), r, cfg.const_std, cfg.actor_layer_norm)
 
     def sample(self, s, batch_size):
         c = self.cfg
@@ -52,34 +62,39 @@ class HIQLCTDE(Agent):
         rewards, masks = s.reward_mask(t, vg)
         low = s.subgoal_idxs(t, c.subgoal_steps)
         hg, ht = s.high_idxs(t, c.subgoal_steps, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
-        g = lambda i: s.glob(i).unsqueeze(0)  # (1, B, D): the global stack of one
-        return {
+        g = lambda i: s.glob(i).unsqueeze(0)  # (1, B, ...): the global stack of one
+        batch = {
             "obs": s.local(t), "actions": s.actions(t), "low_goals": s.local(low),
             "high_goals": s.local(hg), "high_targets": s.local(ht), "rewards": rewards, "masks": masks,
             "g_obs": g(t), "g_next_obs": g(t + 1), "g_value_goals": g(vg),
             "g_low_goals": g(low), "g_high_goals": g(hg), "g_high_targets": g(ht),
         }
+        return s.augment(batch, [k for k in IMAGE_KEYS if k in batch] + list(GLOBAL_KEYS), c.p_aug)
 
     def losses(self, batch):
         c = self.cfg
-        value_loss, info = self.value_loss(self.value, self.target_value, batch["g_obs"], batch["g_next_obs"],
-                                           batch["g_value_goals"], batch["rewards"], batch["masks"])
-        adv_low, adv_high, _ = self.advantages(self.value, batch["g_obs"], batch["g_next_obs"], batch["g_low_goals"],
-                                               batch["g_high_goals"], batch["g_high_targets"])  # (1, B): shared
+        g_obs = batch["g_obs"]
+        g_state = self.value.state_encoder(g_obs)
+        value_loss, info = self.value_loss(self.value, self.target_value, g_obs, batch["g_next_obs"],
+                                           batch["g_value_goals"], batch["rewards"], batch["masks"], state=g_state)
+        adv_low, adv_high, _, _ = self.advantages(self.value, g_obs, batch["g_next_obs"], batch["g_low_goals"],
+                                                  batch["g_high_goals"], batch["g_high_targets"], g_state.detach(),
+                                                  with_z=False)  # (1, B): shared by every agent
         obs = batch["obs"]
         low_rep = self.local_rep(obs, batch["low_goals"])  # gradient from the low actor trains phi^local
         with torch.no_grad():
             high_target = self.local_rep(obs, batch["high_targets"])
         actor_loss, actor_info = hierarchical_actor_losses(
-            self.low_actor, self.high_actor, obs, low_rep, batch["high_goals"], high_target, batch["actions"],
+            self.low_actor, self.high_actor, torch.cat([self.low_encoder(obs), low_rep], -1),
+            self.high_encoder(obs, batch["high_goals"]), high_target, batch["actions"],
             adv_low, adv_high, c.low_alpha, c.high_alpha)
         info.update(actor_info)
         return value_loss + actor_loss, info
 
     @torch.no_grad()
     def act(self, obs, goals, temperature=0.0, generator=None):
-        z = length_normalize(self.high_actor.sample(torch.cat([obs, goals], -1), temperature, generator))
-        return self.low_actor.sample(torch.cat([obs, z], -1), temperature, generator).clamp(-1.0, 1.0)
+        z = length_normalize(self.high_actor.sample(self.high_encoder(obs, goals), temperature, generator))
+        return self.low_actor.sample(torch.cat([self.low_encoder(obs), z], -1), temperature, generator).clamp(-1.0, 1.0)
 
     def critic_value(self, global_obs, global_goals):
         """V(o, g) of the centralized critic, (B,): for tests and analysis."""

@@ -11,6 +11,9 @@ Per agent i (stacked):
   DDPG+BC (locomotion, Table 6's alpha per dataset type):
          J = -E[ Q(o, mu(o, g), g) ] / stopgrad(E|Q|) - alpha E[ log pi(a | o, g) ],  Q = min_e f_e,
          with the critic's parameters frozen inside this term (its gradient flows only into the actor).
+Encoders (OGBench CRL): the critics encode observation and goal apart (phi(s(o), a), psi(e(g)), one state
+and one goal encoder per critic, shared by its ensemble); the actor reads the early-fused o ‖ g. Each
+critic encodes the batch's observations once: the actor's AWR weights reuse those features.
 """
 
 from __future__ import annotations
@@ -21,12 +24,13 @@ import torch
 import torch.nn.functional as F
 from torch.func import functional_call
 
-from .common import Agent, awr_weights, hidden
+from .common import Agent, EncoderConfig, awr_weights, hidden, make_obs_encoder
+from .encoders import GCEncoder, fused_shape
 from .networks import BilinearCritic, GaussianActor, gaussian_log_prob
 
 
 @dataclass
-class ICRLConfig:
+class ICRLConfig(EncoderConfig):
     lr: float = 3e-4
     hidden: int = 512
     layers: int = 3
@@ -61,33 +65,45 @@ class ICRL(Agent):
         if cfg.actor_loss not in ("ddpgbc", "awr"):
             raise ValueError(f"ICRL actor_loss must be 'ddpgbc' or 'awr', got {cfg.actor_loss!r}")
         super().__init__(spec, cfg)
-        n, d, a = spec.num_agents, spec.obs_dim, spec.action_dim
-        self.critic = BilinearCritic(n, d, a, hidden(cfg), cfg.latent_dim, ensemble=2)
-        self.value = BilinearCritic(n, d, 0, hidden(cfg), cfg.latent_dim, ensemble=1) if cfg.actor_loss == "awr" else None
-        self.actor = GaussianActor(n, 2 * d, hidden(cfg), a, cfg.const_std, cfg.actor_layer_norm)
+        n, d, a, shape = spec.num_agents, spec.obs_dim, spec.action_dim, spec.obs_shape
+
+        def critic(action_dim, ensemble):
+            return BilinearCritic(n, d, action_dim, hidden(cfg), cfg.latent_dim, ensemble=ensemble,
+                                  state_encoder=make_obs_encoder(cfg, n, shape), goal_encoder=make_obs_encoder(cfg, n, shape))
+
+        self.critic = critic(a, 2)
+        self.value = critic(0, 1) if cfg.actor_loss == "awr" else None
+        self.actor_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(shape)))
+        self.actor = GaussianActor(n, self.actor_encoder.out_dim, hidden(cfg), a, cfg.const_std, cfg.actor_layer_norm)
 
     def sample(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
         vg = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal, c.value_geom_sample, c.discount)
         ag = s.goal_idxs(t, c.actor_p_curgoal, c.actor_p_trajgoal, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
-        return {"obs": s.local(t), "actions": s.actions(t), "value_goals": s.local(vg), "actor_goals": s.local(ag)}
+        batch = {"obs": s.local(t), "actions": s.actions(t), "value_goals": s.local(vg), "actor_goals": s.local(ag)}
+        return s.augment(batch, ("obs", "value_goals", "actor_goals"), c.p_aug)
 
-    def actor_loss(self, batch):
+    def actor_loss(self, batch, critic_state=None, value_state=None):
+        """``critic_state`` / ``value_state``: the critics' (detached) features of the batch's observations,
+        when the critic losses computed them already."""
         c = self.cfg
         obs, goals, actions = batch["obs"], batch["actor_goals"], batch["actions"]
-        x = torch.cat([obs, goals], -1)
-        mean, log_std = self.actor(x)
+        if critic_state is None:
+            with torch.no_grad():
+                critic_state = self.critic.state_encoder(obs)
+                value_state = self.value.state_encoder(obs) if self.value is not None else None
+        mean, log_std = self.actor(self.actor_encoder(obs, goals))
         log_prob = gaussian_log_prob(mean, log_std, actions)  # (A, B)
         if c.actor_loss == "awr":
             with torch.no_grad():
-                q = self.critic(obs, goals, actions).min(1).values
-                v = self.value(obs, goals)[:, 0]
+                q = self.critic(obs, goals, actions, state=critic_state).min(1).values
+                v = self.value(obs, goals, state=value_state)[:, 0]
                 w = awr_weights(q - v, c.alpha)
             loss = -(w * log_prob).mean(-1)
             return loss.sum(), {"actor/loss": loss.mean().detach(), "actor/adv": (q - v).mean()}
         frozen = {k: p.detach() for k, p in self.critic.named_parameters()}
-        q = functional_call(self.critic, frozen, (obs, goals, mean.clamp(-1.0, 1.0))).min(1).values  # (A, B)
+        q = functional_call(self.critic, frozen, (obs, goals, mean.clamp(-1.0, 1.0), critic_state)).min(1).values
         q_loss = -q.mean(-1) / (q.abs().mean(-1).detach() + 1e-6)
         bc_loss = -c.alpha * log_prob.mean(-1)
         return (q_loss + bc_loss).sum(), {"actor/q_loss": q_loss.mean().detach(), "actor/bc_loss": bc_loss.mean().detach(),
@@ -95,17 +111,21 @@ class ICRL(Agent):
 
     def losses(self, batch):
         obs, vg = batch["obs"], batch["value_goals"]
-        critic_loss = contrastive_loss(self.critic.logits(obs, vg, batch["actions"]))
+        critic_state = self.critic.state_encoder(obs)
+        critic_loss = contrastive_loss(self.critic.logits(obs, vg, batch["actions"], state=critic_state))
         loss = critic_loss.sum()
         info = {"critic/loss": critic_loss.mean().detach()}
+        value_state = None
         if self.value is not None:
-            value_loss = contrastive_loss(self.value.logits(obs, vg))
+            value_state = self.value.state_encoder(obs)
+            value_loss = contrastive_loss(self.value.logits(obs, vg, state=value_state))
             loss = loss + value_loss.sum()
             info["value/loss"] = value_loss.mean().detach()
-        actor_loss, actor_info = self.actor_loss(batch)
+            value_state = value_state.detach()
+        actor_loss, actor_info = self.actor_loss(batch, critic_state.detach(), value_state)
         info.update(actor_info)
         return loss + actor_loss, info
 
     @torch.no_grad()
     def act(self, obs, goals, temperature=0.0, generator=None):
-        return self.actor.sample(torch.cat([obs, goals], -1), temperature, generator).clamp(-1.0, 1.0)
+        return self.actor.sample(self.actor_encoder(obs, goals), temperature, generator).clamp(-1.0, 1.0)

@@ -9,6 +9,10 @@ Per agent i (all agents computed at once on the stacked axis):
                  z^{t+k} = phi_i(o^t, o^{t+k}) (no gradient into phi from the actors).
   eq. 8  low     J = E[ exp(alpha_l (V(o^{t+1}, o^{t+k}) - V(o^t, o^{t+k}))) log pi^l(a^t | o^t, z^{t+k}) ].
 Acting: z = normalize(pi^h mean), a = clip(pi^l mean) at temperature 0.
+Encoders (OGBench HIQL): V reads a state encoder s^V(o) beside phi(o, g), and phi reads the early-fused
+o ‖ g; pi^l reads its own s^l(o) beside phi(o, o^{t+k}); pi^h reads the early-fused o ‖ g. Within a step
+each network encodes each image once: s^V's features of o serve the value loss and (detached) the
+advantages, and phi's no-gradient pairs (advantages, z^{t+k}) go through in one call.
 """
 
 from __future__ import annotations
@@ -18,12 +22,13 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, expectile_loss, hidden, hierarchical_actor_losses
+from .common import Agent, EncoderConfig, expectile_loss, hidden, hierarchical_actor_losses, make_obs_encoder
+from .encoders import GCEncoder, fused_shape
 from .networks import GaussianActor, GoalValue, length_normalize
 
 
 @dataclass
-class IHIQLConfig:
+class IHIQLConfig(EncoderConfig):
     lr: float = 3e-4
     hidden: int = 512  # Table 6
     layers: int = 3
@@ -51,11 +56,14 @@ class IHIQL(Agent):
 
     def __init__(self, spec, cfg: IHIQLConfig):
         super().__init__(spec, cfg)
-        n, d, r = spec.num_agents, spec.obs_dim, cfg.rep_dim
-        self.value = GoalValue(n, d, hidden(cfg), r, ensemble=2)
+        n, d, r, shape = spec.num_agents, spec.obs_dim, cfg.rep_dim, spec.obs_shape
+        self.value = goal_value(cfg, n, d, shape)
         self.target_value = copy.deepcopy(self.value).requires_grad_(False)
-        self.low_actor = GaussianActor(n, d + r, hidden(cfg), spec.action_dim, cfg.const_std, cfg.actor_layer_norm)
-        self.high_actor = GaussianActor(n, 2 * d, hidden(cfg), r, cfg.const_std, cfg.actor_layer_norm)
+        self.low_encoder = make_obs_encoder(cfg, n, shape)  # s^l(o); the subgoal's phi comes from the value
+        self.low_actor = GaussianActor(n, self.low_encoder.out_dim + r, hidden(cfg), spec.action_dim, cfg.const_std,
+                                       cfg.actor_layer_norm)
+        self.high_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(shape)))
+        self.high_actor = GaussianActor(n, self.high_encoder.out_dim, hidden(cfg), r, cfg.const_std, cfg.actor_layer_norm)
 
     def sample(self, s, batch_size):
         c = self.cfg
@@ -64,50 +72,68 @@ class IHIQL(Agent):
                                  c.value_geom_sample, c.discount)
         rewards, masks = s.reward_mask(t, value_goal)
         high_goal, high_target = s.high_idxs(t, c.subgoal_steps, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
-        return {
+        batch = {
             "obs": s.local(t), "next_obs": s.local(t + 1), "actions": s.actions(t),
             "value_goals": s.local(value_goal), "rewards": rewards, "masks": masks,
             "low_goals": s.local(s.subgoal_idxs(t, c.subgoal_steps)),
             "high_goals": s.local(high_goal), "high_targets": s.local(high_target),
         }
+        return s.augment(batch, IMAGE_KEYS, c.p_aug)
 
-    def value_loss(self, value, target_value, obs, next_obs, goals, rewards, masks):
-        """Eq. 6 for stacked values (S, E, B); shared with HIQL-CTDE, whose stack is the one global value."""
+    def value_loss(self, value, target_value, obs, next_obs, goals, rewards, masks, state=None):
+        """Eq. 6 for stacked values (S, E, B); shared with HIQL-CTDE, whose stack is the one global value.
+        ``state``: the online value's state features of ``obs`` when already computed."""
         c, b = self.cfg, obs.shape[1]
         with torch.no_grad():
             vt, _ = target_value(torch.cat([next_obs, obs], 1), torch.cat([goals, goals], 1))
             next_vt, vt_now = vt[..., :b], vt[..., b:]
             adv = rewards + c.discount * masks * next_vt.min(1).values - vt_now.mean(1)  # (S, B)
             q = rewards + c.discount * masks * next_vt  # (S, E, B): each head's own target
-        v, _ = value(obs, goals)
+        v, _ = value(obs, goals) if state is None else value(obs, goals, state=state)
         loss = expectile_loss(adv.unsqueeze(1), q - v, c.expectile).mean(-1).sum(1)  # (S,)
         return loss.sum(), {"value/loss": loss.mean().detach(), "value/v_mean": v.mean().detach()}
 
     @torch.no_grad()
-    def advantages(self, value, obs, next_obs, low_goals, high_goals, high_targets):
-        """Eqs. 7-8's TD advantages from one batched no-grad value call; also returns phi(o, o^{t+k})."""
+    def advantages(self, value, obs, next_obs, low_goals, high_goals, high_targets, obs_state, with_z=True):
+        """Eqs. 7-8's TD advantages from no-grad value calls, with ``obs_state`` = the value's (detached)
+        state features of ``obs``; also returns phi(o, o^{t+k}) (the low actor's input) and, ``with_z``,
+        phi(o, high target) (the high actor's target z^{t+k}; else None)."""
         b = obs.shape[1]
-        v, rep = value(torch.cat([obs, next_obs, obs, high_targets], 1),
-                       torch.cat([low_goals, low_goals, high_goals, high_goals], 1))
-        v_lo, nv_lo, v_hi, nv_hi = v.mean(1).split(b, -1)
-        return nv_lo - v_lo, nv_hi - v_hi, rep[:, :b]
+        next_state, target_state = value.state_encoder(torch.cat([next_obs, high_targets], 1)).split(b, 1)
+        pairs_o, pairs_g = [obs, next_obs, obs, high_targets], [low_goals, low_goals, high_goals, high_goals]
+        if with_z:
+            pairs_o, pairs_g = pairs_o + [obs], pairs_g + [high_targets]
+        rep = value.goal_rep(torch.cat(pairs_o, 1), torch.cat(pairs_g, 1))
+        state = torch.cat([obs_state, next_state, obs_state, target_state], 1)
+        v_lo, nv_lo, v_hi, nv_hi = value.head_values(state, rep[:, : 4 * b]).mean(1).split(b, -1)
+        return nv_lo - v_lo, nv_hi - v_hi, rep[:, :b], rep[:, 4 * b:] if with_z else None
 
     def losses(self, batch):
         c = self.cfg
         obs, next_obs = batch["obs"], batch["next_obs"]
-        value_loss, info = self.value_loss(self.value, self.target_value, obs, next_obs,
-                                           batch["value_goals"], batch["rewards"], batch["masks"])
-        adv_low, adv_high, low_rep = self.advantages(self.value, obs, next_obs, batch["low_goals"],
-                                                     batch["high_goals"], batch["high_targets"])
-        with torch.no_grad():
-            high_target = self.value.goal_rep(obs, batch["high_targets"])  # z^{t+k}
+        obs_state = self.value.state_encoder(obs)
+        value_loss, info = self.value_loss(self.value, self.target_value, obs, next_obs, batch["value_goals"],
+                                           batch["rewards"], batch["masks"], state=obs_state)
+        adv_low, adv_high, low_rep, high_target = self.advantages(
+            self.value, obs, next_obs, batch["low_goals"], batch["high_goals"], batch["high_targets"], obs_state.detach())
         actor_loss, actor_info = hierarchical_actor_losses(
-            self.low_actor, self.high_actor, obs, low_rep, batch["high_goals"], high_target, batch["actions"],
+            self.low_actor, self.high_actor, torch.cat([self.low_encoder(obs), low_rep], -1),
+            self.high_encoder(obs, batch["high_goals"]), high_target, batch["actions"],
             adv_low, adv_high, c.low_alpha, c.high_alpha)
         info.update(actor_info)
         return value_loss + actor_loss, info
 
     @torch.no_grad()
     def act(self, obs, goals, temperature=0.0, generator=None):
-        z = length_normalize(self.high_actor.sample(torch.cat([obs, goals], -1), temperature, generator))
-        return self.low_actor.sample(torch.cat([obs, z], -1), temperature, generator).clamp(-1.0, 1.0)
+        z = length_normalize(self.high_actor.sample(self.high_encoder(obs, goals), temperature, generator))
+        return self.low_actor.sample(torch.cat([self.low_encoder(obs), z], -1), temperature, generator).clamp(-1.0, 1.0)
+
+
+IMAGE_KEYS = ("obs", "next_obs", "value_goals", "low_goals", "high_goals", "high_targets")
+
+
+def goal_value(cfg, stack, obs_dim, shape):
+    """V(s^V(o), phi(o, g)) with the config's encoders: IHIQL's per-agent value, HIQL-CTDE's global one."""
+    return GoalValue(stack, obs_dim, hidden(cfg), cfg.rep_dim, ensemble=2,
+                     state_encoder=make_obs_encoder(cfg, stack, shape),
+                     rep_encoder=make_obs_encoder(cfg, stack, fused_shape(shape)))

@@ -170,122 +170,100 @@ def gaussian_log_prob(mean, log_std, target):
     return (-0.5 * z.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
 
 
-class GoalRep(nn.Module):
-    """phi(o, g): an MLP on [o, g] with a length-normalized ``rep_dim`` output (HIQL's subgoal representation)."""
+def fuse(obs: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+    """Early fusion of an observation and its goal: concatenation on the last axis, which is the feature
+    axis of a state vector and the channel axis of an (H, W, C) image."""
+    return torch.cat([obs, goals], -1)
 
-    def __init__(self, stack, obs_dim, hidden_dims, rep_dim, layer_norm=True):
+
+class VectorInput(nn.Module):
+    """The ``mlp`` encoder: MLPs read a state vector (S, B, d) as it is."""
+
+    def __init__(self, stack: int, shape: tuple, out_dim: int | None = None):
         super().__init__()
-        self.mlp = StackedMLP(stack, 2 * obs_dim, hidden_dims, rep_dim, layer_norm=layer_norm)
+        if len(shape) != 1:
+            raise ValueError(f"encoder 'mlp' reads state vectors, got observations of shape {tuple(shape)}; "
+                             "use --set encoder=impala_small for images")
+        self.out_dim = int(shape[0])
+
+    def forward(self, x):
+        return x
+
+
+class GoalRep(nn.Module):
+    """phi(o, g) = normalize(MLP(encoder(o ‖ g))): HIQL's subgoal representation, length-normalized to ``rep_dim``.
+
+    ``encoder`` reads the early-fused pair (default: the raw vector ``[o, g]`` of 2 x ``obs_dim``)."""
+
+    def __init__(self, stack, obs_dim, hidden_dims, rep_dim, layer_norm=True, encoder=None):
+        super().__init__()
+        self.encoder = encoder if encoder is not None else VectorInput(stack, (2 * obs_dim,))
+        self.mlp = StackedMLP(stack, self.encoder.out_dim, hidden_dims, rep_dim, layer_norm=layer_norm)
 
     def forward(self, obs, goals):
-        return length_normalize(self.mlp(torch.cat([obs, goals], -1)))
+        return length_normalize(self.mlp(self.encoder(fuse(obs, goals))))
 
 
 class GoalValue(nn.Module):
-    """V(o, phi(o, g)) with an ensemble of ``ensemble`` heads sharing one goal representation.
+    """V(s(o), phi(o, g)) with an ensemble of ``ensemble`` heads sharing one goal representation.
 
-    ``forward`` returns values (A, E, B) and the representation (A, B, rep_dim), so callers can reuse it.
+    ``state_encoder`` s (default: the observation vector itself) and the goal representation's encoder come
+    from the algorithm's config. ``forward`` returns values (S, E, B) and the representation (S, B, rep_dim),
+    so callers can reuse it; ``state`` passes features ``s(o)`` computed earlier in the step.
     """
 
-    def __init__(self, stack, obs_dim, hidden_dims, rep_dim, ensemble=2, layer_norm=True):
+    def __init__(self, stack, obs_dim, hidden_dims, rep_dim, ensemble=2, layer_norm=True, state_encoder=None,
+                 rep_encoder=None):
         super().__init__()
-        self.goal_rep = GoalRep(stack, obs_dim, hidden_dims, rep_dim, layer_norm)
-        self.heads = StackedMLP(stack * ensemble, obs_dim + rep_dim, hidden_dims, 1, layer_norm=layer_norm)
+        self.state_encoder = state_encoder if state_encoder is not None else VectorInput(stack, (obs_dim,))
+        self.goal_rep = GoalRep(stack, obs_dim, hidden_dims, rep_dim, layer_norm, encoder=rep_encoder)
+        self.heads = StackedMLP(stack * ensemble, self.state_encoder.out_dim + rep_dim, hidden_dims, 1,
+                                layer_norm=layer_norm)
         self.stack, self.ensemble = stack, ensemble
 
-    def forward(self, obs, goals):
+    def head_values(self, state, rep):
+        """The ensemble's values (S, E, B) for state features (S, B, f) and representations (S, B, rep_dim)."""
+        v = self.heads(repeat_stack(torch.cat([state, rep], -1), self.ensemble))
+        return v.reshape(self.stack, self.ensemble, -1)
+
+    def forward(self, obs, goals, state=None):
         rep = self.goal_rep(obs, goals)
-        v = self.heads(repeat_stack(torch.cat([obs, rep], -1), self.ensemble))
-        return v.reshape(self.stack, self.ensemble, -1), rep
+        state = self.state_encoder(obs) if state is None else state
+        return self.head_values(state, rep), rep
 
 
 class BilinearCritic(nn.Module):
-    """Contrastive critic f(o, [a], g) = phi(o, a)^T psi(g) / sqrt(d), an ensemble per agent (CRL, eq. 3).
+    """Contrastive critic f(o, [a], g) = phi(s(o), a)^T psi(e(g)) / sqrt(d), an ensemble per agent (CRL, eq. 3).
 
-    ``phi_psi`` returns phi (A, E, B, d) and psi (A, E, B, d); ``logits`` all B x B pairs (A, E, B, B).
+    The state encoder s and goal encoder e (default: the vectors themselves) are shared by the ensemble's
+    members, as in OGBench's CRL; observation and goal are encoded apart. ``phi_psi`` returns phi and psi
+    (S, E, B, d); ``logits`` all B x B pairs (S, E, B, B); ``state`` passes ``s(o)`` computed earlier.
     """
 
-    def __init__(self, stack, obs_dim, action_dim, hidden_dims, latent_dim, ensemble=2, layer_norm=True):
+    def __init__(self, stack, obs_dim, action_dim, hidden_dims, latent_dim, ensemble=2, layer_norm=True,
+                 state_encoder=None, goal_encoder=None):
         super().__init__()
-        self.phi = StackedMLP(stack * ensemble, obs_dim + action_dim, hidden_dims, latent_dim, layer_norm=layer_norm)
-        self.psi = StackedMLP(stack * ensemble, obs_dim, hidden_dims, latent_dim, layer_norm=layer_norm)
+        self.state_encoder = state_encoder if state_encoder is not None else VectorInput(stack, (obs_dim,))
+        self.goal_encoder = goal_encoder if goal_encoder is not None else VectorInput(stack, (obs_dim,))
+        self.phi = StackedMLP(stack * ensemble, self.state_encoder.out_dim + action_dim, hidden_dims, latent_dim,
+                              layer_norm=layer_norm)
+        self.psi = StackedMLP(stack * ensemble, self.goal_encoder.out_dim, hidden_dims, latent_dim, layer_norm=layer_norm)
         self.stack, self.ensemble, self.latent_dim = stack, ensemble, latent_dim
 
-    def phi_psi(self, obs, goals, actions=None):
-        x = obs if actions is None else torch.cat([obs, actions], -1)
+    def phi_psi(self, obs, goals, actions=None, state=None):
+        state = self.state_encoder(obs) if state is None else state
+        x = state if actions is None else torch.cat([state, actions.to(state.dtype)], -1)
         phi = self.phi(repeat_stack(x, self.ensemble))
-        psi = self.psi(repeat_stack(goals, self.ensemble))
-        shape = (self.stack, self.ensemble, obs.shape[1], self.latent_dim)
+        psi = self.psi(repeat_stack(self.goal_encoder(goals), self.ensemble))
+        shape = (self.stack, self.ensemble, phi.shape[1], self.latent_dim)
         return phi.reshape(shape), psi.reshape(shape)
 
-    def forward(self, obs, goals, actions=None):
-        """Matched pairs: f for each sample, (A, E, B)."""
-        phi, psi = self.phi_psi(obs, goals, actions)
+    def forward(self, obs, goals, actions=None, state=None):
+        """Matched pairs: f for each sample, (S, E, B)."""
+        phi, psi = self.phi_psi(obs, goals, actions, state)
         return (phi.float() * psi.float()).sum(-1) / math.sqrt(self.latent_dim)
 
-    def logits(self, obs, goals, actions=None):
-        phi, psi = self.phi_psi(obs, goals, actions)
+    def logits(self, obs, goals, actions=None, state=None):
+        phi, psi = self.phi_psi(obs, goals, actions, state)
         with torch.autocast(phi.device.type, enabled=False):  # float32 logits also under bf16 autocast
             return phi.float() @ psi.float().transpose(-1, -2) / math.sqrt(self.latent_dim)
-
-
-# ----------------------------------------------------------------------------------------------------
-# Pixels: an IMPALA-style CNN per agent (grouped convolutions run all agents at once) and random crop.
-
-
-class _GroupedResBlock(nn.Module):
-    def __init__(self, groups, channels):
-        super().__init__()
-        c = groups * channels
-        self.conv0 = nn.Conv2d(c, c, 3, padding=1, groups=groups)
-        self.conv1 = nn.Conv2d(c, c, 3, padding=1, groups=groups)
-
-    def forward(self, x):
-        return x + self.conv1(F.relu(self.conv0(F.relu(x))))
-
-
-class ImpalaEncoder(nn.Module):
-    """IMPALA CNN (conv -> 3x3/2 max-pool -> residual blocks, per stage) + a 512-unit dense layer, per agent.
-
-    Input (A, B, H, W, C) uint8 or float in [0, 255]; output (A, B, out_dim). Agents are the groups of
-    grouped convolutions, so their parameters are independent but computed in one kernel call.
-    """
-
-    def __init__(self, stack, in_channels=3, image_size=64, stage_channels=(16, 32, 32), blocks=1,
-                 out_dim=512, layer_norm=True):
-        super().__init__()
-        self.stack = stack
-        layers, c, size = [], in_channels, image_size
-        for ch in stage_channels:
-            layers += [nn.Conv2d(stack * c, stack * ch, 3, padding=1, groups=stack), nn.MaxPool2d(3, 2, padding=1)]
-            layers += [_GroupedResBlock(stack, ch) for _ in range(blocks)]
-            c, size = ch, (size + 1) // 2
-        self.convs = nn.Sequential(*layers)
-        self.flat_dim = c * size * size
-        self.dense = StackedLinear(stack, self.flat_dim, out_dim)
-        self.norm = StackedLayerNorm(stack, out_dim) if layer_norm else nn.Identity()
-        self.out_dim = out_dim
-
-    def forward(self, images):
-        a, b, h, w, c = images.shape
-        x = images.float().div(255.0).permute(1, 0, 4, 2, 3).reshape(b, a * c, h, w)  # agents -> channel groups
-        x = F.relu(self.convs(x))  # (B, A * C', h', w')
-        x = x.view(b, a, -1).transpose(0, 1)  # (A, B, C' h' w')
-        return self.norm(F.gelu(self.dense(x)))
-
-
-def random_crop(images: torch.Tensor, pad: int = 4, generator=None) -> torch.Tensor:
-    """DrQ-style augmentation: edge-pad by ``pad`` and crop back at a random offset per image.
-
-    ``images`` (..., H, W, C); every leading index gets its own offset. Vectorized by index arithmetic.
-    """
-    *lead, h, w, c = images.shape
-    x = images.reshape(-1, h, w, c)
-    n = x.shape[0]
-    padded = F.pad(x.permute(0, 3, 1, 2).float(), (pad, pad, pad, pad), mode="replicate").permute(0, 2, 3, 1)
-    oy = torch.randint(0, 2 * pad + 1, (n,), generator=generator, device=images.device)
-    ox = torch.randint(0, 2 * pad + 1, (n,), generator=generator, device=images.device)
-    rows = (oy[:, None] + torch.arange(h, device=images.device))[:, :, None]
-    cols = (ox[:, None] + torch.arange(w, device=images.device))[:, None, :]
-    out = padded[torch.arange(n, device=images.device)[:, None, None], rows, cols]
-    return out.to(images.dtype).reshape(*lead, h, w, c)

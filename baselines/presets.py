@@ -3,13 +3,15 @@
 Locomotion: 1M steps, batch 1024, hidden 512, discount 0.99 (0.995 on antmaze-giant), subgoal k = 25,
 IHIQL/HIQL-CTDE AWR alpha 3 (10 on antmaze-explore), ICRL DDPG+BC alpha 0.1 (antmaze navigate/stitch),
 0.003 (antmaze-explore), 0.3 (antsoccer). Manipulation: batch 256, 15000 steps (lift-barrier) / 38800
-(place-food), k = 10, ICRL with AWR alpha 3. Pointmaze (our cheap development task, not in Table 6) uses
+(place-food), k = 10, ICRL with AWR alpha 3; every network reads the agents' 64x64 cameras through
+OGBench's ``impala_small`` encoder, with random crops on half the batches (``p_aug = 0.5``). Pointmaze (our cheap development task, not in Table 6) uses
 the locomotion values.
 """
 
 from __future__ import annotations
 
-ALGOS = ("gcmbc", "icrl", "ihiql", "hiql_ctde")
+from .algos import ALGOS
+
 MANIPULATION = {"lift-barrier": 15000, "place-food": 38800}
 
 
@@ -34,6 +36,8 @@ def preset(task: str, algo: str) -> dict:
     manip = family == "manip"
     train = {"steps": MANIPULATION[maze] if manip else 1_000_000, "batch_size": 256 if manip else 1024}
     agent = {"hidden": 512, "lr": 3e-4, "discount": 0.995 if (family == "antmaze" and maze == "giant") else 0.99}
+    if manip:
+        agent.update(encoder="impala_small", encoder_dim=512, p_aug=0.5)
     if algo in ("ihiql", "hiql_ctde"):
         alpha = 10.0 if (family == "antmaze" and dtype == "explore") else 3.0
         agent.update(expectile=0.7, tau=0.005, subgoal_steps=10 if manip else 25, rep_dim=10,

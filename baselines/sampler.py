@@ -6,6 +6,11 @@ The whole dataset lives as tensors on one device (CPU or GPU); sampling draws in
 A relabeled goal is always one dataset *index* j: agent i's goal is its local view ``local_obs[i, j]`` and
 the global goal is ``obs[j]``, so all agents chase views of the same state.
 
+Image observations (each agent's (H, W, C) camera) stay uint8 here, (A, T, H, W, C) on the device: batches
+are uint8 gathers and the encoders turn them into floats. Their global observation is every agent's image
+on the channel axis, (H, W, A*C), built per batch from the local ones (no second copy of the dataset).
+``augment`` is the random crop (DrQ / OGBench ``p_aug``): one offset per sample, shared by all its keys.
+
 Goal mixtures (probabilities ``p_cur + p_traj + p_rand = 1``):
   * current state: j = t (then reward 0, mask 0)
   * same-trajectory future: j = min(t + Geom(1 - discount), end)  or  j ~ Uniform{t+1 .. end}
@@ -30,18 +35,42 @@ def _pad_stack(arrays: list[np.ndarray]) -> tuple[np.ndarray, list[int]]:
     return out, dims
 
 
+def shift_crop(images: torch.Tensor, oy: torch.Tensor, ox: torch.Tensor, pad: int) -> torch.Tensor:
+    """Crop (S, B, H, W, C) images from their edge-padded selves at offsets (oy[b], ox[b]) in 0..2*pad.
+
+    Edge padding repeats the border pixel, so a padded row index is the clamped original one: a single
+    gather, in the images' own dtype."""
+    _, b, h, w, _ = images.shape
+    rows = (oy[:, None] + torch.arange(h, device=images.device) - pad).clamp_(0, h - 1)  # (B, H)
+    cols = (ox[:, None] + torch.arange(w, device=images.device) - pad).clamp_(0, w - 1)  # (B, W)
+    sample = torch.arange(b, device=images.device)[:, None, None]
+    return images[:, sample, rows[:, :, None], cols[:, None, :]]
+
+
 class GoalSampler:
     def __init__(self, dataset: MultiAgentDataset, device="cpu", seed: int = 0):
         if len(dataset) < 2 or dataset.valids.sum() == 0:
             raise ValueError(f"dataset {dataset.name} has no transitions (every step is an episode end)")
         self.device = torch.device(device)
         self.num_agents = dataset.num_agents
-        local_obs, self.obs_dims = _pad_stack([o.reshape(len(o), -1) for o in dataset.local_observations])
-        local_act, self.action_dims = _pad_stack(dataset.local_actions)
         as_t = lambda x, dt=torch.float32: torch.as_tensor(np.ascontiguousarray(x), dtype=dt, device=self.device)
-        self.local_obs = as_t(local_obs)  # (A, T, d)
+        first = dataset.local_observations[0]
+        self.pixels = first.ndim == 4
+        if self.pixels:
+            shapes = {o.shape[1:] for o in dataset.local_observations}
+            if len(shapes) != 1 or first.dtype != np.uint8:
+                raise ValueError(f"dataset {dataset.name}: image observations must be uint8 of one shape for every "
+                                 f"agent, got {sorted(shapes)} {first.dtype}")
+            self.local_obs = as_t(np.stack(dataset.local_observations), torch.uint8)  # (A, T, H, W, C)
+            self.obs_dims = [int(np.prod(first.shape[1:]))] * self.num_agents
+        else:
+            local_obs, self.obs_dims = _pad_stack([o.reshape(len(o), -1) for o in dataset.local_observations])
+            self.local_obs = as_t(local_obs)  # (A, T, d)
+        local_act, self.action_dims = _pad_stack(dataset.local_actions)
         self.local_actions = as_t(local_act)  # (A, T, a)
-        self.obs = as_t(dataset.observations.reshape(len(dataset), -1))  # (T, D)
+        if dataset.observations is None and not self.pixels:
+            raise ValueError(f"dataset {dataset.name} has no global observations")
+        self.obs = None if dataset.observations is None else as_t(dataset.observations.reshape(len(dataset), -1))
         _, ends = dataset.episode_bounds()
         self.episode_end = as_t(ends, torch.long)  # (T,) index of the last step of each step's episode
         self.valid_idxs = as_t(np.flatnonzero(dataset.valids > 0), torch.long)  # steps with a successor
@@ -50,8 +79,19 @@ class GoalSampler:
         self.generator.manual_seed(seed)
 
     @property
+    def obs_shape(self) -> tuple:
+        return tuple(self.local_obs.shape[2:])
+
+    @property
     def obs_dim(self) -> int:
-        return self.local_obs.shape[-1]
+        return int(np.prod(self.obs_shape))
+
+    @property
+    def global_obs_shape(self) -> tuple:
+        if self.obs is None:
+            h, w, c = self.obs_shape
+            return (h, w, self.num_agents * c)
+        return (self.obs.shape[-1],)
 
     @property
     def action_dim(self) -> int:
@@ -59,7 +99,7 @@ class GoalSampler:
 
     @property
     def global_obs_dim(self) -> int:
-        return self.obs.shape[-1]
+        return int(np.prod(self.global_obs_shape))
 
     # --- index draws -------------------------------------------------------------------------------
 
@@ -121,8 +161,29 @@ class GoalSampler:
         return self.local_actions[:, idxs]
 
     def glob(self, idxs) -> torch.Tensor:
-        """Global observations at ``idxs``: (B, D)."""
+        """Global observations at ``idxs``: (B, D), or for images every agent's camera, (B, H, W, A*C)."""
+        if self.obs is None:
+            x = self.local_obs[:, idxs]  # (A, B, H, W, C)
+            a, b, h, w, c = x.shape
+            return x.permute(1, 2, 3, 0, 4).reshape(b, h, w, a * c)
         return self.obs[idxs]
+
+    def augment(self, batch: dict, keys, p_aug: float, pad: int = 4) -> dict:
+        """With probability ``p_aug`` (one draw per batch, as OGBench), random-crop the images under ``keys``:
+        edge-pad by ``pad`` and cut the original size back out at an offset drawn once per sample, so an
+        observation, its next observation and its goals move together. Images (S, B, H, W, C) stay uint8."""
+        if p_aug <= 0:
+            return batch
+        if not self.pixels:
+            raise ValueError("p_aug (random crop) needs image observations; set p_aug=0 for state vectors")
+        if self._rand(1).item() >= p_aug:
+            return batch
+        b = batch["actions"].shape[1]
+        oy, ox = torch.randint(0, 2 * pad + 1, (2, b), generator=self.generator, device=self.device)
+        out = dict(batch)
+        for k in keys:
+            out[k] = shift_crop(batch[k], oy, ox, pad)
+        return out
 
     @staticmethod
     def reward_mask(idxs, goal_idxs):

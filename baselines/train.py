@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import importlib
 import json
 import time
 from pathlib import Path
@@ -22,48 +21,49 @@ from tqdm import tqdm
 
 from mangobench.io import atomic_path
 
+from .algos import agent_class
+from .checkpoints import CHECKPOINT, load_agent, read_checkpoint, save_checkpoint  # noqa: F401  (the run API)
 from .common import Spec, check_precision, config_from_dict
-from .presets import ALGOS, preset
+from .encoders import warn_if_bf16_emulated
+from .presets import preset
 from .sampler import GoalSampler
 
-ALGO_CLASSES = {
-    "gcmbc": ("baselines.gcmbc", "GCMBC"),
-    "icrl": ("baselines.icrl", "ICRL"),
-    "ihiql": ("baselines.ihiql", "IHIQL"),
-    "hiql_ctde": ("baselines.hiql_ctde", "HIQLCTDE"),
-}
-CHECKPOINT = "checkpoint.pt"
 TRAIN_DEFAULTS = {
     "seed": 0, "device": "cpu", "log_every": 1000, "eval_every": 0, "eval_episodes": 5,
     "final_eval_episodes": 50, "save_every": 10000, "threads": 0, "precision": "fp32",
 }
 
 
-def agent_class(algo: str):
-    if algo not in ALGO_CLASSES:
-        raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
-    module, name = ALGO_CLASSES[algo]
-    return getattr(importlib.import_module(module), name)
+def load_dataset(name_or_path: str, agent_conf: str | None):
+    """The MultiAgentDataset for ``--dataset`` (a dataset name or a file path) under ``agent_conf``
+    (``None``: the task's only factorization, for manipulation and pointmaze)."""
+    import mango_manip
+    from mango_manip import dataset as manip_data
 
-
-def load_dataset(name_or_path: str, agent_conf: str):
-    """The MultiAgentDataset for ``--dataset`` (a dataset name or a file path) under ``agent_conf``."""
     path = Path(name_or_path)
+    if str(name_or_path) in mango_manip.TASKS or manip_data.is_manip_file(path):
+        if agent_conf not in (None, manip_data.AGENT_CONF):
+            raise ValueError(f"manipulation datasets have one factorization, {manip_data.AGENT_CONF} (one arm per "
+                             f"agent), not {agent_conf!r}; leave --agent-conf out")
+        return manip_data.load_multiagent(name_or_path)
     if path.suffix == ".npz" and path.exists():
         with np.load(path) as f:
             is_dev = "agent_conf" in f.files and "name" in f.files
         if is_dev:  # written by `python -m baselines.devdata`
             from .devdata import load_npz
 
-            ds = load_npz(path, agent_conf)
-            return ds
-    try:
-        from mango_loco import load_dataset as loco_load
-    except ImportError:
-        if not path.exists() and path.suffix:
-            raise FileNotFoundError(f"dataset file {path} does not exist; check --dataset")
-        raise ValueError(f"cannot load dataset {name_or_path!r}: mango_loco.load_dataset is not available; "
-                         "pass a .npz written by `python -m baselines.devdata`")
+            return load_npz(path, agent_conf or "2x1")
+    from mango_loco import load_dataset as loco_load
+    from mango_loco.tasks import LOCO_TASKS
+
+    if agent_conf is None:
+        if str(name_or_path).startswith("pointmaze-"):
+            agent_conf = "2x1"
+        else:
+            raise ValueError(f"--agent-conf is required for {name_or_path}: 2x4, 2x4d or 4x2 (ant), 2x1 (pointmaze)")
+    if not path.exists() and str(name_or_path) not in LOCO_TASKS and not path.suffix:
+        raise ValueError(f"unknown dataset {name_or_path!r}: not a file, nor a task "
+                         f"({', '.join(mango_manip.TASKS)}, or a locomotion task from `mango envs`)")
     ds = loco_load(name_or_path, agent_conf)
     if ds.agent_conf != agent_conf:
         raise ValueError(f"dataset {name_or_path} was built for agent_conf {ds.agent_conf!r}, not {agent_conf!r}; "
@@ -106,49 +106,10 @@ def build(config: dict, ds):
     cls = agent_class(config["algo"])
     agent = cls(Spec.from_sampler(sampler), config_from_dict(cls.Config, config["agent"])).to(device)
     agent.precision = check_precision(config.get("precision", "fp32"))  # runs from before the option: fp32
+    if agent.precision == "bf16":
+        warn_if_bf16_emulated(device)
     agent.configure_optimizer()
     return agent, sampler
-
-
-def save_checkpoint(path, step, agent, sampler, config):
-    state = {
-        "step": step, "config": config, "agent": agent.state_dict(), "optimizer": agent.optimizer.state_dict(),
-        "sampler": sampler.state_dict(), "torch_rng": torch.get_rng_state(),
-    }
-    with atomic_path(path) as tmp:
-        torch.save(state, tmp)
-
-
-def read_checkpoint(path, device="cpu"):
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no checkpoint at {path}; train first (`mango train ... --out {path.parent}`)")
-    return torch.load(path, map_location=device, weights_only=True)
-
-
-def load_agent(run_dir, device="cpu"):
-    """(agent, config, step) from a run folder's checkpoint, for evaluation."""
-    ckpt = read_checkpoint(Path(run_dir) / CHECKPOINT, device)
-    config = dict(ckpt["config"], device=str(device))
-    ds_spec = config["spec"]
-    cls = agent_class(config["algo"])
-    agent = cls(Spec(**ds_spec), config_from_dict(cls.Config, config["agent"])).to(device)
-    agent.load_state_dict(ckpt["agent"])
-    return agent.eval(), config, ckpt["step"]
-
-
-def make_policy(agent, config, temperature=0.0):
-    from .policy import AgentPolicy
-
-    return AgentPolicy(agent, config["agents"], config["obs_dims"], config["action_dims"], temperature)
-
-
-def evaluate(agent, config, episodes: int, seed: int = 0, progress=False):
-    """GoalReport over the task's five goals (Table 8's metric is its mean); episodes run in lockstep with
-    batched policy calls (``baselines.evaluate``), same seeds as ``eval.loco.evaluate_goals``."""
-    from .evaluate import evaluate_batched
-
-    return evaluate_batched(agent, config, episodes, seed=seed, progress=progress)
 
 
 class _CSV:
@@ -180,8 +141,12 @@ class _CSV:
             w.writerow(row)
 
 
-def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds=None) -> dict:
-    """Train (or resume) the run in ``run_dir``; returns {"step", "wall_s", "final_eval"}."""
+def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds=None, evaluate=None) -> dict:
+    """Train (or resume) the run in ``run_dir``; returns {"step", "train_wall_s", "final_eval"}.
+
+    ``evaluate(agent, config, episodes, seed) -> report`` runs the periodic and final evaluations
+    (``eval.run_goals.evaluate_agent``; the ``mango train`` command passes it). Without it the run is
+    not evaluated."""
     run_dir = Path(run_dir)
     ckpt_path = run_dir / CHECKPOINT
     if resume:
@@ -195,7 +160,7 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
     ds = ds if ds is not None else load_dataset(config["dataset"], config["agent_conf"])
     agent, sampler = build(config, ds)
     config = {**config, "agents": list(ds.agents), "obs_dims": sampler.obs_dims, "action_dims": sampler.action_dims,
-              "spec": dataclasses.asdict(agent.spec)}
+              "spec": dataclasses.asdict(agent.spec), "dataset_seeds": list(ds.meta.get("episode_seeds", []))}
     step = 0
     if resume:
         agent.load_state_dict(ckpt["agent"])
@@ -216,6 +181,8 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
     def run_eval(episodes):
         report = evaluate(agent, config, episodes, seed=config["seed"])
         row = {"step": step, **{f"goal_{k}": report.rate(k) for k in sorted(report.per_goal)}, "mean": report.mean}
+        if report.family == "manip":
+            row["goals_reached"] = report.goals_reached
         evals.write(row)
         for k, v in row.items():
             if k != "step":
@@ -239,7 +206,7 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
                 if k != "step":
                     tb.add_scalar(k, v, step)
             bar.set_postfix({k.split("/")[0]: f"{v:.3g}" for k, v in row.items() if k.endswith("loss")})
-        if config["eval_every"] and step % config["eval_every"] == 0 and step < config["steps"]:
+        if evaluate and config["eval_every"] and step % config["eval_every"] == 0 and step < config["steps"]:
             report = run_eval(config["eval_episodes"])
             bar.write(f"step {step}: eval mean success {100 * report.mean:.1f}%")
         if step % config["save_every"] == 0 or step == config["steps"]:
@@ -247,11 +214,10 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
     bar.close()
     wall = time.time() - t0
     result = {"step": step, "train_wall_s": wall}
-    if config["final_eval_episodes"]:
+    if evaluate and config["final_eval_episodes"]:
         te = time.time()
         report = run_eval(config["final_eval_episodes"])
-        result["final_eval"] = {"per_goal": {k: report.rate(k) for k in sorted(report.per_goal)}, "mean": report.mean,
-                                "episodes_per_goal": config["final_eval_episodes"], "eval_wall_s": time.time() - te}
+        result["final_eval"] = {**report.summary(), "eval_wall_s": time.time() - te}
         print("\n".join(report.lines()))
     with atomic_path(run_dir / "results.json") as tmp:
         tmp.write_text(json.dumps(result, indent=2))

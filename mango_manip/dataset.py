@@ -153,6 +153,55 @@ def load(path, name=None):
     return arrays, attrs
 
 
+AGENT_CONF = "2x1arm"  # the one factorization: one Panda arm per agent
+
+
+def find_file(name_or_path, split: str = "train") -> Path:
+    """A task name resolves to its file in the data folder; anything else is a path. A missing file's error
+    names the command that makes it."""
+    from . import TASKS
+    from .datagen import default_path, val_path
+
+    if str(name_or_path) in TASKS:
+        path = default_path(str(name_or_path))
+        path = val_path(path) if split == "val" else path
+        if not path.is_file():
+            raise FileNotFoundError(f"no {split} dataset for {name_or_path} at {path}; generate it with "
+                                    f"`mango datagen {name_or_path}` (150 episodes, about 15-50 min on 2 workers)")
+        return path
+    path = Path(name_or_path).expanduser()
+    if split == "val" and not path.stem.endswith("-val"):
+        path = val_path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such dataset file (manipulation tasks: {', '.join(TASKS)})")
+    return path
+
+
+def is_manip_file(path) -> bool:
+    """Whether ``path`` is an HDF5 file in this format (read from its attributes only)."""
+    path = Path(path).expanduser()
+    if path.suffix not in (".hdf5", ".h5") or not path.is_file():
+        return False
+    _, attrs = read_h5(path, attrs_only=True)
+    return attrs.get("format") == FORMAT
+
+
+def load_multiagent(name_or_path, split: str = "train"):
+    """The ``mangobench.dataset.MultiAgentDataset`` of a manipulation file: each agent observes its own camera,
+    (T, 64, 64, 3) uint8; no separate global observation (the agents' images together are the global one)."""
+    from mangobench.dataset import MultiAgentDataset
+
+    path = find_file(name_or_path, split)
+    arrays, attrs = load(path)
+    return MultiAgentDataset(
+        name=attrs["name"], agent_conf=AGENT_CONF, agents=list(AGENTS), observations=None,
+        local_observations=[arrays[f"images/{a}"] for a in AGENTS],
+        local_actions=[arrays[f"actions/{a}"] for a in AGENTS],
+        terminals=arrays["terminals"].astype(np.float32),
+        meta={**attrs, "path": str(path), "task": attrs["name"], "episode_seeds": arrays["episode_seeds"].tolist()},
+    )
+
+
 def info(path) -> dict:
     with open_h5(path):
         pass

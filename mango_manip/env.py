@@ -41,7 +41,9 @@ class BimanualEnv(ParallelEnv):
                  max_episode_steps=HORIZON):
         if not 1 <= max_episode_steps <= HORIZON:
             raise ValueError(f"max_episode_steps must be in 1..{HORIZON}, got {max_episode_steps}")
-        self.task = task_class(name)(horizon=max_episode_steps)
+        # the simulator keeps the full horizon: goal images come from the expert's whole run even when an
+        # episode is cut shorter
+        self.task = task_class(name)(horizon=HORIZON)
         self.task_name = name
         self.goal_names = tuple(self.task.goal_names)
         self.image_size, self.render_size, self.proprio, self.fancy = image_size, tuple(render_size), proprio, fancy
@@ -144,7 +146,7 @@ class BimanualEnv(ParallelEnv):
         n = len(self.goal_names)
         snaps = [None] * n
         k = 0
-        for _ in range(self.max_episode_steps):
+        for _ in range(HORIZON):
             a = expert.act()
             self.task.step(np.concatenate([a["agent_0"], a["agent_1"]]))
             holds = self.task.goal_checks(self._memo)
@@ -185,10 +187,8 @@ class BimanualEnv(ParallelEnv):
 
     # PettingZoo API ----------------------------------------------------------------------------------
     def reset(self, seed=None, options=None):
+        # options this env does not use are ignored, as PettingZoo's ParallelEnv contract expects
         options = dict(options or {})
-        unknown = set(options) - {"goal", "sequential", "goals"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; use goal=<0..4>, sequential=<bool>, goals=<bool>")
         if seed is None:
             seed = int(self._np_random.integers(2**31))
         if not isinstance(seed, (int, np.integer)) or seed < 0:

@@ -20,7 +20,8 @@ class MultiAgentDataset:
     name: str
     agent_conf: str
     agents: list[str]
-    observations: np.ndarray  # (T, *global_obs_shape): the global observation (CTDE critics)
+    observations: np.ndarray | None  # (T, *global_obs_shape): the global observation (CTDE critics); None:
+    # the agents' local observations together are the global one (pixels: every agent's camera image)
     local_observations: list[np.ndarray]  # per agent (T, *obs_shape_i)
     local_actions: list[np.ndarray]  # per agent (T, action_dim_i)
     terminals: np.ndarray  # (T,) float32, 1 at each episode's last step
@@ -28,7 +29,8 @@ class MultiAgentDataset:
 
     def __post_init__(self):
         n = len(self.terminals)
-        arrays = [self.observations, *self.local_observations, *self.local_actions]
+        arrays = [*self.local_observations, *self.local_actions]
+        arrays += [self.observations] if self.observations is not None else []
         if any(len(a) != n for a in arrays):
             raise ValueError(f"dataset {self.name}: arrays have different lengths {[len(a) for a in arrays]} vs {n}")
         if len(self.local_observations) != len(self.agents) or len(self.local_actions) != len(self.agents):

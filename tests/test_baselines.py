@@ -11,7 +11,8 @@ from baselines.gcmbc import GCMBC, GCMBCConfig
 from baselines.hiql_ctde import HIQLCTDE, HIQLCTDEConfig
 from baselines.icrl import ICRL, ICRLConfig, contrastive_loss
 from baselines.ihiql import IHIQL, IHIQLConfig
-from baselines.networks import GoalValue, ImpalaEncoder, StackedMLP, random_crop
+from baselines.encoders import ImpalaEncoder
+from baselines.networks import GoalValue, StackedMLP
 from baselines.sampler import GoalSampler
 from mangobench.dataset import MultiAgentDataset
 
@@ -300,16 +301,3 @@ def test_impala_encoder_on_synthetic_images_is_per_agent():
     assert torch.equal(out2[0], out[0]) and not torch.allclose(out2[1], out[1])
     out.sum().backward()
     assert all(p.grad is not None for p in enc.parameters())
-
-
-def test_random_crop_is_a_shifted_window():
-    img = torch.arange(2 * 64 * 64 * 3, dtype=torch.float32).view(2, 64, 64, 3)
-    gen = torch.Generator().manual_seed(0)
-    out = random_crop(img, pad=4, generator=gen)
-    assert out.shape == img.shape
-    padded = torch.nn.functional.pad(img.permute(0, 3, 1, 2), (4, 4, 4, 4), mode="replicate").permute(0, 2, 3, 1)
-    for b in range(2):
-        hits = [(dy, dx) for dy in range(9) for dx in range(9) if torch.equal(padded[b, dy:dy + 64, dx:dx + 64], out[b])]
-        assert len(hits) == 1
-    crops = random_crop(img[:1].expand(64, 64, 64, 3).contiguous(), generator=gen)
-    assert len({tuple(c[0, 0].tolist()) for c in crops}) > 5  # offsets differ per image

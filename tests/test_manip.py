@@ -122,10 +122,17 @@ def test_bad_input(env):
         env.step({"agent_0": ok})
     with pytest.raises(ValueError, match="goal must be"):
         env.reset(seed=0, options={"goal": 5})
-    with pytest.raises(ValueError, match="unknown reset options"):
-        env.reset(seed=0, options={"task_id": 1})
     with pytest.raises(ValueError, match="shape"):
         env.set_state(np.zeros(3))
+
+
+def test_passes_pettingzoo_parallel_api_test():
+    """PettingZoo's own conformance test (reset takes options it does not use, spaces, dict keys...)."""
+    from pettingzoo.test import parallel_api_test
+
+    env = mango_manip.make_env("lift-barrier", max_episode_steps=20)
+    parallel_api_test(env, num_cycles=20)
+    env.close()
 
 
 def test_state_restores_the_picture(env):

@@ -146,7 +146,7 @@ def test_cli_rollout_writes_video(tmp_path, capsys):
     video = tmp_path / "lb.mp4"
     assert main(["rollout", "lift-barrier", "--policy", "expert", "--video", str(video)]) == 0
     text = capsys.readouterr().out
-    assert "hold" in text and "task     100.0%" in text
+    assert "hold" in text and "whole task: success 100.0%" in text
     frames = imageio.mimread(video, memtest=False)
     assert len(frames) > 50 and frames[0].shape[1] == 512  # global view beside the 2x2 agent/goal grid
 

@@ -10,6 +10,8 @@ import torch
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from baselines import train as T  # noqa: E402
+from eval.policies import AgentPolicy, scripted_policy  # noqa: E402
+from eval.run_goals import evaluate, evaluate_agent  # noqa: E402
 from mangobench.cli import main  # noqa: E402
 
 TASK = "pointmaze-medium-navigate-v0"
@@ -43,8 +45,8 @@ def test_checkpoint_roundtrip_gives_identical_actions(pm_file, tmp_path, algo):
     ref.load_state_dict(torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["agent"])
     obs, goals = torch.randn(2, 7, 2), torch.randn(2, 7, 2)
     assert torch.equal(agent.act(obs, goals), ref.act(obs, goals))
-    policy = T.make_policy(agent, config)
-    out = policy.act({"agent_0": np.zeros(2), "agent_1": np.ones(2)}, {"agent_0": np.ones(2), "agent_1": np.zeros(2)})
+    policy = AgentPolicy(agent, config["agents"], config["action_dims"])
+    out, = policy.act([0], [{"agent_0": np.zeros(2), "agent_1": np.ones(2)}], [{"agent_0": np.ones(2), "agent_1": np.zeros(2)}])
     assert set(out) == {"agent_0", "agent_1"} and out["agent_0"].shape == (1,)
 
 
@@ -139,9 +141,6 @@ def test_tiny_training_on_pointmaze_beats_random(tmp_path, precision):
     import time
 
     from baselines.devdata import generate
-    from eval.loco import evaluate_goals
-    from mango_loco import make_env
-    from mango_loco.oracle import RandomPolicy
 
     o, a, t = generate(TASK, "2x1", episodes=40, noise=0.5, seed=1, progress=False)
     path = tmp_path / "pm.npz"
@@ -153,24 +152,18 @@ def test_tiny_training_on_pointmaze_beats_random(tmp_path, precision):
     T.train(cfg, tmp_path / "run", progress=False)
     assert time.time() - t0 < 180
     agent, config, _ = T.load_agent(tmp_path / "run")
-    learned = T.evaluate(agent, config, episodes=2, seed=7)
-    env = make_env(TASK, "2x1")
-    random_report, _ = evaluate_goals(env, RandomPolicy(env, seed=0), 2, seed=7, progress=False)
-    env.close()
+    learned = evaluate_agent(agent, config, episodes=2, seed=7)
+    random_report = evaluate(scripted_policy("random", "loco"), TASK, "2x1", 2, seed=7, progress=False)
     print("\n".join(learned.lines() + random_report.lines()))
     assert learned.mean >= random_report.mean + 0.3, (learned.lines(), random_report.lines())
 
 
-def test_batched_evaluation_matches_sequential_evaluate_goals(pm_file, tmp_path):
-    from eval.loco import evaluate_goals
-    from mango_loco import make_env
-
-    T.train(tiny_config(pm_file, "gcmbc", steps=30), tmp_path / "run", progress=False)
-    agent, config, _ = T.load_agent(tmp_path / "run")
-    from baselines.evaluate import evaluate_batched
-
-    batched = evaluate_batched(agent, config, episodes=2, seed=3, max_episode_steps=60)  # short: test cost
-    env = make_env(TASK, "2x1", max_episode_steps=60)
-    sequential, _ = evaluate_goals(env, T.make_policy(agent, config), 2, seed=3, progress=False)
-    env.close()
-    assert batched.per_goal == sequential.per_goal
+def test_lockstep_evaluation_matches_one_env_at_a_time():
+    """K envs in lockstep give each episode exactly what it gets alone (same seeds, same outcomes), with a
+    policy that reaches some goals and misses others (the oracle, 150-step episodes)."""
+    oracle = scripted_policy("oracle", "loco")
+    batched = evaluate(oracle, TASK, "2x1", 3, seed=3, envs=3, max_steps=150, progress=False)
+    single = evaluate(oracle, TASK, "2x1", 3, seed=3, envs=1, max_steps=150, progress=False)
+    assert batched.per_goal == single.per_goal
+    outcomes = [x for v in batched.per_goal.values() for x in v]
+    assert 0 < sum(outcomes) < len(outcomes), batched.per_goal

@@ -7,46 +7,52 @@ HELP = ("run a scripted policy (maze oracle + ant expert, manipulation expert, o
 def add_arguments(parser):
     parser.add_argument("name", help="task name, e.g. pointmaze-medium-navigate-v0 (see `mango envs`)")
     parser.add_argument("--agent-conf", default=None,
-                        help="factorization: 2x4, 2x4d, 4x2 (ant) or 2x1 (pointmaze); not used by manipulation tasks")
+                        help="factorization: 2x4, 2x4d, 4x2 (ant) or 2x1 (pointmaze, the default there); "
+                        "not used by manipulation tasks")
     parser.add_argument("--policy", choices=["oracle", "random", "expert"], default=None,
                         help="oracle (locomotion, default), expert (manipulation, default) or random")
-    parser.add_argument("--episodes", type=int, default=1, help="episodes per goal (default 1)")
-    parser.add_argument("--noise", type=float, default=0.0, help="Gaussian action noise of the oracle")
+    parser.add_argument("--episodes", type=int, default=1, help="episodes per goal (locomotion) or episodes (default 1)")
+    parser.add_argument("--noise", type=float, default=0.0, help="Gaussian action noise of the oracle / expert")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--goals", type=int, nargs="+", default=None, help="goal ids to run (default: all five)")
-    parser.add_argument("--video", default=None, help="mp4 path: the first episode of every goal")
+    parser.add_argument("--goals", type=int, nargs="+", default=None, help="locomotion goal ids to run (default: all five)")
+    parser.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the task's)")
+    parser.add_argument("--video", default=None, help="mp4 path: the first episode (of every goal, locomotion)")
 
 
 def run(args):
     import mango_manip
-
-    if args.name in mango_manip.TASKS:
-        from mango_manip.rollout import run_cli
-
-        return run_cli(args)
-    if args.agent_conf is None:
-        raise ValueError(f"--agent-conf is required for {args.name}: one of 2x4, 2x4d, 4x2 (ant) or 2x1 (pointmaze)")
-    args.policy = args.policy or "oracle"
-    if args.policy == "expert":
-        raise ValueError("--policy expert is for manipulation tasks; use oracle or random for locomotion")
-    from mango_loco import make_env
-    from mango_loco.oracle import OraclePolicy, RandomPolicy
+    from eval.run_goals import check_writable_file, evaluate
+    from eval.policies import scripted_policy
     from mangobench.io import write_video
-    from eval.loco import evaluate_goals
 
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-    env = make_env(args.name, args.agent_conf)
-    if args.policy == "oracle":
-        policy = OraclePolicy(env, noise=args.noise, seed=args.seed)
-    else:
-        policy = RandomPolicy(env, seed=args.seed)
-    report, frames = evaluate_goals(
-        env, policy, args.episodes, seed=args.seed, video_episodes=1 if args.video else 0, goal_ids=args.goals
-    )
+    manip = args.name in mango_manip.TASKS
+    if manip and args.agent_conf not in (None, "2x1arm"):
+        raise ValueError(f"--agent-conf is not used by {args.name} (one arm per agent); leave it out")
+    if manip and args.policy == "oracle":
+        raise ValueError(f"--policy oracle is the maze oracle; {args.name} has expert or random")
+    if not manip:
+        from mango_loco.tasks import LOCO_TASKS, check_conf
+
+        if args.name not in LOCO_TASKS:
+            raise ValueError(f"unknown locomotion task {args.name!r}; see `mango envs` for the list")
+        if args.agent_conf is None and args.name.startswith("pointmaze-"):
+            args.agent_conf = "2x1"
+        if args.agent_conf is None:
+            raise ValueError(f"--agent-conf is required for {args.name}: one of 2x4, 2x4d, 4x2")
+        check_conf(args.name, args.agent_conf)
+        if args.policy == "expert":
+            raise ValueError("--policy expert is for manipulation tasks; use oracle or random for locomotion")
+    if args.video:
+        check_writable_file(args.video, "--video")
+    kind = args.policy or ("expert" if manip else "oracle")
+    policy = scripted_policy(kind, "manip" if manip else "loco", args.noise)
+    videos = {}
+    report = evaluate(policy, args.name, args.agent_conf, args.episodes, args.seed, envs=1,
+                      video_episodes=1 if args.video else 0, max_steps=args.max_steps, goal_ids=args.goals,
+                      policy_name=kind, videos=videos, threads=None)
     print("\n".join(report.lines()))
     if args.video:
-        path = write_video(args.video, frames, fps=30)
+        frames = [f for clip in videos.values() for f in clip]
+        path = write_video(args.video, frames, fps=20 if manip else 30)
         print(f"video: {path} ({len(frames)} frames)")
-    env.close()
     return 0

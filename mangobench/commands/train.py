@@ -16,8 +16,10 @@ def _kv(text):
 
 
 def add_arguments(parser):
-    parser.add_argument("--dataset", required=True, help="dataset name or file path (e.g. runs/data/pm.npz)")
-    parser.add_argument("--agent-conf", required=True, help="factorization the dataset was built for: 2x4, 2x4d, 4x2, 2x1")
+    parser.add_argument("--dataset", required=True,
+                        help="dataset name (lift-barrier, place-food, a locomotion task) or file path")
+    parser.add_argument("--agent-conf", default=None,
+                        help="factorization: 2x4, 2x4d, 4x2 (ant); 2x1 (pointmaze) and manipulation need none")
     parser.add_argument("--algo", required=True, help="gcmbc, icrl, ihiql or hiql_ctde")
     parser.add_argument("--steps", type=int, default=None, help="gradient steps (preset: 1M locomotion)")
     parser.add_argument("--batch-size", type=int, default=None, help="preset: 1024 locomotion, 256 manipulation")
@@ -45,6 +47,7 @@ def run(args):
     from pathlib import Path
 
     from baselines import train as T
+    from eval.run_goals import evaluate_agent
 
     overrides = {
         "steps": args.steps, "batch_size": args.batch_size, "hidden": args.hidden, "layers": args.layers,
@@ -55,13 +58,14 @@ def run(args):
     if args.resume:
         if not args.out:
             raise ValueError("--resume needs --out DIR (the run folder to continue)")
-        result = T.train({"steps": args.steps} if args.steps else {}, args.out, resume=True, progress=not args.no_progress)
+        result = T.train({"steps": args.steps} if args.steps else {}, args.out, resume=True, progress=not args.no_progress,
+                         evaluate=evaluate_agent)
     else:
         T.agent_class(args.algo)  # unknown algo: fail before loading data
         ds = T.load_dataset(args.dataset, args.agent_conf)
-        config = T.resolve_config(args.dataset, args.agent_conf, args.algo, T.task_of(ds), overrides)
-        out = args.out or f"runs/{config['task']}-{args.agent_conf}-{args.algo}-s{config['seed']}"
-        result = T.train(config, Path(out), progress=not args.no_progress, ds=ds)
+        config = T.resolve_config(args.dataset, ds.agent_conf, args.algo, T.task_of(ds), overrides)
+        out = args.out or f"runs/{config['task']}-{ds.agent_conf}-{args.algo}-s{config['seed']}"
+        result = T.train(config, Path(out), progress=not args.no_progress, ds=ds, evaluate=evaluate_agent)
         print(f"run folder: {out}")
     print(f"trained {result['step']} steps in {result['train_wall_s']:.0f}s")
     return 0

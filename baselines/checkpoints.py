@@ -1,0 +1,100 @@
+"""Checkpoint files: save, validated load, and the slim export an evaluation needs.
+
+A training checkpoint (``checkpoint.pt`` in a run folder) holds the step, the resolved config, the agent's and
+optimizer's state, the sampler's and torch's RNG state. An export (``mango export``-style, for committing)
+holds only the step, the config and the acting networks' weights (no target networks, no optimizer), in
+float16. Both load through ``load_agent``; anything else gets a one-line error naming the file.
+"""
+
+from __future__ import annotations
+
+import pickle
+import zipfile
+from pathlib import Path
+
+import torch
+
+from mangobench.io import atomic_path
+
+from .algos import agent_class
+from .common import Spec, config_from_dict
+
+CHECKPOINT = "checkpoint.pt"
+EXPORT_FORMAT = "mangobench-agent-v1"
+
+
+def save_checkpoint(path, step, agent, sampler, config):
+    state = {
+        "step": step, "config": config, "agent": agent.state_dict(), "optimizer": agent.optimizer.state_dict(),
+        "sampler": sampler.state_dict(), "torch_rng": torch.get_rng_state(),
+    }
+    with atomic_path(path) as tmp:
+        torch.save(state, tmp)
+
+
+def checkpoint_path(run_or_file) -> Path:
+    path = Path(run_or_file)
+    return path / CHECKPOINT if path.is_dir() else path
+
+
+def read_checkpoint(path, device="cpu") -> dict:
+    """The checkpoint dict of a run folder or file; a missing, unreadable or foreign file is a ValueError."""
+    path = checkpoint_path(path)
+    if not path.exists():
+        where = path.parent if path.name == CHECKPOINT else path
+        raise FileNotFoundError(f"no checkpoint at {path}; train first (`mango train ... --out {where}`)")
+    try:
+        ckpt = torch.load(path, map_location=device, weights_only=True)
+    except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0][:100] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path} is not a readable checkpoint, probably truncated or corrupt ({first}); "
+                         "use another file or retrain") from None
+    if not isinstance(ckpt, dict) or not {"config", "agent", "step"} <= set(ckpt):
+        raise ValueError(f"{path} is not a MangoBench checkpoint (no config/agent/step); pass a `mango train` run")
+    return ckpt
+
+
+def build_agent(config: dict, device="cpu"):
+    cls = agent_class(config["algo"])
+    return cls(Spec(**config["spec"]), config_from_dict(cls.Config, config["agent"])).to(device)
+
+
+def load_agent(run_or_file, device="cpu"):
+    """(agent in eval mode, config, step) from a run folder, its checkpoint.pt, or an export."""
+    device = torch.device(device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda requested but torch sees no CUDA device; use --device cpu")
+    path = checkpoint_path(run_or_file)
+    ckpt = read_checkpoint(path, device)
+    config = dict(ckpt["config"], device=str(device))
+    try:
+        agent = build_agent(config, device)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: its config cannot build an agent ({exc}); the file is from another version") from None
+    state = ckpt["agent"]
+    exported = ckpt.get("format") == EXPORT_FORMAT
+    if exported:  # float16 weights of the acting networks; targets are copies of their online networks
+        full = agent.state_dict()
+        state = {k: v.to(full[k].dtype) for k, v in state.items() if k in full}
+        for online, target in agent.target_pairs:
+            for k, v in list(state.items()):
+                if k.startswith(online + "."):
+                    state.setdefault(target + k[len(online):], v)
+    try:
+        agent.load_state_dict(state)
+    except RuntimeError as exc:
+        detail = str(exc).strip().splitlines()
+        raise ValueError(f"{path}: the weights do not fit a {config['algo']} agent of its config "
+                         f"({detail[1].strip() if len(detail) > 1 else detail[0][:120]})") from None
+    return agent.eval(), config, int(ckpt["step"])
+
+
+def export_checkpoint(run_or_file, out, dtype=torch.float16) -> Path:
+    """Write the acting networks of a checkpoint (no targets, no optimizer) in ``dtype``, for committing."""
+    ckpt = read_checkpoint(run_or_file)
+    agent, _, step = load_agent(run_or_file)
+    targets = tuple(t + "." for _, t in agent.target_pairs)
+    weights = {k: v.to(dtype) if v.is_floating_point() else v for k, v in ckpt["agent"].items() if not k.startswith(targets)}
+    with atomic_path(out) as tmp:
+        torch.save({"format": EXPORT_FORMAT, "step": step, "config": ckpt["config"], "agent": weights}, tmp)
+    return Path(out)

@@ -1,0 +1,126 @@
+"""Observation encoders, handed to every network that reads an observation or a goal (OGBench's
+``utils/encoders.py``): a registry of encoder modules (``ENCODERS``, chosen by the config's ``encoder``) and
+``GCEncoder``, which joins a state, a goal and a concat encoder into one feature vector.
+
+Inputs are stacked over agents: state vectors (S, B, d) float, or images (S, B, H, W, C) uint8 that become
+floats only inside the encoder, on the training device. Early fusion of an observation and its goal is a
+concatenation on the last axis: the channel axis of an image, the feature axis of a vector, so ``fuse``
+serves both and ``encoder=mlp`` reproduces the state-vector networks exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .networks import StackedLayerNorm, StackedLinear, VectorInput, fuse
+
+
+def fused_shape(shape: tuple) -> tuple:
+    """Shape of ``fuse(obs, goal)`` for observations of ``shape``."""
+    return tuple(shape[:-1]) + (2 * shape[-1],)
+
+
+class _GroupedResBlock(nn.Module):
+    def __init__(self, groups, channels):
+        super().__init__()
+        c = groups * channels
+        self.conv0 = nn.Conv2d(c, c, 3, padding=1, groups=groups)
+        self.conv1 = nn.Conv2d(c, c, 3, padding=1, groups=groups)
+
+    def forward(self, x):
+        return x + self.conv1(F.relu(self.conv0(F.relu(x))))
+
+
+class ImpalaEncoder(nn.Module):
+    """IMPALA CNN per agent: per stage conv 3x3 -> max-pool 3x3/2 -> residual blocks; then ReLU, a dense layer,
+    GELU and LayerNorm (OGBench's ``impala_small``: stages 16/32/32, one block each, 512 units).
+
+    Input (S, B, H, W, C) uint8 (or float in [0, 255]); output (S, B, out_dim). The S stacked copies are the
+    groups of grouped convolutions: independent parameters, one kernel call. The input is laid out
+    channels-last (B, H, W, S*C), which is how the images arrive, and oneDNN's convolutions run faster on it.
+    """
+
+    def __init__(self, stack: int, shape: tuple = (64, 64, 3), out_dim: int = 512, stage_channels=(16, 32, 32),
+                 blocks: int = 1, layer_norm: bool = True):
+        super().__init__()
+        if len(shape) != 3:
+            raise ValueError(f"encoder 'impala_small' reads (H, W, C) images, got observations of shape {tuple(shape)}; "
+                             "use --set encoder=mlp for state vectors")
+        h, w, c = shape
+        self.stack = stack
+        layers = []
+        for ch in stage_channels:
+            layers += [nn.Conv2d(stack * c, stack * ch, 3, padding=1, groups=stack), nn.MaxPool2d(3, 2, padding=1)]
+            layers += [_GroupedResBlock(stack, ch) for _ in range(blocks)]
+            c, h, w = ch, (h + 1) // 2, (w + 1) // 2
+        self.convs = nn.Sequential(*layers).to(memory_format=torch.channels_last)
+        self.flat_dim = c * h * w
+        self.dense = StackedLinear(stack, self.flat_dim, out_dim)
+        self.norm = StackedLayerNorm(stack, out_dim) if layer_norm else nn.Identity()
+        self.out_dim = out_dim
+
+    def forward(self, images):
+        s, b, h, w, c = images.shape
+        # (S, B, H, W, C) -> (B, H, W, S*C), read as an NCHW tensor in channels-last memory: one copy, which
+        # also turns uint8 into float on the device the images already are on
+        x = images.permute(1, 2, 3, 0, 4).reshape(b, h, w, s * c).to(torch.float32).mul_(1.0 / 255.0)
+        x = F.relu(self.convs(x.permute(0, 3, 1, 2)))  # (B, S*C', h', w')
+        x = x.reshape(b, s, -1, x.shape[-2] * x.shape[-1]).transpose(0, 1).reshape(s, b, -1)  # (S, B, C' h' w')
+        return self.norm(F.gelu(self.dense(x)))
+
+
+ENCODERS = {"mlp": VectorInput, "impala_small": ImpalaEncoder}
+
+
+def make_encoder(name: str, stack: int, shape: tuple, out_dim: int = 512) -> nn.Module:
+    """Encoder ``name`` for ``stack`` copies of inputs of ``shape``; it has an ``out_dim`` attribute."""
+    if name not in ENCODERS:
+        raise ValueError(f"unknown encoder {name!r}; choose one of {', '.join(ENCODERS)}")
+    return ENCODERS[name](stack, tuple(shape), out_dim=out_dim)
+
+
+class GCEncoder(nn.Module):
+    """Goal-conditioned encoder: the concatenation of whichever of ``state(o)``, ``goal(g)`` and
+    ``concat(fuse(o, g))`` it was given (OGBench's ``GCEncoder``)."""
+
+    def __init__(self, state: nn.Module | None = None, goal: nn.Module | None = None, concat: nn.Module | None = None):
+        super().__init__()
+        if state is None and goal is None and concat is None:
+            raise ValueError("GCEncoder needs at least one of state, goal, concat")
+        self.state, self.goal, self.concat = state, goal, concat
+        self.out_dim = sum(e.out_dim for e in (state, goal, concat) if e is not None)
+
+    def forward(self, obs, goals=None):
+        feats = []
+        if self.state is not None:
+            feats.append(self.state(obs))
+        if self.goal is not None:
+            feats.append(self.goal(goals))
+        if self.concat is not None:
+            feats.append(self.concat(fuse(obs, goals)))
+        return feats[0] if len(feats) == 1 else torch.cat(feats, -1)
+
+
+def bf16_is_native(device: torch.device | str = "cpu") -> bool:
+    """Whether bfloat16 matmuls and convolutions run natively here (GPU, or a CPU with AVX512-BF16 / AMX)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def warn_if_bf16_emulated(device="cpu") -> bool:
+    """Print a one-line warning (and return True) where bfloat16 would be emulated."""
+    if bf16_is_native(device):
+        return False
+    print("warning: --precision bf16: this CPU has no native bfloat16 (AVX512-BF16 or AMX), so matmuls and "
+          "convolutions are emulated and slower than fp32; use --precision fp32", file=sys.stderr)
+    return True

@@ -1,0 +1,148 @@
+"""Pixel training-step speed of the four baselines beside their encoder floor (``train_step.py --pixels``).
+
+For each algorithm (Table 6 manipulation config: IMPALA-small encoders, 3 x 512 MLPs, AWR, k = 10, random
+crop on half the batches), batch size and precision, a step = sample a batch of uint8 images from a
+GoalSampler over a synthetic two-agent 64x64x3 dataset + all losses forward/backward + Adam (+ target update).
+
+The *encoder floor* of a step is measured in the same run: one step is recorded to list every call of an
+image encoder (its stack, batch, channels, and whether it ran with gradients), then exactly those calls are
+replayed on bare encoders (forward, and backward where the step had gradients) and timed. A step cannot be
+faster than its floor; ``step / floor`` is the overhead of everything else (MLPs, sampling, crops, Adam).
+The images are random: speed does not depend on their content.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from baselines import encoders
+from baselines.algos import agent_class
+from baselines.common import Spec, config_from_dict
+from baselines.sampler import GoalSampler
+from baselines.train import resolve_config
+from mangobench.dataset import MultiAgentDataset
+
+ALGOS = ("gcmbc", "icrl", "ihiql", "hiql_ctde")
+# OGBench's own JAX pixel agents (impala_small, one agent, batch 256), measured on this project's 2-core CPU
+# (issue 10): seconds per step. The authors ran one such process per agent.
+OGBENCH_S_PER_STEP = {"ihiql": 8.25, "icrl": 6.88, "gcmbc": 1.26}
+OGBENCH_S_PER_STEP_B64 = {"ihiql": 1.93, "gcmbc": 0.31}
+
+
+def synthetic_pixels(steps=4000, episode=100, seed=0):
+    rng = np.random.default_rng(seed)
+    images = [rng.integers(0, 256, (steps, 64, 64, 3), dtype=np.uint8) for _ in range(2)]
+    actions = [rng.uniform(-1, 1, (steps, 8)).astype(np.float32) for _ in range(2)]
+    term = np.zeros(steps, np.float32)
+    term[episode - 1::episode] = 1
+    term[-1] = 1
+    return MultiAgentDataset("synthetic-pixels", "2x1arm", ["agent_0", "agent_1"], None, images, actions, term)
+
+
+def build(algo, sampler, precision, device):
+    cls = agent_class(algo)
+    agent_cfg = resolve_config("synthetic", "2x1arm", algo, "lift-barrier")["agent"]  # Table 6 manipulation
+    agent = cls(Spec.from_sampler(sampler), config_from_dict(cls.Config, agent_cfg)).to(device)
+    agent.precision = precision
+    agent.configure_optimizer()
+    return agent
+
+
+def record_encoder_calls(agent, sampler, batch_size):
+    """(stack, batch, height, width, channels, grad, encoder out_dim) of every image-encoder call of one step."""
+    calls, original = [], encoders.ImpalaEncoder.forward
+
+    def spy(self, images):
+        calls.append((*images.shape, torch.is_grad_enabled(), self.out_dim))
+        return original(self, images)
+
+    encoders.ImpalaEncoder.forward = spy
+    try:
+        agent.update(agent.sample(sampler, batch_size))
+    finally:
+        encoders.ImpalaEncoder.forward = original
+    return calls
+
+
+def floor_seconds(calls, precision, device, sync, rounds=2):
+    """Time of the recorded encoder calls on bare encoders: forward (+ backward where the step had gradients)."""
+    bare = {}
+    for s, b, h, w, c, grad, out in calls:
+        if (s, c, out) not in bare:
+            bare[(s, c, out)] = encoders.ImpalaEncoder(s, (h, w, c), out_dim=out).to(device)
+    inputs = [torch.randint(0, 256, (s, b, h, w, c), dtype=torch.uint8, device=device) for s, b, h, w, c, *_ in calls]
+    best = float("inf")
+    for r in range(rounds + 1):  # the first round warms oneDNN's kernels up and is not counted
+        sync()
+        t = time.perf_counter()
+        for x, (s, b, h, w, c, grad, out) in zip(inputs, calls):
+            with torch.set_grad_enabled(grad), torch.autocast(device.type, dtype=torch.bfloat16,
+                                                              enabled=precision == "bf16"):
+                y = bare[(s, c, out)](x)
+            if grad:
+                y.float().sum().backward()
+        sync()
+        if r:
+            best = min(best, time.perf_counter() - t)
+    return best
+
+
+def run(args, device, sync):
+    precisions = [p.strip() for p in args.precision.split(",") if p.strip()]
+    if "bf16" in precisions and not encoders.bf16_is_native(device):
+        print("warning: no native bfloat16 on this CPU (AVX512-BF16/AMX); bf16 figures are emulated")
+    batches = [int(b) for b in args.pixel_batches.split(",")]
+    sampler = GoalSampler(synthetic_pixels(), device=device, seed=0)
+    print(f"pixel steps: two agents, 64x64x3 uint8 images, device {device}, threads {torch.get_num_threads()}, "
+          f"steps {args.steps} x {args.repeats} rounds (medians)")
+    variants = {}
+    for precision in precisions:
+        for batch in batches:
+            for algo in ALGOS:
+                agent = build(algo, sampler, precision, device)
+                calls = record_encoder_calls(agent, sampler, batch)  # also the warm-up step
+                variants[(algo, batch, precision)] = (agent, calls)
+    times = {k: [] for k in variants}
+    floors = {k: [] for k in variants}
+    for _ in range(args.repeats):
+        for k, (agent, calls) in variants.items():
+            algo, batch, precision = k
+            sync()
+            t = time.perf_counter()
+            for _ in range(args.steps):
+                agent.update(agent.sample(sampler, batch))
+            sync()
+            times[k].append((time.perf_counter() - t) / args.steps)
+            floors[k].append(floor_seconds(calls, precision, device, sync, rounds=1))
+    print(f"{'algo':10s} {'batch':>5s} {'prec':>5s} {'s/step':>8s} {'steps/s':>8s} {'floor s':>8s} "
+          f"{'step/floor':>10s} {'enc calls (grad/no-grad images)':>32s}")
+    for k in variants:
+        algo, batch, precision = k
+        t, f = statistics.median(times[k]), statistics.median(floors[k])
+        calls = variants[k][1]
+        g = sum(s * b for s, b, *_rest, grad, _o in calls if grad)
+        ng = sum(s * b for s, b, *_rest, grad, _o in calls if not grad)
+        print(f"{algo:10s} {batch:5d} {precision:>5s} {t:8.2f} {1 / t:8.3f} {f:8.2f} {t / f:10.2f} "
+              f"{len(calls):6d} ({g}/{ng})", flush=True)
+    print("--- summary ---")
+    for precision in precisions:
+        for batch in batches:
+            refs = OGBENCH_S_PER_STEP if batch == 256 else OGBENCH_S_PER_STEP_B64 if batch == 64 else {}
+            for algo in ALGOS:
+                k = (algo, batch, precision)
+                t = statistics.median(times[k])
+                line = f"{algo} batch {batch} {precision}: {t:.2f} s/step"
+                if algo in refs or (algo == "hiql_ctde" and "ihiql" in refs):
+                    ref = 2 * refs["ihiql" if algo == "hiql_ctde" else algo]
+                    line += f"; two OGBench {'HIQL' if 'hiql' in algo else algo.upper()} agents {ref:.2f} s -> {ref / t:.2f}x"
+                budget = 15000
+                line += f"; Table 6 lift-barrier budget ({budget} steps) here: {budget * t / 3600:.1f} h"
+                print(line)
+        if ("ihiql", 256, precision) in times:
+            t = statistics.median(times[("ihiql", 256, precision)])
+            print(f"target: two-agent pixel IHIQL at batch 256 <= 5.5 s in bf16; {precision}: {t:.2f} s "
+                  f"({'met' if t <= 5.5 else 'not met'})")

@@ -1,0 +1,101 @@
+"""Policies as the evaluator drives them: K envs in lockstep, one ``act`` call per step for all live envs.
+
+A policy has ``reset(slot, env, seed)`` (a new episode starts in env ``slot``) and
+``act(slots, observations, goals) -> actions`` (lists over the live slots of dicts keyed by agent name).
+``AgentPolicy`` stacks the live envs into one batch for a trained agent's single forward pass;
+``ScriptedPolicy`` runs one scripted controller (maze oracle, manipulation expert, random) per slot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+def stack_agents(per_env: list[dict], names, obs_shape: tuple) -> np.ndarray:
+    """Per-env dicts of per-agent observations -> (A, K, *obs_shape): images as uint8, vectors as float32
+    zero-padded to the widest agent (the sampler's layout)."""
+    if len(obs_shape) == 3:
+        return np.stack([np.stack([np.asarray(d[n], dtype=np.uint8) for d in per_env]) for n in names])
+    x = np.zeros((len(names), len(per_env), obs_shape[0]), dtype=np.float32)
+    for e, d in enumerate(per_env):
+        for i, n in enumerate(names):
+            v = np.asarray(d[n], dtype=np.float32).reshape(-1)
+            x[i, e, : v.shape[0]] = v
+    return x
+
+
+class AgentPolicy:
+    """A trained agent (``act(obs, goals)`` on stacked tensors) as an evaluation policy, temperature 0 by default."""
+
+    def __init__(self, agent, agent_names, action_dims, temperature: float = 0.0, seed: int = 0):
+        self.agent = agent.eval()
+        self.names, self.action_dims = list(agent_names), list(action_dims)
+        self.obs_shape = tuple(agent.spec.obs_shape)
+        self.temperature = temperature
+        self.device = next(agent.parameters()).device
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(seed)
+
+    def reset(self, slot, env, seed):
+        pass  # memoryless
+
+    def _tensor(self, per_env):
+        return torch.from_numpy(stack_agents(per_env, self.names, self.obs_shape)).to(self.device)
+
+    def act(self, slots, observations, goals) -> list[dict]:
+        with torch.no_grad():
+            a = self.agent.act(self._tensor(observations), self._tensor(goals), self.temperature, self.generator)
+        a = a.float().cpu().numpy().astype(np.float64)  # (A, K, action_dim)
+        return [{n: a[i, k, : self.action_dims[i]] for i, n in enumerate(self.names)} for k in range(a.shape[1])]
+
+
+class ScriptedPolicy:
+    """One controller per env slot, made by ``factory(env, seed)`` at each episode's start; a controller has
+    ``act(observations, goals) -> dict``."""
+
+    def __init__(self, factory, name: str):
+        self.factory, self.name = factory, name
+        self.controllers = {}
+
+    def reset(self, slot, env, seed):
+        self.controllers[slot] = self.factory(env, seed)
+
+    def act(self, slots, observations, goals) -> list[dict]:
+        return [self.controllers[s].act(o, g) for s, o, g in zip(slots, observations, goals)]
+
+
+class _Expert:
+    def __init__(self, env, seed, noise=0.0):
+        from mango_manip.expert import make_expert
+
+        self.expert = make_expert(env, seed=seed, noise=noise)
+
+    def act(self, observations, goals):
+        return self.expert.act()
+
+
+class _Uniform:
+    def __init__(self, env, seed):
+        self.env, self.rng = env, np.random.default_rng(seed)
+
+    def act(self, observations, goals):
+        return {a: self.rng.uniform(-1, 1, self.env.action_space(a).shape) for a in self.env.possible_agents}
+
+
+def scripted_policy(kind: str, family: str, noise: float = 0.0) -> ScriptedPolicy:
+    """``expert`` (manipulation: the scripted expert), ``oracle`` (locomotion: the maze oracle + ant expert)
+    or ``random`` (uniform actions), for envs of ``family`` ("loco" or "manip")."""
+    if kind == "random":
+        return ScriptedPolicy(_Uniform, "random")
+    if noise < 0:
+        raise ValueError(f"--noise must be >= 0, got {noise}")
+    if kind == "expert" and family == "manip":
+        return ScriptedPolicy(lambda env, seed: _Expert(env, seed, noise), "expert")
+    if kind in ("oracle", "expert") and family == "loco":
+        from mango_loco.oracle import OraclePolicy
+
+        return ScriptedPolicy(lambda env, seed: OraclePolicy(env, noise=noise, seed=seed), "oracle")
+    choices = "expert or random" if family == "manip" else "oracle or random"
+    raise ValueError(f"unknown policy {kind!r} for a {'manipulation' if family == 'manip' else 'locomotion'} task; "
+                     f"choose {choices}")

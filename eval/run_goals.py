@@ -1,0 +1,426 @@
+"""Evaluate a policy on a task's predefined goals: the one evaluator of MangoBench.
+
+    python eval/run_goals.py --run DIR | --checkpoint PATH | --policy expert|oracle|random --task NAME
+        [--agent-conf C] [--episodes N] [--seed S] [--envs K] [--video-dir DIR] [--video-episodes V]
+        [--out FILE] [--threads T] [--max-steps T] [--device D]
+
+Goals are numbered 1..5 in both families.
+  * Locomotion: OGBench's five goals, each from a fresh reset (episode ``ep`` of goal ``k`` uses seed
+    ``seed + 1000 k + ep``); ``--episodes`` per goal; the mean over goals is Table 8's metric.
+  * Manipulation: one episode gives the five goals in order (goal k+1 once goal k's predicate holds);
+    ``--episodes`` episodes; per goal the fraction of episodes that reached it, the mean number of goals
+    reached, and whole-task success (goal 5). Episode seeds come from their own stream, never one of the
+    dataset's episode seeds.
+K envs run in lockstep with one batched policy call per step. ``mango eval`` is this command, and the
+trainer's periodic evaluation calls ``evaluate_agent``. Bad input exits with code 2 and one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import io
+import json
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+EVAL_SPLIT_ID = 2  # manipulation datagen's streams: train 0, val 1; evaluation draws from stream 2
+
+
+@dataclass
+class GoalReport:
+    """Per-goal success of one evaluation. ``per_goal[k]`` (k = 1..5) holds one 0/1 per episode."""
+
+    task: str
+    agent_conf: str
+    family: str  # "loco" or "manip"
+    goal_names: list = field(default_factory=list)
+    per_goal: dict = field(default_factory=dict)
+    policy: str = ""
+    seeds: list = field(default_factory=list)
+
+    def rate(self, k: int) -> float:
+        return float(np.mean(self.per_goal[k]))
+
+    @property
+    def mean(self) -> float:
+        """Mean over goals of the per-goal success rate (Table 8's metric; manipulation: goals reached / 5)."""
+        return float(np.mean([self.rate(k) for k in self.per_goal]))
+
+    @property
+    def goals_reached(self) -> float:
+        """Manipulation: the mean number of goals an episode reached (goals are reached in order)."""
+        return float(sum(self.rate(k) for k in self.per_goal))
+
+    @property
+    def task_success(self) -> float:
+        return self.rate(max(self.per_goal))
+
+    def summary(self) -> dict:
+        out = {"task": self.task, "agent_conf": self.agent_conf, "family": self.family, "policy": self.policy,
+               "episodes": len(next(iter(self.per_goal.values()))),
+               "per_goal": {str(k): self.rate(k) for k in sorted(self.per_goal)},
+               "goal_names": {str(k): n for k, n in zip(sorted(self.per_goal), self.goal_names)}, "mean": self.mean}
+        if self.family == "manip":
+            out.update(goals_reached=self.goals_reached, task_success=self.task_success)
+        return out
+
+    def lines(self) -> list[str]:
+        n = len(next(iter(self.per_goal.values())))
+        if self.family == "loco":
+            out = [f"{self.task} ({self.agent_conf}) {self.policy}".rstrip()]
+            out += [f"  goal {k}: success {100 * self.rate(k):5.1f}%  ({len(self.per_goal[k])} episodes)"
+                    for k in sorted(self.per_goal)]
+            return out + [f"  mean over goals: {100 * self.mean:5.1f}%"]
+        out = [f"{self.task} {self.policy}: {n} episode{'s' * (n != 1)}, the goals given in order".replace("  ", " ")]
+        out += [f"  goal {k} {name:<8s}: success {100 * self.rate(k):5.1f}%" for k, name in zip(sorted(self.per_goal), self.goal_names)]
+        out.append(f"  goals reached: {self.goals_reached:.2f} of {len(self.per_goal)} per episode")
+        return out + [f"  whole task: success {100 * self.task_success:5.1f}%"]
+
+
+# ------------------------------------------------------------------------------------------ running
+
+
+def family_of(task: str) -> str:
+    import mango_manip
+
+    return "manip" if task in mango_manip.TASKS else "loco"
+
+
+def make_envs(task: str, agent_conf: str | None, count: int, max_steps: int | None = None):
+    kwargs = {"max_episode_steps": max_steps} if max_steps else {}
+    if family_of(task) == "manip":
+        import mango_manip
+
+        return [mango_manip.make_env(task, **kwargs) for _ in range(count)]
+    from mango_loco import make_env
+
+    return [make_env(task, agent_conf, **kwargs) for _ in range(count)]
+
+
+def run_episodes(envs, policy, resets, record: int = 0, frame=None, bar=None):
+    """Run one episode per ``(seed, options)`` in ``resets``, ``len(envs)`` at a time in lockstep.
+
+    Returns (outcomes, videos): per episode ``(max success over its steps, its last infos)``; the frames
+    (``frame(env, obs, infos)``) of the first ``record`` episodes."""
+    outcomes, videos = [None] * len(resets), [[] for _ in range(min(record, len(resets)))]
+    state = {}  # slot -> [episode, obs, goals, success, infos]
+    pending = iter(range(len(resets)))
+
+    def start(slot):
+        ep = next(pending, None)
+        if ep is None:
+            return
+        env = envs[slot]
+        seed, options = resets[ep]
+        obs, infos = env.reset(seed=seed, options=options)
+        policy.reset(slot, env, seed)
+        state[slot] = [ep, obs, {a: infos[a]["goal"] for a in env.agents}, 0.0, infos]
+        if ep < record:
+            videos[ep].append(frame(env, obs, infos))
+
+    for slot in range(len(envs)):
+        start(slot)
+    while state:
+        slots = sorted(state)
+        actions = policy.act(slots, [state[s][1] for s in slots], [state[s][2] for s in slots])
+        for slot, act in zip(slots, actions):
+            env, st = envs[slot], state[slot]
+            obs, _, _, _, infos = env.step(act)
+            first = next(iter(infos.values()))
+            st[1], st[3], st[4] = obs, max(st[3], float(first["success"])), infos
+            if "goal" in first:  # manipulation: the goal image moves on with the active goal
+                st[2] = {a: infos[a]["goal"] for a in infos}
+            if st[0] < record:
+                videos[st[0]].append(frame(env, obs, infos))
+            if not env.agents:
+                outcomes[st[0]] = (st[3], st[4])
+                del state[slot]
+                if bar is not None:
+                    bar.update(1)
+                start(slot)
+    return outcomes, videos
+
+
+def eval_seeds(episodes: int, seed: int, exclude=()) -> list[int]:
+    """Manipulation evaluation seeds: stream ``EVAL_SPLIT_ID`` of the datagen seeding, skipping ``exclude``."""
+    exclude, out, i = set(int(s) for s in exclude), [], 0
+    while len(out) < episodes:
+        s = int(np.random.SeedSequence([seed, EVAL_SPLIT_ID, i]).generate_state(1)[0] >> 1)
+        if s not in exclude:
+            out.append(s)
+        i += 1
+    return out
+
+
+def evaluate_manip(envs, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None):
+    """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
+    from .video import manip_frame
+
+    env = envs[0]
+    seeds = eval_seeds(episodes, seed, exclude_seeds)
+    outcomes, videos = run_episodes(envs, policy, [(s, {"goal": 0}) for s in seeds], video_episodes, manip_frame, bar)
+    report = GoalReport(env.task_name, "2x1arm", "manip", list(env.goal_names), seeds=seeds)
+    for k in range(len(env.goal_names)):
+        report.per_goal[k + 1] = [float(infos["agent_0"]["reached"][k]) for _, infos in outcomes]
+    return report, videos
+
+
+def evaluate_loco_goal(envs, policy, goal: int, episodes: int, seed: int, video_episodes=0, bar=None):
+    """One OGBench goal of a locomotion task, each episode from a fresh reset: (successes, videos)."""
+    from .video import loco_frame
+
+    resets = [(seed + 1000 * goal + ep, {"task_id": goal}) for ep in range(episodes)]
+
+    def frame(env, obs, infos):
+        return loco_frame(env, goal, next(iter(infos.values()))["success"])
+
+    outcomes, videos = run_episodes(envs, policy, resets, video_episodes, frame, bar)
+    return [success for success, _ in outcomes], videos
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None):
+    """Acting is many small forward passes: one intra-op thread is fastest on a busy machine."""
+    if not n:
+        yield
+        return
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 50, seed: int = 0, envs: int | None = None,
+             video_dir=None, video_episodes: int = 0, max_steps: int | None = None, exclude_seeds=(), threads: int | None = 1,
+             progress: bool = True, policy_name: str = "", goal_ids=None, videos: dict | None = None) -> GoalReport:
+    """Evaluate ``policy`` (see ``eval.policies``) on ``task``'s goals; records the first ``video_episodes``
+    episodes (of every goal, for locomotion) as mp4s under ``video_dir`` and/or as frames into ``videos``.
+    ``goal_ids`` picks locomotion goals (default all five); manipulation episodes always give all in order."""
+    from tqdm import tqdm
+
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    family = family_of(task)
+    count = min(envs or (2 if family == "manip" else 25), episodes)
+    if count < 1:
+        raise ValueError(f"--envs must be >= 1, got {envs}")
+    if goal_ids is not None and family == "manip":
+        raise ValueError(f"--goals is for locomotion tasks; {task}'s episodes give all five goals in order")
+    env_list = make_envs(task, agent_conf, count, max_steps)
+    goals = None
+    if family == "loco":
+        all_ids = list(range(1, env_list[0].num_tasks + 1))
+        goals = all_ids if goal_ids is None else list(goal_ids)
+        if not goals or any(k not in all_ids for k in goals):
+            for env in env_list:
+                env.close()
+            raise ValueError(f"goal ids must be among {all_ids} for {task}, got {goals}")
+    total = episodes * (len(goals) if goals else 1)
+    bar = tqdm(total=total, desc=f"eval {task}", unit="episode", disable=not progress, leave=False)
+    videos = {} if videos is None else videos
+    try:
+        with torch_threads(threads):
+            if family == "manip":
+                report, clips = evaluate_manip(env_list, policy, episodes, seed, exclude_seeds, video_episodes, bar)
+                videos.update({f"{task}_ep{i}": c for i, c in enumerate(clips)})
+            else:
+                env = env_list[0]
+                report = GoalReport(env.task_name, env.agent_conf, "loco", [f"goal{k}" for k in goals])
+                for k in goals:
+                    report.per_goal[k], clips = evaluate_loco_goal(env_list, policy, k, episodes, seed, video_episodes, bar)
+                    videos.update({f"{task}_goal{k}_ep{i}": c for i, c in enumerate(clips)})
+    finally:
+        bar.close()
+        for env in env_list:
+            env.close()
+    report.policy = policy_name or getattr(policy, "name", "")
+    if video_dir is not None:
+        from mangobench.io import write_video
+
+        for name, frames in videos.items():
+            write_video(Path(video_dir) / f"{name}.mp4", frames, fps=20)
+    return report
+
+
+def evaluate_agent(agent, config: dict, episodes: int, seed: int = 0, progress: bool = False, **kwargs) -> GoalReport:
+    """A trained agent on its run's task (the trainer's periodic and final evaluation)."""
+    from .policies import AgentPolicy
+
+    policy = AgentPolicy(agent, config["agents"], config["action_dims"])
+    was_training = agent.training
+    try:
+        return evaluate(policy, config["task"], config.get("agent_conf"), episodes, seed, progress=progress,
+                        exclude_seeds=config.get("dataset_seeds", ()), policy_name=config["algo"], **kwargs)
+    finally:
+        agent.train(was_training)
+
+
+# ------------------------------------------------------------------------------------------- output
+
+
+def write_outputs(report: GoalReport, out, meta: dict) -> list[Path]:
+    """``out`` (.json) and its .csv sibling (one row per goal), atomically."""
+    from mangobench.io import atomic_path
+
+    out = Path(out)
+    json_path = out if out.suffix == ".json" else out.with_suffix(".json")
+    csv_path = json_path.with_suffix(".csv")
+    with atomic_path(json_path) as tmp:
+        tmp.write_text(json.dumps({**meta, **report.summary(), "seeds": report.seeds}, indent=2))
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["task", "agent_conf", "policy", "goal", "goal_name", "success", "episodes"])
+    for k, name in zip(sorted(report.per_goal), report.goal_names):
+        w.writerow([report.task, report.agent_conf, report.policy, k, name, f"{report.rate(k):.4f}", len(report.per_goal[k])])
+    with atomic_path(csv_path) as tmp:
+        tmp.write_text(buf.getvalue())
+    return [json_path, csv_path]
+
+
+def check_writable_dir(path) -> Path:
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--video-dir {path} is a file, not a folder; choose a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"--video-dir {path} is not writable ({exc.strerror}); choose another folder") from None
+    return path
+
+
+def check_writable_file(path, flag: str) -> Path:
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{flag} {path} is a folder; give a file name")
+    parent = path.parent
+    if parent.exists() and not parent.is_dir():
+        raise ValueError(f"{flag} {path}: {parent} is a file, not a folder")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{flag} {path}: cannot create {parent} ({exc.strerror})") from None
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{flag} {path}: {parent} is not writable")
+    return path
+
+
+# -------------------------------------------------------------------------------------------- CLI
+
+
+def add_arguments(p):
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--run", help="run folder written by `mango train` (its checkpoint.pt)")
+    src.add_argument("--checkpoint", help="a checkpoint file (`mango train`'s checkpoint.pt, or an exported one)")
+    src.add_argument("--policy", choices=["expert", "oracle", "random"],
+                     help="a scripted policy instead: expert (manipulation), oracle (locomotion) or random")
+    p.add_argument("--task", help="task to evaluate on (required with --policy; else the run's own task)")
+    p.add_argument("--agent-conf", default=None, help="locomotion factorization for --policy (2x4, 2x4d, 4x2, 2x1)")
+    p.add_argument("--episodes", type=int, default=50, help="episodes (manipulation) or episodes per goal (locomotion)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--envs", type=int, default=None, help="envs run in lockstep (default 2 manipulation, 25 locomotion)")
+    p.add_argument("--video-dir", default=None, help="write mp4s of the first --video-episodes episodes here")
+    p.add_argument("--video-episodes", type=int, default=1, help="episodes recorded (per goal, locomotion); default 1")
+    p.add_argument("--out", default=None, help="write the report as JSON here (and a CSV beside it)")
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads while acting (default 1)")
+    p.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the task's, 500 / ogbench's)")
+    p.add_argument("--noise", type=float, default=0.0, help="Gaussian action noise of the locomotion oracle")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--no-progress", action="store_true")
+
+
+def resolve_policy(args):
+    """(policy, task, agent_conf, meta) for the CLI's --run / --checkpoint / --policy."""
+    from .policies import AgentPolicy, scripted_policy
+
+    if args.policy:
+        if not args.task:
+            raise ValueError("--policy needs --task NAME (see `mango envs`)")
+        task, conf = args.task, args.agent_conf
+        family = family_of(task)
+        if family == "loco":
+            from mango_loco.tasks import LOCO_TASKS, check_conf
+
+            if task not in LOCO_TASKS:
+                raise ValueError(f"unknown task {task!r}; see `mango envs` for the list")
+            if conf is None and task.startswith("pointmaze-"):
+                conf = "2x1"
+            if conf is None:
+                raise ValueError(f"--agent-conf is required for {task}: 2x4, 2x4d or 4x2")
+            check_conf(task, conf)
+        elif conf not in (None, "2x1arm"):
+            raise ValueError(f"--agent-conf is not used by manipulation tasks (one arm per agent); leave it out")
+        return scripted_policy(args.policy, family, args.noise), task, conf, {"policy": args.policy}
+    from baselines.checkpoints import load_agent
+
+    agent, config, step = load_agent(args.run or args.checkpoint, args.device)
+    if args.task and args.task != config["task"]:
+        raise ValueError(f"{args.run or args.checkpoint} holds a {config['task']} run, not {args.task}; "
+                         f"drop --task or pass a {args.task} run")
+    if args.agent_conf and args.agent_conf != config.get("agent_conf"):
+        raise ValueError(f"{args.run or args.checkpoint} was trained for agent_conf {config.get('agent_conf')}, "
+                         f"not {args.agent_conf}; drop --agent-conf")
+    policy = AgentPolicy(agent, config["agents"], config["action_dims"])
+    meta = {"policy": config["algo"], "step": step, "source": str(args.run or args.checkpoint)}
+    return policy, config["task"], config.get("agent_conf"), {**meta, "dataset_seeds": config.get("dataset_seeds", [])}
+
+
+def run(args) -> int:
+    for flag, value in (("--episodes", args.episodes), ("--video-episodes", args.video_episodes), ("--threads", args.threads)):
+        if value < (1 if flag == "--episodes" else 0):
+            raise ValueError(f"{flag} must be >= {1 if flag == '--episodes' else 0}, got {value}")
+    if args.envs is not None and args.envs < 1:
+        raise ValueError(f"--envs must be >= 1, got {args.envs}")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise ValueError(f"--max-steps must be >= 1, got {args.max_steps}")
+    video_dir = check_writable_dir(args.video_dir) if args.video_dir else None
+    if args.out:
+        check_writable_file(args.out, "--out")
+    policy, task, conf, meta = resolve_policy(args)
+    exclude = meta.pop("dataset_seeds", [])
+    report = evaluate(policy, task, conf, args.episodes, args.seed, args.envs, video_dir,
+                      args.video_episodes if video_dir else 0, args.max_steps, exclude, args.threads or None,
+                      not args.no_progress, meta["policy"])
+    print("\n".join(report.lines()))
+    if args.out:
+        paths = write_outputs(report, args.out, {**meta, "seed": args.seed, "max_steps": args.max_steps})
+        print("wrote " + ", ".join(str(p) for p in paths))
+    if video_dir is not None:
+        print(f"videos in {video_dir}/")
+    return 0
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+def main(argv=None) -> int:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    p = _Parser(prog="run_goals.py", description=__doc__.split("\n\n")[0])
+    add_arguments(p)
+    args = p.parse_args(argv)
+    try:
+        return run(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"run_goals.py: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("run_goals.py: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

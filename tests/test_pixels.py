@@ -1,0 +1,135 @@
+"""Pixel agents on the bimanual tasks: uint8 image batches, shared random crops, per-agent encoders,
+decentralized pixel policies, and a checkpoint through the trainer on a real (small) lift-barrier dataset."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
+import pytest
+import torch
+
+from baselines import train as T
+from baselines.common import Spec
+from baselines.gcmbc import GCMBC, GCMBCConfig
+from baselines.hiql_ctde import HIQLCTDE, HIQLCTDEConfig
+from baselines.icrl import ICRL, ICRLConfig
+from baselines.ihiql import IHIQL, IHIQLConfig
+from baselines.sampler import GoalSampler
+from mangobench.dataset import MultiAgentDataset
+
+PIXELS = {"encoder": "impala_small", "encoder_dim": 16, "hidden": 16, "layers": 1}
+
+
+def coded_images(steps=250, episode=50):
+    """Two agents' images whose pixels name their row, column, time step and agent, so a gathered or
+    cropped batch can be checked against the dataset exactly."""
+    t = np.arange(steps)[:, None, None]
+    rows = np.broadcast_to(np.arange(64)[None, :, None], (steps, 64, 64))
+    cols = np.broadcast_to(np.arange(64)[None, None, :], (steps, 64, 64))
+    images = [np.stack([rows * 4, cols * 4, np.broadcast_to(t + i, (steps, 64, 64))], -1).astype(np.uint8)
+              for i in range(2)]
+    actions = [np.random.default_rng(i).uniform(-1, 1, (steps, 8)).astype(np.float32) for i in range(2)]
+    term = np.zeros(steps, np.float32)
+    term[episode - 1::episode] = 1
+    return MultiAgentDataset("coded", "2x1arm", ["agent_0", "agent_1"], None, images, actions, term)
+
+
+def test_image_batches_stay_uint8_and_goals_are_the_goal_index_images():
+    ds = coded_images()
+    s = GoalSampler(ds, seed=0)
+    agent = IHIQL(Spec.from_sampler(s), IHIQLConfig(**PIXELS, subgoal_steps=10, p_aug=0.0))
+    assert s.local_obs.dtype == torch.uint8 and s.local_obs.shape == (2, 250, 64, 64, 3)
+    assert Spec.from_sampler(s).global_obs_shape == (64, 64, 6)
+    b = agent.sample(s, 32)
+    for k in ("obs", "next_obs", "value_goals", "low_goals", "high_goals", "high_targets"):
+        assert b[k].dtype == torch.uint8 and b[k].shape == (2, 32, 64, 64, 3), k
+    # every goal image is agent i's own camera image at one dataset row, the same row for both agents
+    rows = b["value_goals"][:, :, 0, 0, 2].long() - torch.arange(2)[:, None]  # (A, B) encoded row
+    assert torch.equal(rows[0], rows[1])
+    for i in range(2):
+        assert torch.equal(b["value_goals"][i], s.local_obs[i, rows[i]])
+        assert torch.equal(b["next_obs"][i], s.local_obs[i, b["obs"][i, :, 0, 0, 2].long() - i + 1])
+    ctde = HIQLCTDE(Spec.from_sampler(s), HIQLCTDEConfig(**PIXELS, p_aug=0.0))
+    g = ctde.sample(s, 16)
+    assert g["g_obs"].shape == (1, 16, 64, 64, 6) and g["g_obs"].dtype == torch.uint8
+    assert torch.equal(g["g_high_goals"][0], torch.cat([g["high_goals"][0], g["high_goals"][1]], -1))
+
+
+def test_random_crop_probability_and_one_offset_per_sample():
+    s = GoalSampler(coded_images(), seed=1)
+    agent = IHIQL(Spec.from_sampler(s), IHIQLConfig(**PIXELS, p_aug=0.5))
+    cropped = 0
+    trials = 200
+    for _ in range(trials):
+        b = agent.sample(s, 8)
+        # uncropped images have pixel (0, 0) = (row 0, col 0); a crop shifts rows/cols by oy-4, ox-4 (clamped)
+        dy = b["obs"][..., 4, 4, 0].long() // 4 - 4  # (A, B): row shift seen at pixel (4, 4)
+        dx = b["obs"][..., 4, 4, 1].long() // 4 - 4
+        moved = bool((dy != 0).any() or (dx != 0).any())
+        cropped += moved
+        for k in ("next_obs", "value_goals", "low_goals", "high_goals", "high_targets"):
+            assert torch.equal(b[k][..., 4, 4, 0].long() // 4 - 4, dy) and torch.equal(b[k][..., 4, 4, 1].long() // 4 - 4, dx)
+        assert torch.equal(dy[0], dy[1]) and torch.equal(dx[0], dx[1])  # both agents' images move together
+        assert b["obs"].dtype == torch.uint8
+        if moved:
+            assert dy.abs().max() <= 4 and dx.abs().max() <= 4
+    assert 0.4 * trials < cropped < 0.6 * trials, cropped  # p_aug = 0.5 per batch
+    with pytest.raises(ValueError, match="needs image observations"):
+        s_vec = GoalSampler(MultiAgentDataset("v", "2x1", ["a", "b"], np.zeros((10, 4), np.float32),
+                                              [np.zeros((10, 2), np.float32)] * 2, [np.zeros((10, 1), np.float32)] * 2,
+                                              np.r_[np.zeros(9), 1].astype(np.float32)))
+        s_vec.augment({"actions": torch.zeros(2, 3, 1)}, (), 0.5)
+
+
+PIXEL_ALGOS = [(GCMBC, GCMBCConfig(**PIXELS)), (ICRL, ICRLConfig(**PIXELS, latent_dim=8, actor_loss="awr")),
+               (IHIQL, IHIQLConfig(**PIXELS)), (HIQLCTDE, HIQLCTDEConfig(**PIXELS))]
+
+
+@pytest.mark.parametrize("cls,cfg", PIXEL_ALGOS, ids=lambda x: getattr(x, "__name__", ""))
+def test_pixel_agent_i_acts_on_its_own_images_only_and_trains(cls, cfg):
+    torch.manual_seed(0)
+    s = GoalSampler(coded_images(), seed=0)
+    agent = cls(Spec.from_sampler(s), cfg)
+    obs = torch.randint(0, 256, (2, 3, 64, 64, 3), dtype=torch.uint8)
+    goals = torch.randint(0, 256, (2, 3, 64, 64, 3), dtype=torch.uint8)
+    base = agent.act(obs, goals)
+    obs2, goals2 = obs.clone(), goals.clone()
+    obs2[1], goals2[1] = 255 - obs2[1], 255 - goals2[1]
+    moved = agent.act(obs2, goals2)
+    assert torch.equal(moved[0], base[0]) and not torch.allclose(moved[1], base[1])
+    agent.configure_optimizer()
+    before = [p.detach().clone() for p in agent.parameters()]
+    info = agent.update(agent.sample(s, 8))
+    assert all(np.isfinite(float(v)) for v in info.values())
+    assert sum(not torch.equal(a, b) for a, b in zip(before, agent.parameters())) > len(before) // 2
+
+
+def test_encoder_mlp_refuses_images_and_impala_refuses_vectors():
+    with pytest.raises(ValueError, match="impala_small for images"):
+        GCMBC(Spec(2, 64 * 64 * 3, 8, 64 * 64 * 6, (64, 64, 3), (64, 64, 6)), GCMBCConfig())
+    with pytest.raises(ValueError, match="encoder=mlp for state vectors"):
+        GCMBC(Spec(2, 4, 2, 8), GCMBCConfig(encoder="impala_small"))
+    with pytest.raises(ValueError, match="unknown encoder"):
+        GCMBC(Spec(2, 4, 2, 8), GCMBCConfig(encoder="resnet"))
+
+
+def test_manipulation_presets_are_table6():
+    for task, steps in (("lift-barrier", 15000), ("place-food", 38800)):
+        for algo in ("gcmbc", "icrl", "ihiql", "hiql_ctde"):
+            cfg = T.resolve_config(task, "2x1arm", algo, task)
+            assert cfg["steps"] == steps and cfg["batch_size"] == 256, (task, algo)
+            agent = cfg["agent"]
+            assert agent["encoder"] == "impala_small" and agent["p_aug"] == 0.5 and agent["hidden"] == 512
+            if algo == "icrl":
+                assert agent["actor_loss"] == "awr" and agent["alpha"] == 3.0
+            if algo in ("ihiql", "hiql_ctde"):
+                assert agent["subgoal_steps"] == 10 and agent["low_alpha"] == agent["high_alpha"] == 3.0
+
+
+def test_missing_manipulation_dataset_names_the_command(tmp_path, monkeypatch):
+    monkeypatch.setenv("MANGOBENCH_DATA", str(tmp_path))
+    with pytest.raises(FileNotFoundError, match="mango datagen place-food"):
+        T.load_dataset("place-food", None)
+    with pytest.raises(ValueError, match="one factorization"):
+        T.load_dataset("place-food", "2x4")
