@@ -160,7 +160,7 @@ def eval_seeds(episodes: int, seed: int, exclude=()) -> list[int]:
 
 def evaluate_manip(envs, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None):
     """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
-    from .video import manip_frame
+    from eval.video import manip_frame
 
     env = envs[0]
     seeds = eval_seeds(episodes, seed, exclude_seeds)
@@ -173,7 +173,7 @@ def evaluate_manip(envs, policy, episodes, seed, exclude_seeds=(), video_episode
 
 def evaluate_loco_goal(envs, policy, goal: int, episodes: int, seed: int, video_episodes=0, bar=None):
     """One OGBench goal of a locomotion task, each episode from a fresh reset: (successes, videos)."""
-    from .video import loco_frame
+    from eval.video import loco_frame
 
     resets = [(seed + 1000 * goal + ep, {"task_id": goal}) for ep in range(episodes)]
 
@@ -254,7 +254,7 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
 
 def evaluate_agent(agent, config: dict, episodes: int, seed: int = 0, progress: bool = False, **kwargs) -> GoalReport:
     """A trained agent on its run's task (the trainer's periodic and final evaluation)."""
-    from .policies import AgentPolicy
+    from eval.policies import AgentPolicy
 
     policy = AgentPolicy(agent, config["agents"], config["action_dims"])
     was_training = agent.training
@@ -343,7 +343,7 @@ def add_arguments(p):
 
 def resolve_policy(args):
     """(policy, task, agent_conf, meta) for the CLI's --run / --checkpoint / --policy."""
-    from .policies import AgentPolicy, scripted_policy
+    from eval.policies import AgentPolicy, scripted_policy
 
     if args.policy:
         if not args.task:
@@ -422,5 +422,7 @@ def main(argv=None) -> int:
         return 130
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # `python eval/run_goals.py`: run the package's copy of this module
+    from eval.run_goals import main as package_main
+
+    sys.exit(package_main())

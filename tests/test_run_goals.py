@@ -1,0 +1,82 @@
+"""`eval/run_goals.py` as a user runs it: scripted and trained policies on the bimanual tasks, JSON/CSV, mp4s,
+and bad input (one line, exit 2, no traceback)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import imageio.v3 as iio
+import pytest
+
+from baselines import train as T
+
+RUN_GOALS = str(Path(__file__).resolve().parents[1] / "eval" / "run_goals.py")
+
+
+def run_goals(*args, timeout=600):
+    return subprocess.run([sys.executable, RUN_GOALS, *map(str, args)], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(small_lift_barrier, tmp_path_factory):
+    """A 2-step pixel GCMBC run on the small real dataset (what a checkpoint looks like, not a good policy)."""
+    out = tmp_path_factory.mktemp("runs") / "lb-gcmbc"
+    cfg = T.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
+        "steps": 2, "batch_size": 4, "hidden": 16, "layers": 1, "encoder_dim": 16, "final_eval_episodes": 0,
+        "log_every": 1, "save_every": 2})
+    T.train(cfg, out, progress=False)
+    return out
+
+
+def test_expert_reaches_all_five_goals_in_order(tmp_path):
+    res = run_goals("--policy", "expert", "--task", "lift-barrier", "--episodes", 2, "--envs", 2,
+                    "--out", tmp_path / "expert.json", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    report = json.loads((tmp_path / "expert.json").read_text())
+    assert report["per_goal"] == {str(k): 1.0 for k in range(1, 6)} and report["task_success"] == 1.0
+    assert report["goals_reached"] == 5.0 and len(set(report["seeds"])) == 2
+    assert "whole task: success 100.0%" in res.stdout and res.stderr.count("WARNING") == 0
+
+
+def test_checkpoint_writes_json_csv_and_decodable_mp4(tiny_run, tmp_path):
+    res = run_goals("--run", tiny_run, "--episodes", 2, "--max-steps", 12, "--video-dir", tmp_path / "videos",
+                    "--out", tmp_path / "report.json", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["policy"] == "gcmbc" and report["step"] == 2 and report["episodes"] == 2
+    assert set(report["per_goal"]) == {"1", "2", "3", "4", "5"}
+    assert not set(report["seeds"]) & set(json.loads((tiny_run / "config.json").read_text())["dataset_seeds"])
+    rows = (tmp_path / "report.csv").read_text().splitlines()
+    assert rows[0].startswith("task,agent_conf,policy,goal") and len(rows) == 6 and rows[1].split(",")[4] == "descend"
+    videos = sorted((tmp_path / "videos").glob("*.mp4"))
+    assert [v.name for v in videos] == ["lift-barrier_ep0.mp4"]
+    frames = iio.imread(videos[0])
+    assert frames.shape == (13, 256 + 22, 512, 3)  # reset + 12 steps; caption bar over global view | views+goals
+
+
+def test_bad_input_is_one_line_and_exit_2(tiny_run, tmp_path):
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x00not a checkpoint" * 100)
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes((tiny_run / "checkpoint.pt").read_bytes()[:5000])
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    cases = [
+        (["--run", tiny_run, "--task", "place-food"], "holds a lift-barrier run"),
+        (["--checkpoint", garbage], "not a readable checkpoint"),
+        (["--checkpoint", truncated], "not a readable checkpoint"),
+        (["--run", tmp_path / "nowhere"], "no checkpoint at"),
+        (["--policy", "magic", "--task", "lift-barrier"], "invalid choice: 'magic'"),
+        (["--policy", "oracle", "--task", "lift-barrier"], "choose expert or random"),
+        (["--policy", "expert"], "--policy needs --task"),
+        (["--policy", "random", "--task", "lift-barel"], "unknown task"),
+        (["--run", tiny_run, "--video-dir", blocker / "videos"], "not writable"),
+        (["--run", tiny_run, "--video-dir", blocker], "is a file"),
+        (["--run", tiny_run, "--episodes", 0], "--episodes must be >= 1"),
+    ]
+    for args, needle in cases:
+        res = run_goals(*args, "--no-progress")
+        assert res.returncode == 2, (args, res.stderr)
+        err = res.stderr.strip()
+        assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err, (args, err)
