@@ -10,7 +10,6 @@ serves both and ``encoder=mlp`` reproduces the state-vector networks exactly.
 
 from __future__ import annotations
 
-import math
 import sys
 
 import torch

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import torch
 
 from .common import Agent, hidden, hierarchical_actor_losses, make_obs_encoder
-from .encoders import GCEncoder, fused_shape
-from .ihiql import IHIQL, IMAGE_KEYS, IHIQLConfig, goal_value
-from .networks import GaussianActor, GoalRep, length_normalize
+from .encoders import fused_shape
+from .ihiql import IHIQL, IMAGE_KEYS, IHIQLConfig, add_hierarchical_actors, goal_value
+from .networks import GoalRep
 
 
 @dataclass
@@ -42,6 +42,7 @@ class HIQLCTDE(Agent):
     target_pairs = (("value", "target_value"),)
     value_loss = IHIQL.value_loss  # eq. 9 is eq. 6 on a stack of one global value
     advantages = IHIQL.advantages
+    act = IHIQL.act  # decentralized execution: the same hierarchical policies as IHIQL
 
     def __init__(self, spec, cfg: HIQLCTDEConfig):
         super().__init__(spec, cfg)
@@ -49,11 +50,7 @@ class HIQLCTDE(Agent):
         self.value = goal_value(cfg, 1, spec.global_obs_dim, spec.global_obs_shape)  # V(o, phi^global(o, g))
         self.target_value = copy.deepcopy(self.value).requires_grad_(False)
         self.local_rep = GoalRep(n, d, hidden(cfg), r, encoder=make_obs_encoder(cfg, n, fused_shape(shape)))
-        self.low_encoder = make_obs_encoder(cfg, n, shape)
-        self.low_actor = GaussianActor(n, self.low_encoder.out_dim + r, hidden(cfg), spec.action_dim, cfg.const_std,
-                                       cfg.actor_layer_norm)
-        self.high_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(shape)))
-        self.high_actor = GaussianActor(n, self.high_encoder.out_dim, hidden(cfg), r, cfg.const_std, cfg.actor_layer_norm)
+        add_hierarchical_actors(self, spec, cfg)
 
     def sample(self, s, batch_size):
         c = self.cfg
@@ -90,11 +87,6 @@ class HIQLCTDE(Agent):
             adv_low, adv_high, c.low_alpha, c.high_alpha)
         info.update(actor_info)
         return value_loss + actor_loss, info
-
-    @torch.no_grad()
-    def act(self, obs, goals, temperature=0.0, generator=None):
-        z = length_normalize(self.high_actor.sample(self.high_encoder(obs, goals), temperature, generator))
-        return self.low_actor.sample(torch.cat([self.low_encoder(obs), z], -1), temperature, generator).clamp(-1.0, 1.0)
 
     def critic_value(self, global_obs, global_goals):
         """V(o, g) of the centralized critic, (B,): for tests and analysis."""

@@ -56,14 +56,9 @@ class IHIQL(Agent):
 
     def __init__(self, spec, cfg: IHIQLConfig):
         super().__init__(spec, cfg)
-        n, d, r, shape = spec.num_agents, spec.obs_dim, cfg.rep_dim, spec.obs_shape
-        self.value = goal_value(cfg, n, d, shape)
+        self.value = goal_value(cfg, spec.num_agents, spec.obs_dim, spec.obs_shape)
         self.target_value = copy.deepcopy(self.value).requires_grad_(False)
-        self.low_encoder = make_obs_encoder(cfg, n, shape)  # s^l(o); the subgoal's phi comes from the value
-        self.low_actor = GaussianActor(n, self.low_encoder.out_dim + r, hidden(cfg), spec.action_dim, cfg.const_std,
-                                       cfg.actor_layer_norm)
-        self.high_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(shape)))
-        self.high_actor = GaussianActor(n, self.high_encoder.out_dim, hidden(cfg), r, cfg.const_std, cfg.actor_layer_norm)
+        add_hierarchical_actors(self, spec, cfg)
 
     def sample(self, s, batch_size):
         c = self.cfg
@@ -127,6 +122,17 @@ class IHIQL(Agent):
     def act(self, obs, goals, temperature=0.0, generator=None):
         z = length_normalize(self.high_actor.sample(self.high_encoder(obs, goals), temperature, generator))
         return self.low_actor.sample(torch.cat([self.low_encoder(obs), z], -1), temperature, generator).clamp(-1.0, 1.0)
+
+
+def add_hierarchical_actors(agent, spec, cfg):
+    """HIQL's decentralized policies, per agent: pi^l on [s^l(o), phi] (the subgoal's phi comes from the
+    agent's representation) and pi^h on the early-fused o ‖ g, predicting a rep_dim subgoal representation."""
+    n, r, shape = spec.num_agents, cfg.rep_dim, spec.obs_shape
+    agent.low_encoder = make_obs_encoder(cfg, n, shape)
+    agent.low_actor = GaussianActor(n, agent.low_encoder.out_dim + r, hidden(cfg), spec.action_dim, cfg.const_std,
+                                    cfg.actor_layer_norm)
+    agent.high_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(shape)))
+    agent.high_actor = GaussianActor(n, agent.high_encoder.out_dim, hidden(cfg), r, cfg.const_std, cfg.actor_layer_norm)
 
 
 IMAGE_KEYS = ("obs", "next_obs", "value_goals", "low_goals", "high_goals", "high_targets")

@@ -20,13 +20,13 @@ import numpy as np
 import torch
 
 from baselines import encoders
-from baselines.algos import agent_class
+from baselines.algos import ALGOS, agent_class
 from baselines.common import Spec, config_from_dict
 from baselines.sampler import GoalSampler
 from baselines.train import resolve_config
 from mangobench.dataset import MultiAgentDataset
 
-ALGOS = ("gcmbc", "icrl", "ihiql", "hiql_ctde")
+
 # OGBench's own JAX pixel agents (impala_small, one agent, batch 256), measured on this project's 2-core CPU
 # (issue 10): seconds per step. The authors ran one such process per agent.
 OGBENCH_S_PER_STEP = {"ihiql": 8.25, "icrl": 6.88, "gcmbc": 1.26}

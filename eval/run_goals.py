@@ -361,7 +361,7 @@ def resolve_policy(args):
                 raise ValueError(f"--agent-conf is required for {task}: 2x4, 2x4d or 4x2")
             check_conf(task, conf)
         elif conf not in (None, "2x1arm"):
-            raise ValueError(f"--agent-conf is not used by manipulation tasks (one arm per agent); leave it out")
+            raise ValueError("--agent-conf is not used by manipulation tasks (one arm per agent); leave it out")
         return scripted_policy(args.policy, family, args.noise), task, conf, {"policy": args.policy}
     from baselines.checkpoints import load_agent
 

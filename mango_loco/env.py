@@ -125,6 +125,12 @@ class MultiAgentMazeEnv(ParallelEnv):
         return self._env.render()
 
     def close(self):
+        # ogbench's own mujoco.Renderer is freed only by its __del__, which at interpreter exit runs after
+        # the EGL display is gone and prints "Exception ignored ... eglGetCurrentContext": free it now
+        renderer = getattr(self.maze, "custom_renderer", None)
+        if renderer is not None:
+            renderer.close()
+            self.maze.custom_renderer = None
         self._env.close()
 
 
