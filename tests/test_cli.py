@@ -44,6 +44,7 @@ def test_oracle_rollout_succeeds_and_writes_mp4(tmp_path):
     frames = iio.imread(video)
     assert frames.ndim == 4 and frames.shape[0] > 10 and frames.shape[-1] == 3
     assert not list(tmp_path.glob("*.tmp-*")), "temporary video file left behind"
+    assert "Exception ignored" not in res.stderr and "Traceback" not in res.stderr  # renderers freed before exit
 
 
 def test_random_policy_rarely_reaches_far_goal():

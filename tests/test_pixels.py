@@ -133,3 +133,23 @@ def test_missing_manipulation_dataset_names_the_command(tmp_path, monkeypatch):
         T.load_dataset("place-food", None)
     with pytest.raises(ValueError, match="one factorization"):
         T.load_dataset("place-food", "2x4")
+
+
+@pytest.mark.slow
+def test_tiny_pixel_gcmbc_learns_to_descend(small_lift_barrier, tmp_path):
+    """GCMBC from the agents' own cameras, trained for about a minute on 3 real expert episodes, brings both
+    grippers to the descend pose (goal 1) from evaluation seeds it never saw; a random policy does not."""
+    from eval.policies import scripted_policy
+    from eval.run_goals import evaluate, evaluate_agent
+
+    cfg = T.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
+        "steps": 600, "batch_size": 32, "hidden": 64, "layers": 2, "encoder_dim": 64, "p_aug": 0.0,
+        "final_eval_episodes": 0, "log_every": 100, "save_every": 600, "precision": "bf16"})
+    T.train(cfg, tmp_path / "run", progress=False)
+    agent, config, _ = T.load_agent(tmp_path / "run")
+    learned = evaluate_agent(agent, config, episodes=4, seed=1, max_steps=45, envs=2)
+    random = evaluate(scripted_policy("random", "manip"), "lift-barrier", episodes=4, seed=1, max_steps=45, envs=2,
+                      progress=False)
+    print("\n".join(learned.lines() + random.lines()))
+    assert random.rate(1) == 0.0
+    assert learned.rate(1) >= 0.5, learned.lines()
