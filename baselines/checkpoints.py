@@ -1,7 +1,8 @@
 """Checkpoint files: save, validated load, and the slim export an evaluation needs.
 
 A training checkpoint (``checkpoint.pt`` in a run folder) holds the step, the resolved config, the agent's and
-optimizer's state, the sampler's and torch's RNG state. An export (``mango export``-style, for committing)
+optimizer's state, the sampler's and torch's RNG state, and the training wall time so far (evaluations
+excluded, summed over resumed segments). An export (``mango export``-style, for committing)
 holds only the step, the config and the acting networks' weights (no target networks, no optimizer), in
 float16. Both load through ``load_agent``; anything else gets a one-line error naming the file.
 """
@@ -23,10 +24,10 @@ CHECKPOINT = "checkpoint.pt"
 EXPORT_FORMAT = "mangobench-agent-v1"
 
 
-def save_checkpoint(path, step, agent, sampler, config):
+def save_checkpoint(path, step, agent, sampler, config, train_wall_s: float = 0.0):
     state = {
         "step": step, "config": config, "agent": agent.state_dict(), "optimizer": agent.optimizer.state_dict(),
-        "sampler": sampler.state_dict(), "torch_rng": torch.get_rng_state(),
+        "sampler": sampler.state_dict(), "torch_rng": torch.get_rng_state(), "train_wall_s": float(train_wall_s),
     }
     with atomic_path(path) as tmp:
         torch.save(state, tmp)

@@ -112,6 +112,21 @@ def build(config: dict, ds):
     return agent, sampler
 
 
+def _logged_wall(metrics_path, until_step: int) -> float:
+    """Training seconds up to ``until_step`` summed from metrics.csv's logged intervals (rows' steps/s)."""
+    if not Path(metrics_path).exists():
+        return 0.0
+    total, prev = 0.0, 0
+    with open(metrics_path) as f:
+        for row in csv.DictReader(f):
+            step = int(row["step"])
+            if step > until_step:
+                break
+            total += (step - prev) / max(float(row["steps_per_s"]), 1e-9)
+            prev = step
+    return total
+
+
 class _CSV:
     """Append-only CSV; on resume rows past the checkpoint step are dropped so the file matches the run."""
 
@@ -161,8 +176,11 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
     agent, sampler = build(config, ds)
     config = {**config, "agents": list(ds.agents), "obs_dims": sampler.obs_dims, "action_dims": sampler.action_dims,
               "spec": dataclasses.asdict(agent.spec), "dataset_seeds": list(ds.meta.get("episode_seeds", []))}
-    step = 0
+    step, prior_wall = 0, 0.0
     if resume:
+        prior_wall = ckpt.get("train_wall_s")
+        if prior_wall is None:  # checkpoints from before the field: the logged intervals' times
+            prior_wall = _logged_wall(run_dir / "metrics.csv", int(ckpt["step"]))
         agent.load_state_dict(ckpt["agent"])
         agent.optimizer.load_state_dict(ckpt["optimizer"])
         sampler.load_state_dict(ckpt["sampler"])
@@ -191,6 +209,11 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
 
     bar = tqdm(total=config["steps"], initial=step, desc=f"{config['algo']} {config['task']}", disable=not progress)
     t0, last_t, last_step = time.time(), time.time(), step
+    eval_s = 0.0  # periodic evaluations do not count as training time
+
+    def train_wall():
+        return prior_wall + time.time() - t0 - eval_s
+
     agent.train()
     while step < config["steps"]:
         info = agent.update(agent.sample(sampler, config["batch_size"]))
@@ -199,7 +222,7 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
         if step % config["log_every"] == 0 or step == config["steps"]:
             now = time.time()
             row = {"step": step, **{k: float(v) for k, v in info.items()},
-                   "steps_per_s": (step - last_step) / max(now - last_t, 1e-9)}
+                   "steps_per_s": (step - last_step) / max(now - last_t, 1e-9), "train_wall_s": train_wall()}
             last_t, last_step = now, step
             metrics.write(row)
             for k, v in row.items():
@@ -207,13 +230,16 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
                     tb.add_scalar(k, v, step)
             bar.set_postfix({k.split("/")[0]: f"{v:.3g}" for k, v in row.items() if k.endswith("loss")})
         if evaluate and config["eval_every"] and step % config["eval_every"] == 0 and step < config["steps"]:
+            te = time.time()
             report = run_eval(config["eval_episodes"])
+            eval_s += time.time() - te
+            last_t += time.time() - te
             bar.write(f"step {step}: eval mean success {100 * report.mean:.1f}%")
         if step % config["save_every"] == 0 or step == config["steps"]:
-            save_checkpoint(ckpt_path, step, agent, sampler, config)
+            save_checkpoint(ckpt_path, step, agent, sampler, config, train_wall_s=train_wall())
     bar.close()
-    wall = time.time() - t0
-    result = {"step": step, "train_wall_s": wall}
+    result = {"step": step, "batch_size": config["batch_size"], "train_wall_s": train_wall(),
+              "device": str(config["device"]), "threads": torch.get_num_threads()}
     if evaluate and config["final_eval_episodes"]:
         te = time.time()
         report = run_eval(config["final_eval_episodes"])

@@ -21,6 +21,7 @@ COMMANDS = {
     "expert": "mangobench.commands.expert",
     "train": "mangobench.commands.train",
     "eval": "mangobench.commands.evaluate",
+    "export": "mangobench.commands.export",
 }
 
 

@@ -80,3 +80,21 @@ def test_bad_input_is_one_line_and_exit_2(tiny_run, tmp_path):
         assert res.returncode == 2, (args, res.stderr)
         err = res.stderr.strip()
         assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err, (args, err)
+
+
+def test_export_is_small_and_acts_like_the_run(tiny_run, tmp_path):
+    import torch
+
+    from baselines.checkpoints import load_agent
+    from mangobench.cli import main
+
+    out = tmp_path / "tiny.pt"
+    assert main(["export", str(tiny_run), str(out)]) == 0
+    assert out.stat().st_size < (tiny_run / "checkpoint.pt").stat().st_size / 2  # no optimizer, float16
+    run_agent, run_config, step = load_agent(tiny_run)
+    exp_agent, exp_config, exp_step = load_agent(out)
+    assert exp_step == step and exp_config["dataset_seeds"] == run_config["dataset_seeds"]
+    obs = torch.randint(0, 256, (2, 5, 64, 64, 3), dtype=torch.uint8)
+    goals = torch.randint(0, 256, (2, 5, 64, 64, 3), dtype=torch.uint8)
+    assert torch.allclose(exp_agent.act(obs, goals), run_agent.act(obs, goals), atol=1e-2)
+    assert main(["export", str(tiny_run), str(tmp_path / "tiny.bin")]) == 2

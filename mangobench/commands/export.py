@@ -1,0 +1,21 @@
+"""`mango export`: a run's acting networks as one small file (float16, no optimizer, no target networks)."""
+
+HELP = "write a run's acting networks as a small float16 checkpoint (for committing; eval/run_goals.py --checkpoint)"
+
+
+def add_arguments(parser):
+    parser.add_argument("run", help="run folder written by `mango train` (or its checkpoint.pt)")
+    parser.add_argument("out", help="the .pt file to write")
+
+
+def run(args):
+    from pathlib import Path
+
+    from baselines.checkpoints import export_checkpoint, load_agent
+
+    if Path(args.out).suffix != ".pt":
+        raise ValueError(f"{args.out}: the exported checkpoint's name must end in .pt")
+    path = export_checkpoint(args.run, args.out)
+    agent, config, step = load_agent(path)  # the export loads back, or this fails
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {config['algo']} on {config['task']} at step {step}")
+    return 0
