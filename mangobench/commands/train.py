@@ -16,11 +16,11 @@ def _kv(text):
 
 
 def add_arguments(parser):
-    parser.add_argument("--dataset", required=True,
+    parser.add_argument("--dataset", default=None,
                         help="dataset name (lift-barrier, place-food, a locomotion task) or file path")
     parser.add_argument("--agent-conf", default=None,
                         help="factorization: 2x4, 2x4d, 4x2 (ant); 2x1 (pointmaze) and manipulation need none")
-    parser.add_argument("--algo", required=True, help="gcmbc, icrl, ihiql or hiql_ctde")
+    parser.add_argument("--algo", default=None, help="gcmbc, icrl, ihiql or hiql_ctde")
     parser.add_argument("--steps", type=int, default=None, help="gradient steps (preset: 1M locomotion)")
     parser.add_argument("--batch-size", type=int, default=None, help="preset: 1024 locomotion, 256 manipulation")
     parser.add_argument("--hidden", type=int, default=None, help="hidden width of every MLP (preset 512)")
@@ -28,7 +28,8 @@ def add_arguments(parser):
     parser.add_argument("--seed", type=int, default=None)
     parser.add_argument("--device", default=None, help="cpu (default) or cuda")
     parser.add_argument("--out", default=None, help="run folder (default runs/<task>-<conf>-<algo>-s<seed>)")
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its checkpoint (its saved config; --steps may extend it)")
     parser.add_argument("--eval-every", type=int, default=None, help="evaluate every N steps (0: only at the end)")
     parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per goal, periodic evaluations")
     parser.add_argument("--final-eval-episodes", type=int, default=None, help="episodes per goal at the end (default 50)")
@@ -61,6 +62,8 @@ def run(args):
         result = T.train({"steps": args.steps} if args.steps else {}, args.out, resume=True, progress=not args.no_progress,
                          evaluate=evaluate_agent)
     else:
+        if not args.dataset or not args.algo:
+            raise ValueError("--dataset and --algo are required (or --out DIR --resume to continue a run)")
         T.agent_class(args.algo)  # unknown algo: fail before loading data
         ds = T.load_dataset(args.dataset, args.agent_conf)
         config = T.resolve_config(args.dataset, ds.agent_conf, args.algo, T.task_of(ds), overrides)
