@@ -54,13 +54,9 @@ def load_dataset(name_or_path: str, agent_conf: str | None):
 
             return load_npz(path, agent_conf or "2x1")
     from mango_loco import load_dataset as loco_load
-    from mango_loco.tasks import LOCO_TASKS
+    from mango_loco.tasks import LOCO_TASKS, default_conf
 
-    if agent_conf is None:
-        if str(name_or_path).startswith("pointmaze-"):
-            agent_conf = "2x1"
-        else:
-            raise ValueError(f"--agent-conf is required for {name_or_path}: 2x4, 2x4d or 4x2 (ant), 2x1 (pointmaze)")
+    agent_conf = default_conf(str(name_or_path), agent_conf)
     if not path.exists() and str(name_or_path) not in LOCO_TASKS and not path.suffix:
         raise ValueError(f"unknown dataset {name_or_path!r}: not a file, nor a task "
                          f"({', '.join(mango_manip.TASKS)}, or a locomotion task from `mango envs`)")

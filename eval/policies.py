@@ -75,19 +75,13 @@ class _Expert:
         return self.expert.act()
 
 
-class _Uniform:
-    def __init__(self, env, seed):
-        self.env, self.rng = env, np.random.default_rng(seed)
-
-    def act(self, observations, goals):
-        return {a: self.rng.uniform(-1, 1, self.env.action_space(a).shape) for a in self.env.possible_agents}
-
-
 def scripted_policy(kind: str, family: str, noise: float = 0.0) -> ScriptedPolicy:
     """``expert`` (manipulation: the scripted expert), ``oracle`` (locomotion: the maze oracle + ant expert)
     or ``random`` (uniform actions), for envs of ``family`` ("loco" or "manip")."""
     if kind == "random":
-        return ScriptedPolicy(_Uniform, "random")
+        from mango_loco.oracle import RandomPolicy  # uniform over each agent's action space, any ParallelEnv
+
+        return ScriptedPolicy(lambda env, seed: RandomPolicy(env, seed=seed), "random")
     if noise < 0:
         raise ValueError(f"--noise must be >= 0, got {noise}")
     if kind == "expert" and family == "manip":

@@ -17,7 +17,6 @@ trainer's periodic evaluation calls ``evaluate_agent``. Bad input exits with cod
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
 import io
@@ -351,14 +350,11 @@ def resolve_policy(args):
         task, conf = args.task, args.agent_conf
         family = family_of(task)
         if family == "loco":
-            from mango_loco.tasks import LOCO_TASKS, check_conf
+            from mango_loco.tasks import LOCO_TASKS, check_conf, default_conf
 
             if task not in LOCO_TASKS:
                 raise ValueError(f"unknown task {task!r}; see `mango envs` for the list")
-            if conf is None and task.startswith("pointmaze-"):
-                conf = "2x1"
-            if conf is None:
-                raise ValueError(f"--agent-conf is required for {task}: 2x4, 2x4d or 4x2")
+            conf = default_conf(task, conf)
             check_conf(task, conf)
         elif conf not in (None, "2x1arm"):
             raise ValueError("--agent-conf is not used by manipulation tasks (one arm per agent); leave it out")
@@ -402,14 +398,11 @@ def run(args) -> int:
     return 0
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2
-        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
-
-
 def main(argv=None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
-    p = _Parser(prog="run_goals.py", description=__doc__.split("\n\n")[0])
+    from mangobench.cli import OneLineErrorParser
+
+    p = OneLineErrorParser(prog="run_goals.py", description=__doc__.split("\n\n")[0])
     add_arguments(p)
     args = p.parse_args(argv)
     try:

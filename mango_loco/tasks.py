@@ -38,6 +38,15 @@ def check_conf(name: str, agent_conf: str) -> None:
         raise ValueError(f"agent_conf {agent_conf!r} is not valid for {name}; choose one of {', '.join(confs)}")
 
 
+def default_conf(name: str, agent_conf: str | None) -> str:
+    """``agent_conf``, or the task's only factorization where it has one (pointmaze: 2x1)."""
+    if agent_conf is not None:
+        return agent_conf
+    if name.startswith("pointmaze-"):
+        return "2x1"
+    raise ValueError(f"--agent-conf is required for {name}: one of 2x4, 2x4d, 4x2")
+
+
 def ogbench_env_id(name: str) -> str:
     """The ogbench gymnasium id behind a dataset name: 'antmaze-medium-navigate-v0' -> 'antmaze-medium-v0'."""
     fam, maze, _ = parse(name)

@@ -25,14 +25,14 @@ COMMANDS = {
 }
 
 
-class _Parser(argparse.ArgumentParser):
+class OneLineErrorParser(argparse.ArgumentParser):
     def error(self, message):  # one line, not argparse's usage dump
         self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="mango", description="MangoBench: multi-agent goal-conditioned offline RL benchmark")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    parser = OneLineErrorParser(prog="mango", description="MangoBench: multi-agent goal-conditioned offline RL benchmark")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineErrorParser)
     sub.required = True
     for name, module_name in COMMANDS.items():
         module = importlib.import_module(module_name)

@@ -31,14 +31,11 @@ def run(args):
     if manip and args.policy == "oracle":
         raise ValueError(f"--policy oracle is the maze oracle; {args.name} has expert or random")
     if not manip:
-        from mango_loco.tasks import LOCO_TASKS, check_conf
+        from mango_loco.tasks import LOCO_TASKS, check_conf, default_conf
 
         if args.name not in LOCO_TASKS:
             raise ValueError(f"unknown locomotion task {args.name!r}; see `mango envs` for the list")
-        if args.agent_conf is None and args.name.startswith("pointmaze-"):
-            args.agent_conf = "2x1"
-        if args.agent_conf is None:
-            raise ValueError(f"--agent-conf is required for {args.name}: one of 2x4, 2x4d, 4x2")
+        args.agent_conf = default_conf(args.name, args.agent_conf)
         check_conf(args.name, args.agent_conf)
         if args.policy == "expert":
             raise ValueError("--policy expert is for manipulation tasks; use oracle or random for locomotion")
