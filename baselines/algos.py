@@ -9,6 +9,7 @@ ALGO_CLASSES = {
     "icrl": ("baselines.icrl", "ICRL"),
     "ihiql": ("baselines.ihiql", "IHIQL"),
     "hiql_ctde": ("baselines.hiql_ctde", "HIQLCTDE"),
+    "dp": ("baselines.dp", "DP"),
 }
 ALGOS = tuple(ALGO_CLASSES)
 

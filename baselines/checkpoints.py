@@ -3,7 +3,8 @@
 A training checkpoint (``checkpoint.pt`` in a run folder) holds the step, the resolved config, the agent's and
 optimizer's state, the sampler's and torch's RNG state, and the training wall time so far (evaluations
 excluded, summed over resumed segments). An export (``mango export``-style, for committing)
-holds only the step, the config and the acting networks' weights (no target networks, no optimizer), in
+holds only the step, the config and the acting networks' weights (no target networks, DP's EMA weights
+without the online ones, no optimizer), in
 float16. Both load through ``load_agent``; anything else gets a one-line error naming the file.
 """
 
@@ -74,13 +75,13 @@ def load_agent(run_or_file, device="cpu"):
         raise ValueError(f"{path}: its config cannot build an agent ({exc}); the file is from another version") from None
     state = ckpt["agent"]
     exported = ckpt.get("format") == EXPORT_FORMAT
-    if exported:  # float16 weights of the acting networks; targets are copies of their online networks
+    if exported:  # float16 weights of the acting networks; each dropped module is a copy of its kept one
         full = agent.state_dict()
         state = {k: v.to(full[k].dtype) for k, v in state.items() if k in full}
-        for online, target in agent.target_pairs:
+        for kept, dropped in agent.export_pairs:
             for k, v in list(state.items()):
-                if k.startswith(online + "."):
-                    state.setdefault(target + k[len(online):], v)
+                if k.startswith(kept + "."):
+                    state.setdefault(dropped + k[len(kept):], v)
     try:
         agent.load_state_dict(state)
     except RuntimeError as exc:
@@ -94,7 +95,7 @@ def export_checkpoint(run_or_file, out, dtype=torch.float16) -> Path:
     """Write the acting networks of a checkpoint (no targets, no optimizer) in ``dtype``, for committing."""
     ckpt = read_checkpoint(run_or_file)
     agent, _, step = load_agent(run_or_file)
-    targets = tuple(t + "." for _, t in agent.target_pairs)
+    targets = tuple(t + "." for _, t in agent.export_pairs)
     weights = {k: v.to(dtype) if v.is_floating_point() else v for k, v in ckpt["agent"].items() if not k.startswith(targets)}
     with atomic_path(out) as tmp:
         torch.save({"format": EXPORT_FORMAT, "step": step, "config": ckpt["config"], "agent": weights}, tmp)

@@ -137,6 +137,12 @@ class Agent(nn.Module):
     target_pairs: tuple[tuple[str, str], ...] = ()  # (online module, target module) names, Polyak-averaged
     precision: str = "fp32"
 
+    @property
+    def export_pairs(self) -> tuple[tuple[str, str], ...]:
+        """(kept, dropped) module names: an export leaves out each dropped module, which loads as a copy of
+        its kept one. Default: keep the online networks, drop their targets."""
+        return self.target_pairs
+
     def __init__(self, spec: Spec, config):
         super().__init__()
         self.spec, self.cfg = spec, config
@@ -146,8 +152,14 @@ class Agent(nn.Module):
         fused = params[0].device.type in ("cpu", "cuda")
         if params[0].device.type == "cpu":
             keep_freed_memory()  # training on CPU: no page faults on the step's large activations
-        self.optimizer = torch.optim.Adam(params, lr=self.cfg.lr, fused=fused)
+        self.optimizer = self.make_optimizer(params, fused)
         return self.optimizer
+
+    def make_optimizer(self, params, fused: bool):
+        return torch.optim.Adam(params, lr=self.cfg.lr, fused=fused)
+
+    def prepare(self, sampler, total_steps: int):
+        """Called once the dataset is known, before training or resuming (e.g. DP's action normalizer)."""
 
     def sample(self, sampler, batch_size: int) -> dict:
         raise NotImplementedError

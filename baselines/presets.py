@@ -4,8 +4,12 @@ Locomotion: 1M steps, batch 1024, hidden 512, discount 0.99 (0.995 on antmaze-gi
 IHIQL/HIQL-CTDE AWR alpha 3 (10 on antmaze-explore), ICRL DDPG+BC alpha 0.1 (antmaze navigate/stitch),
 0.003 (antmaze-explore), 0.3 (antsoccer). Manipulation: batch 256, 15000 steps (lift-barrier) / 38800
 (place-food), k = 10, ICRL with AWR alpha 3; every network reads the agents' 64x64 cameras through
-OGBench's ``impala_small`` encoder, with random crops on half the batches (``p_aug = 0.5``). Pointmaze (our cheap development task, not in Table 6) uses
-the locomotion values.
+OGBench's ``impala_small`` encoder, with random crops on half the batches (``p_aug = 0.5``). Pointmaze (our
+cheap development task, not in Table 6) uses the locomotion values.
+
+DP (not in Table 6) keeps Diffusion Policy's image defaults (``baselines.dp.DPConfig``: batch 64, AdamW 1e-4)
+and trains on as many samples as the others: 4x their steps at a quarter of their batch (60 000 steps on
+lift-barrier, 155 200 on place-food).
 """
 
 from __future__ import annotations
@@ -34,10 +38,13 @@ def preset(task: str, algo: str) -> dict:
         raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
     family, maze, dtype = task_kind(task)
     manip = family == "manip"
+    pixels = {"encoder": "impala_small", "encoder_dim": 512, "p_aug": 0.5} if manip else {}
+    if algo == "dp":
+        steps = 4 * MANIPULATION[maze] if manip else 1_000_000
+        return {"train": {"steps": steps, "batch_size": 64}, "agent": pixels}
     train = {"steps": MANIPULATION[maze] if manip else 1_000_000, "batch_size": 256 if manip else 1024}
     agent = {"hidden": 512, "lr": 3e-4, "discount": 0.995 if (family == "antmaze" and maze == "giant") else 0.99}
-    if manip:
-        agent.update(encoder="impala_small", encoder_dim=512, p_aug=0.5)
+    agent.update(pixels)
     if algo in ("ihiql", "hiql_ctde"):
         alpha = 10.0 if (family == "antmaze" and dtype == "explore") else 3.0
         agent.update(expectile=0.7, tau=0.005, subgoal_steps=10 if manip else 25, rep_dim=10,

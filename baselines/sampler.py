@@ -37,9 +37,14 @@ def _pad_stack(arrays: list[np.ndarray]) -> tuple[np.ndarray, list[int]]:
 
 def shift_crop(images: torch.Tensor, oy: torch.Tensor, ox: torch.Tensor, pad: int) -> torch.Tensor:
     """Crop (S, B, H, W, C) images from their edge-padded selves at offsets (oy[b], ox[b]) in 0..2*pad.
+    Images (S, B, n, H, W, C) (an observation history) crop all n frames of sample b at its offset.
 
     Edge padding repeats the border pixel, so a padded row index is the clamped original one: a single
     gather, in the images' own dtype."""
+    if images.ndim == 6:
+        s, b, n = images.shape[:3]
+        flat = shift_crop(images.reshape(s, b * n, *images.shape[3:]), oy.repeat_interleave(n), ox.repeat_interleave(n), pad)
+        return flat.reshape(images.shape)
     _, b, h, w, _ = images.shape
     rows = (oy[:, None] + torch.arange(h, device=images.device) - pad).clamp_(0, h - 1)  # (B, H)
     cols = (ox[:, None] + torch.arange(w, device=images.device) - pad).clamp_(0, w - 1)  # (B, W)
@@ -71,7 +76,8 @@ class GoalSampler:
         if dataset.observations is None and not self.pixels:
             raise ValueError(f"dataset {dataset.name} has no global observations")
         self.obs = None if dataset.observations is None else as_t(dataset.observations.reshape(len(dataset), -1))
-        _, ends = dataset.episode_bounds()
+        starts, ends = dataset.episode_bounds()
+        self.episode_start = as_t(starts, torch.long)  # (T,) index of the first step of each step's episode
         self.episode_end = as_t(ends, torch.long)  # (T,) index of the last step of each step's episode
         self.valid_idxs = as_t(np.flatnonzero(dataset.valids > 0), torch.long)  # steps with a successor
         self.size = len(dataset)
@@ -151,10 +157,16 @@ class GoalSampler:
         pick = self._rand(n) < p_rand
         return torch.where(pick, rand_goal, traj_goal), torch.where(pick, rand_target, traj_target)
 
+    def window_idxs(self, idxs, before: int, length: int) -> torch.Tensor:
+        """(B, length) indices t - before .. t - before + length - 1 of each sample's episode, clamped to the
+        episode's first and last step (Diffusion Policy pads a window by repeating its edge steps)."""
+        grid = idxs[:, None] - before + torch.arange(length, device=self.device)
+        return torch.maximum(torch.minimum(grid, self.episode_end[idxs, None]), self.episode_start[idxs, None])
+
     # --- gathers -----------------------------------------------------------------------------------
 
     def local(self, idxs) -> torch.Tensor:
-        """Per-agent local observations at ``idxs``: (A, B, d)."""
+        """Per-agent local observations at ``idxs``: (A, B, *obs_shape); for a (B, n) grid (A, B, n, *obs_shape)."""
         return self.local_obs[:, idxs]
 
     def actions(self, idxs) -> torch.Tensor:

@@ -104,6 +104,7 @@ def build(config: dict, ds):
     agent.precision = check_precision(config.get("precision", "fp32"))  # runs from before the option: fp32
     if agent.precision == "bf16":
         warn_if_bf16_emulated(device)
+    agent.prepare(sampler, config["steps"])
     agent.configure_optimizer()
     return agent, sampler
 

@@ -3,10 +3,14 @@
 A policy has ``reset(slot, env, seed)`` (a new episode starts in env ``slot``) and
 ``act(slots, observations, goals) -> actions`` (lists over the live slots of dicts keyed by agent name).
 ``AgentPolicy`` stacks the live envs into one batch for a trained agent's single forward pass;
-``ScriptedPolicy`` runs one scripted controller (maze oracle, manipulation expert, random) per slot.
+``ChunkedPolicy`` does the same for action-chunking agents (DP), keeping each slot's observation history
+and action queue; ``ScriptedPolicy`` runs one scripted controller (maze oracle, manipulation expert,
+random) per slot. ``policy_for`` picks the adapter an agent needs.
 """
 
 from __future__ import annotations
+
+from collections import deque
 
 import numpy as np
 import torch
@@ -43,11 +47,61 @@ class AgentPolicy:
     def _tensor(self, per_env):
         return torch.from_numpy(stack_agents(per_env, self.names, self.obs_shape)).to(self.device)
 
+    def _per_env(self, a) -> list[dict]:
+        a = a.float().cpu().numpy().astype(np.float64)  # (A, K, action_dim)
+        return [{n: a[i, k, : self.action_dims[i]] for i, n in enumerate(self.names)} for k in range(a.shape[1])]
+
     def act(self, slots, observations, goals) -> list[dict]:
         with torch.no_grad():
             a = self.agent.act(self._tensor(observations), self._tensor(goals), self.temperature, self.generator)
-        a = a.float().cpu().numpy().astype(np.float64)  # (A, K, action_dim)
-        return [{n: a[i, k, : self.action_dims[i]] for i, n in enumerate(self.names)} for k in range(a.shape[1])]
+        return self._per_env(a)
+
+
+class ChunkedPolicy(AgentPolicy):
+    """An agent that plans action chunks (``predict_action(history, goals)``, Diffusion Policy): per slot the
+    last ``n_obs_steps`` observations (the first one repeated at an episode's start, as in training) and the
+    queue of planned actions. Slots whose queue is empty, or whose goal just changed (so the next actions
+    chase the new goal), plan together in one batched call."""
+
+    def __init__(self, agent, agent_names, action_dims, seed: int = 0):
+        super().__init__(agent, agent_names, action_dims, seed=seed)
+        self.n_obs_steps = agent.cfg.n_obs_steps
+        self.history, self.queue, self.goal = {}, {}, {}
+
+    def reset(self, slot, env, seed):
+        self.history[slot] = deque(maxlen=self.n_obs_steps)
+        self.queue[slot] = deque()
+        self.goal[slot] = None
+
+    def act(self, slots, observations, goals) -> list[dict]:
+        plan = []
+        for slot, obs, goal in zip(slots, observations, goals):
+            history = self.history[slot]
+            history.append(obs)
+            while len(history) < self.n_obs_steps:
+                history.appendleft(history[0])
+            if not self.queue[slot] or not _same_goal(goal, self.goal[slot]):
+                plan.append((slot, goal))
+                self.goal[slot] = goal
+        if plan:
+            # (A, K, n_obs_steps, *obs_shape): the history of each planning slot, oldest frame first
+            history = np.stack([stack_agents(list(self.history[s]), self.names, self.obs_shape) for s, _ in plan], 1)
+            with torch.no_grad():
+                chunks = self.agent.predict_action(torch.from_numpy(history).to(self.device),
+                                                   self._tensor([g for _, g in plan]), self.generator)
+            for (slot, _), chunk in zip(plan, chunks.unbind(1)):  # chunk (A, n_action_steps, a): one dict per step
+                self.queue[slot] = deque(self._per_env(chunk))
+        return [self.queue[s].popleft() for s in slots]
+
+
+def _same_goal(a: dict, b: dict | None) -> bool:
+    return b is not None and all(np.array_equal(a[n], b[n]) for n in a)
+
+
+def policy_for(agent, agent_names, action_dims, seed: int = 0) -> AgentPolicy:
+    """The evaluation adapter for a trained agent: chunked for DP, one action per step otherwise."""
+    cls = ChunkedPolicy if hasattr(agent, "predict_action") else AgentPolicy
+    return cls(agent, agent_names, action_dims, seed=seed)
 
 
 class ScriptedPolicy:

@@ -253,9 +253,9 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
 
 def evaluate_agent(agent, config: dict, episodes: int, seed: int = 0, progress: bool = False, **kwargs) -> GoalReport:
     """A trained agent on its run's task (the trainer's periodic and final evaluation)."""
-    from eval.policies import AgentPolicy
+    from eval.policies import policy_for
 
-    policy = AgentPolicy(agent, config["agents"], config["action_dims"])
+    policy = policy_for(agent, config["agents"], config["action_dims"])
     was_training = agent.training
     try:
         return evaluate(policy, config["task"], config.get("agent_conf"), episodes, seed, progress=progress,
@@ -342,7 +342,7 @@ def add_arguments(p):
 
 def resolve_policy(args):
     """(policy, task, agent_conf, meta) for the CLI's --run / --checkpoint / --policy."""
-    from eval.policies import AgentPolicy, scripted_policy
+    from eval.policies import policy_for, scripted_policy
 
     if args.policy:
         if not args.task:
@@ -368,7 +368,7 @@ def resolve_policy(args):
     if args.agent_conf and args.agent_conf != config.get("agent_conf"):
         raise ValueError(f"{args.run or args.checkpoint} was trained for agent_conf {config.get('agent_conf')}, "
                          f"not {args.agent_conf}; drop --agent-conf")
-    policy = AgentPolicy(agent, config["agents"], config["action_dims"])
+    policy = policy_for(agent, config["agents"], config["action_dims"])
     meta = {"policy": config["algo"], "step": step, "source": str(args.run or args.checkpoint)}
     return policy, config["task"], config.get("agent_conf"), {**meta, "dataset_seeds": config.get("dataset_seeds", [])}
 

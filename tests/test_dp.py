@@ -1,0 +1,236 @@
+"""Diffusion Policy: the schedulers as DP uses them, the U-Net, FiLM, EMA, the sampler's windows, the chunked
+evaluation adapter, checkpoints and exports, and (slow) learning on the real pointmaze task."""
+
+import math
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
+import pytest
+import torch
+
+from baselines import train as T
+from baselines.common import Spec
+from baselines.dp import DP, ConditionalUnet1D, DPConfig, cosine_with_warmup, ema_decay
+from baselines.sampler import GoalSampler, shift_crop
+from eval.policies import ChunkedPolicy, policy_for
+from test_pixels import coded_images
+
+TINY = {"down_dims": (16, 32), "step_embed_dim": 16, "n_groups": 4, "horizon": 8, "n_action_steps": 4}
+PM_TASK = "pointmaze-medium-navigate-v0"
+
+
+def vector_dp(**kw):
+    return DP(Spec(2, 3, 2, 6), DPConfig(**{**TINY, **kw}))
+
+
+def test_noised_chunk_with_its_true_noise_denoises_to_the_chunk():
+    agent = vector_dp()
+    x0 = torch.rand(4, 8, 2) * 2 - 1
+    noise = torch.randn_like(x0)
+    for t in (0, 1, 37, 99):
+        ts = torch.full((4,), t)
+        noisy = agent.noise_scheduler.add_noise(x0, noise, ts)
+        back = agent.noise_scheduler.step(noise, t, noisy).pred_original_sample
+        assert torch.allclose(back, x0, atol=1e-3), t  # float32 error grows as sqrt(abar_t) -> 0
+        if t in agent.sampling_scheduler.timesteps:
+            assert torch.allclose(agent.sampling_scheduler.step(noise, t, noisy).pred_original_sample, x0, atol=1e-3)
+    assert not torch.allclose(agent.noise_scheduler.add_noise(x0, noise, torch.full((4,), 50)), x0, atol=0.1)
+
+
+@pytest.mark.parametrize("horizon,levels", [(8, 3), (16, 3), (32, 3), (12, 2)])
+def test_unet_keeps_the_chunk_shape(horizon, levels):
+    unet = ConditionalUnet1D(2, 3, 5, down_dims=(8, 16, 24)[:levels], kernel=5, n_groups=4, step_embed_dim=8)
+    out = unet(torch.randn(2, 4, horizon, 3), torch.randint(0, 100, (2, 4)), torch.randn(2, 4, 5))
+    assert out.shape == (2, 4, horizon, 3)
+
+
+def test_horizons_the_unet_cannot_halve_are_refused():
+    with pytest.raises(ValueError, match="horizon 10 must be a positive multiple of 2\\^2"):
+        vector_dp(down_dims=(8, 16, 24), horizon=10)
+    with pytest.raises(ValueError, match="n_action_steps"):
+        vector_dp(n_action_steps=8)  # 1 + 8 > horizon 8
+
+
+def test_film_condition_and_step_reach_the_output_and_agents_stay_apart():
+    torch.manual_seed(0)
+    unet = ConditionalUnet1D(2, 3, 5, down_dims=(8, 16), kernel=3, n_groups=4, step_embed_dim=8)
+    x, k, c = torch.randn(2, 4, 8, 3), torch.randint(0, 100, (2, 4)), torch.randn(2, 4, 5)
+    base = unet(x, k, c)
+    assert torch.equal(unet(x, k, c), base)  # nothing changed: same output
+    c2 = c.clone()
+    c2[1] += 1.0
+    moved = unet(x, k, c2)
+    assert not torch.allclose(moved[1], base[1], atol=1e-4)  # agent 1's condition changes agent 1's chunk
+    assert torch.equal(moved[0], base[0])  # and not agent 0's
+    k2 = k.clone()
+    k2[0] = (k2[0] + 50) % 100
+    assert not torch.allclose(unet(x, k2, c)[0], base[0], atol=1e-4)
+    x2 = x.clone()
+    x2[0] += 1.0
+    assert torch.equal(unet(x2, k, c)[1], base[1])
+
+
+def test_ema_follows_dps_decay_by_hand():
+    assert ema_decay(0) == ema_decay(1) == 0.0
+    assert ema_decay(2) == pytest.approx(1 - 2 ** -0.75)
+    assert ema_decay(11) == pytest.approx(1 - 11 ** -0.75)
+    assert ema_decay(10**9) == 0.9999
+    assert cosine_with_warmup(0, 10, 110) == 0 and cosine_with_warmup(5, 10, 110) == 0.5
+    assert cosine_with_warmup(60, 10, 110) == pytest.approx(0.5) and cosine_with_warmup(110, 10, 110) == pytest.approx(0)
+
+    torch.manual_seed(0)
+    agent = vector_dp(lr_warmup_steps=0)
+    agent.configure_optimizer()
+    batch = {"obs": torch.randn(2, 5, 2, 3), "actions": torch.rand(2, 5, 8, 2) * 2 - 1, "goals": torch.randn(2, 5, 3)}
+    expected = [p.detach().clone() for p in agent.model.parameters()]
+    for step in range(4):
+        agent.update(batch)
+        d = {0: 0.0, 1: 0.0, 2: 1 - 2 ** -0.75, 3: 1 - 3 ** -0.75}[step]
+        expected = [d * e + (1 - d) * p.detach() for e, p in zip(expected, agent.model.parameters())]
+    for e, p in zip(expected, agent.ema.parameters()):
+        assert torch.allclose(p, e, atol=1e-6)
+    assert not all(torch.equal(p, q) for p, q in zip(agent.ema.parameters(), agent.model.parameters()))
+    assert int(agent.updates) == 4
+
+
+def test_windows_stop_at_episode_edges_and_crops_move_a_history_together():
+    s = GoalSampler(coded_images(steps=100, episode=50), seed=0)
+    w = s.window_idxs(torch.tensor([0, 10, 48, 50, 99]), before=1, length=4)
+    assert w.tolist() == [[0, 0, 1, 2], [9, 10, 11, 12], [47, 48, 49, 49], [50, 50, 51, 52], [98, 99, 99, 99]]
+    agent = DP(Spec.from_sampler(s), DPConfig(**TINY, encoder="impala_small", encoder_dim=8, p_aug=1.0))
+    agent.prepare(s, 10)
+    batch = agent.sample(s, 16)
+    assert batch["obs"].dtype == torch.uint8 and batch["obs"].shape == (2, 16, 2, 64, 64, 3)
+    assert batch["actions"].shape == (2, 16, 8, 8) and batch["goals"].shape == (2, 16, 64, 64, 3)
+    images = torch.randint(0, 255, (2, 5, 3, 8, 8, 1), dtype=torch.uint8)
+    oy, ox = torch.tensor([0, 1, 2, 3, 8]), torch.tensor([8, 0, 4, 4, 1])
+    together = shift_crop(images, oy, ox, 4)
+    for f in range(3):
+        assert torch.equal(together[:, :, f], shift_crop(images[:, :, f], oy, ox, 4))
+
+
+def test_actions_are_normalized_from_the_dataset_range():
+    s = GoalSampler(coded_images(steps=100, episode=50), seed=0)
+    agent = DP(Spec.from_sampler(s), DPConfig(**TINY, encoder="impala_small", encoder_dim=8))
+    agent.prepare(s, 10)
+    x = agent.normalize(s.local_actions[:, :, None])
+    assert x.min() == pytest.approx(-1, abs=1e-6) and x.max() == pytest.approx(1, abs=1e-6)
+    assert torch.allclose(agent.unnormalize(x), s.local_actions[:, :, None], atol=1e-5)
+
+
+class _CountingPlanner(torch.nn.Module):
+    """predict_action returns chunks whose actions number the call and the step within it."""
+
+    def __init__(self):
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.zeros(1))
+        self.cfg = DPConfig(n_obs_steps=2, n_action_steps=3)
+        self.spec = Spec(2, 1, 1, 2)
+        self.calls = []
+
+    def predict_action(self, history, goals, generator=None):
+        self.calls.append((history.clone(), goals.clone()))
+        a, k = history.shape[:2]
+        steps = torch.arange(3, dtype=torch.float32)[None, None, :, None]
+        return (len(self.calls) * 10 + steps).expand(a, k, 3, 1)
+
+
+def test_chunked_policy_plans_every_n_action_steps_and_on_a_new_goal():
+    planner = _CountingPlanner()
+    policy = policy_for(planner, ["agent_0", "agent_1"], [1, 1])
+    assert isinstance(policy, ChunkedPolicy)
+    obs = lambda v: {"agent_0": np.array([v]), "agent_1": np.array([-v])}
+    goal = obs(100.0)
+    policy.reset(0, None, 0)
+    got = [policy.act([0], [obs(t)], [goal])[0]["agent_0"][0] for t in range(7)]
+    assert got == [10, 11, 12, 20, 21, 22, 30]  # a new chunk every 3 actions
+    first_history = planner.calls[0][0]
+    assert first_history.shape == (2, 1, 2, 1) and first_history[0, 0, :, 0].tolist() == [0, 0]  # first obs twice
+    assert planner.calls[1][0][0, 0, :, 0].tolist() == [2, 3]  # the last two observations, oldest first
+    assert policy.act([0], [obs(7)], [obs(5.0)])[0]["agent_0"][0] == 40  # the goal changed: plan again
+    policy.reset(0, None, 1)
+    assert policy.act([0], [obs(9)], [obs(5.0)])[0]["agent_0"][0] == 50  # reset empties queue and history
+    assert planner.calls[-1][0][0, 0, :, 0].tolist() == [9, 9]
+
+
+def test_lockstep_slots_plan_in_one_call():
+    planner = _CountingPlanner()
+    policy = policy_for(planner, ["agent_0", "agent_1"], [1, 1])
+    obs = {"agent_0": np.zeros(1), "agent_1": np.ones(1)}
+    for slot in (0, 1):
+        policy.reset(slot, None, slot)
+    out = policy.act([0, 1], [obs, obs], [obs, obs])
+    assert len(planner.calls) == 1 and planner.calls[0][0].shape == (2, 2, 2, 1) and len(out) == 2
+
+
+@pytest.fixture(scope="module")
+def pm_file(tmp_path_factory):
+    from baselines.devdata import generate
+
+    o, a, t = generate(PM_TASK, "2x1", episodes=4, noise=0.5, seed=0, progress=False)
+    path = tmp_path_factory.mktemp("data") / "pm.npz"
+    np.savez(path, observations=o, actions=a, terminals=t, name=PM_TASK, agent_conf="2x1")
+    return path
+
+
+def tiny_run(pm_file, steps=6, **kw):
+    over = {"steps": steps, "batch_size": 16, "log_every": 2, "save_every": 3, "final_eval_episodes": 0,
+            **{k: list(v) if isinstance(v, tuple) else v for k, v in TINY.items()}, **kw}
+    return T.resolve_config(str(pm_file), "2x1", "dp", PM_TASK, over)
+
+
+def test_dp_resumes_bit_for_bit_and_exports_its_ema_weights(pm_file, tmp_path):
+    from baselines.checkpoints import export_checkpoint, load_agent
+
+    full = tiny_run(pm_file, steps=8)
+    T.train(full, tmp_path / "full", progress=False)
+    T.train({**full, "steps": 5}, tmp_path / "part", progress=False)
+    T.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
+    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
+    for k in a["agent"]:
+        assert torch.equal(a["agent"][k], b["agent"][k]), k
+    assert int(a["agent"]["updates"]) == 8
+
+    export_checkpoint(tmp_path / "full", tmp_path / "dp.pt")
+    saved = torch.load(tmp_path / "dp.pt", weights_only=True)["agent"]
+    assert not any(k.startswith("model.") for k in saved) and any(k.startswith("ema.") for k in saved)
+    run_agent, _, _ = load_agent(tmp_path / "full")
+    exp_agent, _, _ = load_agent(tmp_path / "dp.pt")
+    obs, goals = torch.randn(2, 3, 2, 2), torch.randn(2, 3, 2)
+    same = lambda ag: ag.predict_action(obs, goals, torch.Generator().manual_seed(0))
+    assert torch.allclose(same(run_agent), same(exp_agent), atol=2e-2)
+    assert same(run_agent).shape == (2, 3, 4, 1)
+
+
+def test_plain_dp_ignores_the_goal(pm_file, tmp_path):
+    T.train(tiny_run(pm_file, steps=2, goal_conditioned=False), tmp_path / "plain", progress=False)
+    agent, _, _ = T.load_agent(tmp_path / "plain")
+    obs = torch.randn(2, 3, 2, 2)
+    act = lambda g: agent.predict_action(obs, g, torch.Generator().manual_seed(0))
+    assert torch.equal(act(torch.randn(2, 3, 2)), act(torch.randn(2, 3, 2)))
+
+
+@pytest.mark.slow
+def test_tiny_dp_on_pointmaze_beats_random(tmp_path):
+    """Goal-conditioned DP (vectors, a small U-Net) trained ~2 minutes on real oracle data reaches goals a
+    random policy does not (evaluated through run_goals with the chunked adapter)."""
+    from baselines.devdata import generate
+    from eval.policies import scripted_policy
+    from eval.run_goals import evaluate, evaluate_agent
+
+    o, a, t = generate(PM_TASK, "2x1", episodes=40, noise=0.5, seed=1, progress=False)
+    path = tmp_path / "pm.npz"
+    np.savez(path, observations=o, actions=a, terminals=t, name=PM_TASK, agent_conf="2x1")
+    cfg = T.resolve_config(str(path), "2x1", "dp", PM_TASK, {
+        "steps": 3000, "batch_size": 128, "down_dims": [32, 64, 128], "step_embed_dim": 32, "lr": 1e-3,
+        "lr_warmup_steps": 100, "log_every": 500, "save_every": 3000, "final_eval_episodes": 0, "threads": 1})
+    T.train(cfg, tmp_path / "run", progress=False)
+    agent, config, _ = T.load_agent(tmp_path / "run")
+    learned = evaluate_agent(agent, config, episodes=2, seed=7)
+    random_report = evaluate(scripted_policy("random", "loco"), PM_TASK, "2x1", 2, seed=7, progress=False)
+    print("\n".join(learned.lines() + random_report.lines()))
+    assert learned.mean >= random_report.mean + 0.3, (learned.lines(), random_report.lines())
+    assert math.isfinite(float(np.loadtxt(tmp_path / "run" / "metrics.csv", delimiter=",", skiprows=1)[-1, 1]))
