@@ -12,6 +12,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import os
+import platform
 import time
 from pathlib import Path
 
@@ -107,6 +109,21 @@ def build(config: dict, ds):
     agent.prepare(sampler, config["steps"])
     agent.configure_optimizer()
     return agent, sampler
+
+
+def machine_name(device) -> str:
+    """What trained a run, for reports that must not average times across machines: the GPU's name, or
+    the CPU's model and core count."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.get_device_name(device)
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
+    except OSError:
+        pass
+    return f"{model} ({os.cpu_count()} cores)"
 
 
 def _logged_wall(metrics_path, until_step: int) -> float:
@@ -236,7 +253,7 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
             save_checkpoint(ckpt_path, step, agent, sampler, config, train_wall_s=train_wall())
     bar.close()
     result = {"step": step, "batch_size": config["batch_size"], "train_wall_s": train_wall(),
-              "device": str(config["device"]), "threads": torch.get_num_threads()}
+              "device": str(config["device"]), "threads": torch.get_num_threads(), "machine": machine_name(config["device"])}
     if evaluate and config["final_eval_episodes"]:
         te = time.time()
         report = run_eval(config["final_eval_episodes"])

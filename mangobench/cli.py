@@ -22,6 +22,7 @@ COMMANDS = {
     "train": "mangobench.commands.train",
     "eval": "mangobench.commands.evaluate",
     "export": "mangobench.commands.export",
+    "report": "mangobench.commands.report",
 }
 
 
