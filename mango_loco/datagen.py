@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from . import tasks
+from .navigation import subgoal_direction, subgoal_target, unit
 
 STITCH_DISTANCE = 4  # BFS cells from start to goal in 'stitch'
 EXPLORE_INTERVAL = 10  # steps between direction changes in 'explore'
@@ -162,23 +163,16 @@ class Guide:
 
     def target(self, xy, goal_xy) -> np.ndarray:
         """The point to head for: the next BFS cell's centre, or the goal itself once in its cell."""
-        if self.maze.xy_to_ij(xy) == self.maze.xy_to_ij(goal_xy):
-            return np.asarray(goal_xy, dtype=np.float64)
-        return self.subgoal(xy, goal_xy)
+        return subgoal_target(self.maze, xy, goal_xy, self.subgoal)
 
     def direction(self, xy, goal_xy) -> np.ndarray:
-        return unit(self.target(xy, goal_xy) - xy)
+        return subgoal_direction(self.maze, xy, goal_xy, self.subgoal)
 
     def cells_at_distance(self, start_ij, distance: int) -> list:
         """Free cells exactly ``distance`` BFS steps from ``start_ij`` (ogbench's BFS map, run from the start)."""
         xy = self.maze.ij_to_xy(start_ij)
         bfs = self.maze.get_oracle_subgoal(xy, xy)[1]
         return [tuple(int(v) for v in c) for c in np.argwhere(bfs == distance)]
-
-
-def unit(v) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    return v / (np.linalg.norm(v) + 1e-6)
 
 
 def _seed_episode(env, seed: int, split: str, episode: int) -> np.random.Generator:
@@ -412,6 +406,18 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
     total = sum(n for _, n in splits) * steps
     return {"paths": paths, "steps": total, "wall_s": result["wall_s"], "reused_parts": result["reused"],
             "steps_per_s": result["size_run"] / max(result["wall_s"], 1e-9)}
+
+
+def load_or_generate(name: str, agent_conf: str, split: str = "train"):
+    """``load_dataset(name, agent_conf, split)``, first generating the quickstart dataset (``generate_small``)
+    when the task has no dataset yet."""
+    from .datasets import find_file, load_dataset
+
+    try:
+        find_file(name, split)
+    except FileNotFoundError:
+        generate_small(name)
+    return load_dataset(name, agent_conf, split)
 
 
 def generate_small(name: str, workers: int | None = None) -> Path:

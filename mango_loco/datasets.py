@@ -12,7 +12,6 @@ load through the same path and the same checks.
 from __future__ import annotations
 
 import functools
-import os
 import warnings
 from pathlib import Path
 
@@ -21,6 +20,8 @@ import numpy as np
 from mangobench.h5store import (
     check_episode_ends, check_finite, check_finite_unread, check_shape, fail, h5_shapes, read_h5, require_keys,
 )
+
+from mangobench.paths import data_dir, split_path, task_file  # noqa: F401  (data_dir, split_path: this module's API)
 
 from . import tasks
 
@@ -31,22 +32,9 @@ VIEW_KEYS = ("observations", "actions", "terminals", "episode_ends")  # what the
 OGBENCH_DIR = Path("~/.ogbench/data")
 
 
-def data_dir() -> Path:
-    """Where datasets live: ``$MANGOBENCH_DATA`` or ``~/.mangobench/data``."""
-    return Path(os.environ.get("MANGOBENCH_DATA") or "~/.mangobench/data").expanduser()
-
-
-def split_path(path, split: str) -> Path:
-    """``x.hdf5`` -> ``x-val.hdf5`` for ``split='val'``; the train path unchanged."""
-    if split not in ("train", "val"):
-        raise ValueError(f"split must be 'train' or 'val', got {split!r}")
-    path = Path(path)
-    return path if split == "train" else path.with_name(f"{path.stem}-val{path.suffix}")
-
-
 def default_path(name: str, split: str = "train") -> Path:
     tasks.family(name)  # ValueError listing the valid tasks
-    return split_path(data_dir() / f"{name}.hdf5", split)
+    return task_file(name, split)
 
 
 def find_file(name_or_path, split: str = "train") -> Path:
@@ -165,21 +153,17 @@ def load_arrays(name_or_path, split: str = "train", keys=None) -> tuple[dict, di
     return arrays, attrs
 
 
-def load_dataset(name_or_path, agent_conf: str, split: str = "train", generate: bool = False):
+def load_dataset(name_or_path, agent_conf: str, split: str = "train"):
     """The multi-agent view (``mangobench.dataset.MultiAgentDataset``) of a locomotion dataset.
 
     ``name_or_path``: a task name (looked up in ``$MANGOBENCH_DATA``/``~/.mangobench/data``, then in
-    ``~/.ogbench/data``) or a path to an ``.hdf5``/``.npz`` file. ``generate=True`` makes the small quickstart
-    dataset (``mango_loco.datagen.SMALL_EPISODES`` episodes) at the default location when a task has none yet.
+    ``~/.ogbench/data``) or a path to an ``.hdf5``/``.npz`` file (``mango_loco.datagen.load_or_generate``
+    makes the small quickstart dataset first when a task has none yet).
     """
     from mangobench.dataset import from_global_arrays
 
     from .partitions import resolve
 
-    if generate and str(name_or_path) in tasks.LOCO_TASKS and not _exists(str(name_or_path), split):
-        from .datagen import generate_small
-
-        generate_small(str(name_or_path))
     arrays, attrs = load_arrays(name_or_path, split, keys=VIEW_KEYS)
     name = attrs["name"]
     tasks.check_conf(name, agent_conf)
@@ -193,14 +177,6 @@ def load_dataset(name_or_path, agent_conf: str, split: str = "train", generate: 
     meta = {**attrs, "split": attrs.get("split", split)}
     return from_global_arrays(name, agent_conf, partition, arrays["observations"], arrays["actions"],
                               arrays["terminals"], meta=meta)
-
-
-def _exists(name: str, split: str) -> bool:
-    try:
-        find_file(name, split)
-        return True
-    except FileNotFoundError:
-        return False
 
 
 # ------------------------------------------------------------------------------------------- statistics

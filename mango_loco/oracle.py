@@ -8,15 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def subgoal_direction(maze, xy: np.ndarray, goal_xy: np.ndarray) -> np.ndarray:
-    """Unit 2-d direction toward ogbench's oracle subgoal (the goal itself once in the goal's cell)."""
-    if maze.xy_to_ij(xy) == maze.xy_to_ij(goal_xy):
-        target = np.asarray(goal_xy)
-    else:
-        target, _ = maze.get_oracle_subgoal(xy, goal_xy)
-    d = np.asarray(target, dtype=np.float64) - xy
-    return d / (np.linalg.norm(d) + 1e-6)
+from .navigation import subgoal_direction  # noqa: F401  (part of the oracle's API)
 
 
 def point_controller(global_obs: np.ndarray, direction: np.ndarray) -> np.ndarray:

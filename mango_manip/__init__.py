@@ -16,10 +16,7 @@ def _quiet_robosuite():
 
 _quiet_robosuite()
 
-TASKS = ("lift-barrier", "place-food")
-
-# qpos || qvel sizes of each task's model (two 9-dof Pandas + the objects' free joints); tests check them
-_STATE_DIMS = {"lift-barrier": 25 + 24, "place-food": 39 + 36}
+from .tasks import TASKS, task_dims  # noqa: E402,F401  (after the filter: the public names)
 
 
 def make_env(name: str, **kwargs):
@@ -27,9 +24,3 @@ def make_env(name: str, **kwargs):
     from .env import make_env as _make_env
 
     return _make_env(name, **kwargs)
-
-
-def task_dims(name: str) -> dict:
-    if name not in TASKS:
-        raise ValueError(f"unknown manipulation task {name!r}; choose one of {', '.join(TASKS)}")
-    return {"state_dim": _STATE_DIMS[name], "image_shape": (64, 64, 3), "action_dim": 8}

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mangobench.paths import split_path, task_file
+
 DEFAULT_NOISE = 0.1  # std of the Gaussian noise on the joint-delta actions (action units)
 DEFAULT_JITTER = 3  # up to this many extra dwell steps per arm and stage
 CHUNK_ATTEMPTS = 5
@@ -144,23 +146,12 @@ def _versions():
     return out
 
 
-def default_path(name):
-    import os
-
-    return Path(os.environ.get("MANGOBENCH_DATA") or "~/.mangobench/data").expanduser() / f"{name}.hdf5"
-
-
-def val_path(path):
-    path = Path(path)
-    return path.with_name(f"{path.stem}-val{path.suffix}")
-
-
 def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOISE, jitter=DEFAULT_JITTER,
              keep_failed=False, val_episodes=None, chunk_attempts=CHUNK_ATTEMPTS, progress=True, keep_parts=False):
     """Generate a manipulation task's train (and ``-val``) files; returns a summary dict with ``paths``."""
     from mangobench.h5store import Job, read_h5, run_jobs
 
-    from . import TASKS
+    from .tasks import TASKS
     from .dataset import FORMAT, expert_sha256, write_episodes
     from .env import HORIZON
 
@@ -172,7 +163,7 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
             raise ValueError(f"{flag} must be >= {low}, got {value}")
     if not 0.0 <= noise < 1.0:
         raise ValueError(f"--noise must be in [0, 1) for the manipulation experts, got {noise}")
-    out = Path(out).expanduser() if out is not None else default_path(name)
+    out = Path(out).expanduser() if out is not None else task_file(name)
     if out.suffix not in (".hdf5", ".h5"):
         raise ValueError(f"--out {out}: the dataset file name must end in .hdf5")
     config = {"format": FORMAT, "name": name, "seed": seed, "noise": noise, "jitter": jitter, "keep_failed": keep_failed,
@@ -226,13 +217,13 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
                  "expert_success_rate": rate, "max_episode_steps": HORIZON, "generator": "mango_manip.datagen",
                  "expert_sha256": config["expert_sha256"], "versions": _versions(), "created_utc": created,
                  "command": " ".join(sys.argv)}
-        path = out if split == "train" else val_path(out)
+        path = out if split == "train" else split_path(out, "val")
         write_episodes(path, episodes_kept, attrs)
         paths.append(path)
         summary[split] = {"episodes": n, "attempts": attempts, "successes": successes, "expert_success_rate": rate,
                           "steps": attrs["num_steps"]}
     if not val_episodes:
-        val_path(out).unlink(missing_ok=True)
+        split_path(out, "val").unlink(missing_ok=True)
     if not keep_parts:
         shutil.rmtree(parts_dir, ignore_errors=True)
     return {"paths": paths, "wall_s": wall, "reused_parts": reused, "splits": summary}

@@ -139,7 +139,7 @@ def validate(path, arrays, attrs, name=None, nq=None, nv=None, image_size=64):
 
 def load(path, name=None):
     """(arrays, attrs) of a validated manipulation dataset file."""
-    from . import TASKS, task_dims
+    from .tasks import TASKS, task_dims
 
     path = Path(path).expanduser()
     arrays, attrs = read_h5(path)
@@ -159,19 +159,19 @@ AGENT_CONF = "2x1arm"  # the one factorization: one Panda arm per agent
 def find_file(name_or_path, split: str = "train") -> Path:
     """A task name resolves to its file in the data folder; anything else is a path. A missing file's error
     names the command that makes it."""
-    from . import TASKS
-    from .datagen import default_path, val_path
+    from mangobench.paths import split_path, task_file
+
+    from .tasks import TASKS
 
     if str(name_or_path) in TASKS:
-        path = default_path(str(name_or_path))
-        path = val_path(path) if split == "val" else path
+        path = task_file(str(name_or_path), split)
         if not path.is_file():
             raise FileNotFoundError(f"no {split} dataset for {name_or_path} at {path}; generate it with "
                                     f"`mango datagen {name_or_path}` (150 episodes, about 15-50 min on 2 workers)")
         return path
     path = Path(name_or_path).expanduser()
     if split == "val" and not path.stem.endswith("-val"):
-        path = val_path(path)
+        path = split_path(path, "val")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such dataset file (manipulation tasks: {', '.join(TASKS)})")
     return path

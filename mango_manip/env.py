@@ -21,7 +21,7 @@ PROPRIO_DIM = 23  # joint qpos 7, joint qvel 7, finger qpos 2, gripper-site posi
 
 
 def task_class(name):
-    from . import TASKS
+    from .tasks import TASKS
 
     if name == "lift-barrier":
         from .tasks.lift_barrier import LiftBarrier

@@ -48,7 +48,7 @@ def stills(name, out, seed=0):
 
 
 def main(argv=None):
-    from . import TASKS
+    from .tasks import TASKS
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="assets/manip")

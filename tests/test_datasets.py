@@ -229,6 +229,6 @@ def test_generate_on_first_use_makes_the_quickstart_dataset(tmp_path, monkeypatc
     monkeypatch.setenv("MANGOBENCH_DATA", str(tmp_path))
     monkeypatch.setattr(datagen, "SMALL_EPISODES", 3)  # the real default is 100; the path is the same
     with pytest.warns(UserWarning, match="3-episode quickstart dataset"):
-        ds = load_dataset(POINT, "2x1", generate=True)
+        ds = datagen.load_or_generate(POINT, "2x1")
     assert len(ds) == 3 * 1001 and ds.meta["small_default"] is True
     assert (tmp_path / f"{POINT}.hdf5").is_file()

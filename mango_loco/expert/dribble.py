@@ -33,33 +33,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from mango_loco.oracle import subgoal_direction
+from mango_loco.navigation import plan_aim, plan_direction, subgoal_direction
 
 from .dribbler import DEFAULT_DRIBBLER, DRIBBLE_OBS_DIM, load_dribbler  # noqa: F401  (the learned dribbler)
 from .geometry import qmul as _qmul, qz as _qz, rot as _rot, unit as _unit, wrap as _wrap, yaw_of
-
-
-def plan_aim(ant: np.ndarray, ball: np.ndarray, u: np.ndarray, behind: float = 1.2, push_through: float = 0.6,
-             clearance: float = 1.2, funnel: float = 3.0) -> tuple[np.ndarray, bool]:
-    """(point to walk to, whether the ant is on the wrong side of the ball) on an open floor."""
-    rel = ant - ball
-    along = float(rel @ u)  # < 0: the ant is behind the ball
-    lat_vec = rel - along * u
-    lat = float(np.linalg.norm(lat_vec))
-    if along < -0.3:
-        return ball + u * max(push_through - funnel * lat, -behind), False
-    side = lat_vec / lat if lat > 1e-3 else np.array([-u[1], u[0]])
-    return ball - behind * u + clearance * side, True
-
-
-def plan_direction(ant: np.ndarray, ball: np.ndarray, u: np.ndarray, clearance: float = 1.2, **kw) -> np.ndarray:
-    aim, wrong_side = plan_aim(ant, ball, u, clearance=clearance, **kw)
-    d = _unit(aim - ant)
-    rel = ant - ball
-    dist = float(np.linalg.norm(rel))
-    if wrong_side and dist < clearance:  # too close on the wrong side: step away from the ball too
-        d = _unit(d + 2.0 * (clearance - dist) / clearance * rel / (dist + 1e-6))
-    return d
 
 
 # Ankle joint axis = leg direction rotated by +90 deg (sign +1) or -90 deg (sign -1; those legs' ranges are negated).

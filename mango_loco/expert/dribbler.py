@@ -102,7 +102,7 @@ def make_dribble_env(episode_steps: int = EPISODE_STEPS):
     import gymnasium
     import ogbench.online_locomotion  # noqa: F401
 
-    from .dribble import plan_direction
+    from mango_loco.navigation import plan_direction
 
     class DribbleTask(gymnasium.Wrapper):
         def __init__(self, env):

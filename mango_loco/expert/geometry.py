@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def unit(v: np.ndarray) -> np.ndarray:
-    return v / (np.linalg.norm(v) + 1e-6)
+from mango_loco.navigation import unit  # noqa: F401  (one copy, re-exported for the soccer controllers)
 
 
 def rot(angle: float) -> np.ndarray:

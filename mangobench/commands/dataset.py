@@ -21,10 +21,9 @@ def _manip_file(target: str, split: str):
 
     path = Path(target).expanduser()
     if target in TASKS:
-        from mango_manip.datagen import default_path, val_path
+        from mangobench.paths import task_file
 
-        path = default_path(target)
-        path = val_path(path) if split == "val" else path
+        path = task_file(target, split)
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no such file; generate it with `mango datagen {target}`")
         return path
