@@ -196,9 +196,48 @@ class Agent(nn.Module):
 
 
 def config_from_dict(cls, values: dict):
-    """Build a config dataclass, rejecting unknown keys with the list of valid ones."""
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - names)
+    """Build a config dataclass, rejecting unknown keys (with the list of valid ones) and values of the wrong
+    type for their field (``--set lr=abc``): the type is the default's (int fields take integers, float
+    fields any number, tuples a list)."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(fields))
     if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys {unknown}; valid: {sorted(names)}")
-    return cls(**values)
+        raise ValueError(f"unknown {cls.__name__} keys {unknown}; valid: {sorted(fields)}")
+    out = {}
+    for key, value in values.items():
+        f = fields[key]
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        out[key] = _typed(key, value, default)
+    return cls(**out)
+
+
+def _typed(key, value, default):
+    def wrong(kind):
+        return ValueError(f"setting {key} must be {kind}, got {value!r} (e.g. --set {key}={_example(default)})")
+
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise wrong("true or false")
+    elif isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise wrong("an integer")
+    elif isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
+            raise wrong("a number")
+        value = float(value)
+    elif isinstance(default, str):
+        if not isinstance(value, str):
+            raise wrong("a string")
+    elif isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)) or any(isinstance(v, (list, tuple, dict)) for v in value):
+            raise wrong("a list")
+        value = tuple(value)
+    return value
+
+
+def _example(default):
+    if isinstance(default, bool):
+        return str(default).lower()
+    if isinstance(default, tuple):
+        return "[" + ",".join(str(v) for v in default) + "]"
+    return default

@@ -1,8 +1,10 @@
-"""Pixel training-step speed of the four baselines beside their encoder floor (``train_step.py --pixels``).
+"""Pixel training-step speed of the baselines beside their encoder floor (``train_step.py --pixels``).
 
 For each algorithm (Table 6 manipulation config: IMPALA-small encoders, 3 x 512 MLPs, AWR, k = 10, random
 crop on half the batches), batch size and precision, a step = sample a batch of uint8 images from a
 GoalSampler over a synthetic two-agent 64x64x3 dataset + all losses forward/backward + Adam (+ target update).
+DP (its preset: Diffusion Policy's image defaults, U-Net 256/512/1024) runs at its own batch, 64, only.
+The summary gives each method's time for its preset budget on both tasks, and as a share of DP's.
 
 The *encoder floor* of a step is measured in the same run: one step is recorded to list every call of an
 image encoder (its stack, batch, channels, and whether it ran with gradients), then exactly those calls are
@@ -31,6 +33,13 @@ from mangobench.dataset import MultiAgentDataset
 # (issue 10): seconds per step. The authors ran one such process per agent.
 OGBENCH_S_PER_STEP = {"ihiql": 8.25, "icrl": 6.88, "gcmbc": 1.26}
 OGBENCH_S_PER_STEP_B64 = {"ihiql": 1.93, "gcmbc": 0.31}
+
+
+DP_BATCH = 64  # DP's preset batch (Diffusion Policy's image default)
+
+
+def budget_steps(algo: str, task: str) -> int:
+    return resolve_config("synthetic", "2x1arm", algo, task)["steps"]
 
 
 def synthetic_pixels(steps=4000, episode=100, seed=0):
@@ -103,6 +112,8 @@ def run(args, device, sync):
     for precision in precisions:
         for batch in batches:
             for algo in ALGOS:
+                if algo == "dp" and batch != DP_BATCH:
+                    continue
                 agent = build(algo, sampler, precision, device)
                 calls = record_encoder_calls(agent, sampler, batch)  # also the warm-up step
                 variants[(algo, batch, precision)] = (agent, calls)
@@ -134,14 +145,31 @@ def run(args, device, sync):
             refs = OGBENCH_S_PER_STEP if batch == 256 else OGBENCH_S_PER_STEP_B64 if batch == 64 else {}
             for algo in ALGOS:
                 k = (algo, batch, precision)
+                if k not in times:
+                    continue
                 t = statistics.median(times[k])
                 line = f"{algo} batch {batch} {precision}: {t:.2f} s/step"
                 if algo in refs or (algo == "hiql_ctde" and "ihiql" in refs):
                     ref = 2 * refs["ihiql" if algo == "hiql_ctde" else algo]
                     line += f"; two OGBench {'HIQL' if 'hiql' in algo else algo.upper()} agents {ref:.2f} s -> {ref / t:.2f}x"
-                budget = 15000
-                line += f"; Table 6 lift-barrier budget ({budget} steps) here: {budget * t / 3600:.1f} h"
                 print(line)
+        print(f"preset budgets ({precision}; each method at its preset batch; DP: {DP_BATCH})")
+        dp_key = ("dp", DP_BATCH, precision)
+        for algo in ALGOS:
+            k = (algo, DP_BATCH if algo == "dp" else 256, precision)
+            if k not in times:
+                continue
+            t = statistics.median(times[k])
+            parts = []
+            for task in ("lift-barrier", "place-food"):
+                steps = budget_steps(algo, task)
+                hours = steps * t / 3600
+                part = f"{task} {steps} steps {hours:.1f} h"
+                if dp_key in times and algo != "dp":
+                    dp_hours = budget_steps("dp", task) * statistics.median(times[dp_key]) / 3600
+                    part += f" ({100 * hours / dp_hours:.0f}% of DP's)"
+                parts.append(part)
+            print(f"  {algo:10s} batch {k[1]}: " + "; ".join(parts))
         if ("ihiql", 256, precision) in times:
             t = statistics.median(times[("ihiql", 256, precision)])
             print(f"target: two-agent pixel IHIQL at batch 256 <= 5.5 s in bf16; {precision}: {t:.2f} s "

@@ -6,7 +6,7 @@ One run prints everything with ratios, since the shared CPU's absolute speed var
     python benchmarks/train_step.py --steps 3 --repeats 5 --breakdown
     python benchmarks/train_step.py --steps 3 --device cuda
     python benchmarks/train_step.py --precision fp32     # skip the bfloat16-autocast variants
-    python benchmarks/train_step.py --pixels             # the four pixel baselines beside their encoder floor
+    python benchmarks/train_step.py --pixels             # the pixel baselines (and DP) beside their encoder floor
 
 A step = sample a batch from a GoalSampler over an ant-sized synthetic dataset (on the same device) +
 forward/backward of all IHIQL losses + fused Adam + target update. FLOPs are counted by torch's
@@ -140,7 +140,7 @@ def main():
     p.add_argument("--precision", default="fp32,bf16",
                    help="comma list of fp32, bf16: the training precisions to time (default both)")
     p.add_argument("--pixels", action="store_true",
-                   help="time the pixel steps of all four baselines (Table 6 manipulation) instead; see pixel_step.py")
+                   help="time the pixel steps of the four baselines (Table 6 manipulation) and DP instead; see pixel_step.py")
     p.add_argument("--pixel-batches", default="256,64", help="with --pixels: comma list of batch sizes")
     p.add_argument("--glibc-default-malloc", action="store_true",
                    help="do not apply baselines.common.keep_freed_memory (for A/B runs in separate processes)")

@@ -320,6 +320,8 @@ def check_writable_file(path, flag: str) -> Path:
 
 
 def add_arguments(p):
+    from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
+
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--run", help="run folder written by `mango train` (its checkpoint.pt)")
     src.add_argument("--checkpoint", help="a checkpoint file (`mango train`'s checkpoint.pt, or an exported one)")
@@ -327,15 +329,15 @@ def add_arguments(p):
                      help="a scripted policy instead: expert (manipulation), oracle (locomotion) or random")
     p.add_argument("--task", help="task to evaluate on (required with --policy; else the run's own task)")
     p.add_argument("--agent-conf", default=None, help="locomotion factorization for --policy (2x4, 2x4d, 4x2, 2x1)")
-    p.add_argument("--episodes", type=int, default=50, help="episodes (manipulation) or episodes per goal (locomotion)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--envs", type=int, default=None, help="envs run in lockstep (default 2 manipulation, 25 locomotion)")
+    p.add_argument("--episodes", type=positive_int, default=50, help="episodes (manipulation) or episodes per goal (locomotion)")
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--envs", type=positive_int, default=None, help="envs run in lockstep (default 2 manipulation, 25 locomotion)")
     p.add_argument("--video-dir", default=None, help="write mp4s of the first --video-episodes episodes here")
-    p.add_argument("--video-episodes", type=int, default=1, help="episodes recorded (per goal, locomotion); default 1")
+    p.add_argument("--video-episodes", type=nonnegative_int, default=1, help="episodes recorded (per goal, locomotion); default 1")
     p.add_argument("--out", default=None, help="write the report as JSON here (and a CSV beside it)")
-    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads while acting (default 1)")
-    p.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the task's, 500 / ogbench's)")
-    p.add_argument("--noise", type=float, default=0.0, help="Gaussian action noise of the locomotion oracle")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch intra-op threads while acting (default 1)")
+    p.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's, 500 / ogbench's)")
+    p.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the locomotion oracle")
     p.add_argument("--device", default="cpu")
     p.add_argument("--no-progress", action="store_true")
 

@@ -234,3 +234,16 @@ def test_tiny_dp_on_pointmaze_beats_random(tmp_path):
     print("\n".join(learned.lines() + random_report.lines()))
     assert learned.mean >= random_report.mean + 0.3, (learned.lines(), random_report.lines())
     assert math.isfinite(float(np.loadtxt(tmp_path / "run" / "metrics.csv", delimiter=",", skiprows=1)[-1, 1]))
+
+
+def test_dp_presets_train_on_as_many_samples_as_table6():
+    from baselines.presets import preset
+
+    for task, steps in (("lift-barrier", 15000), ("place-food", 38800)):
+        p = preset(task, "dp")
+        assert p["train"] == {"steps": 4 * steps, "batch_size": 64}
+        assert p["agent"] == {"encoder": "impala_small", "encoder_dim": 512, "p_aug": 0.5}
+    cfg = T.resolve_config("lift-barrier", "2x1arm", "dp", "lift-barrier")
+    assert cfg["agent"].get("lr") is None  # DP keeps its own 1e-4, not the GC baselines' 3e-4
+    with pytest.raises(ValueError, match="unknown setting 'hidden'"):
+        T.resolve_config("lift-barrier", "2x1arm", "dp", "lift-barrier", {"hidden": 64})

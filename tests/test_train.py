@@ -123,6 +123,53 @@ def test_cli_bad_input_is_one_clear_line(pm_file, tmp_path, capsys, argv, needle
     assert needle in err and len(err.splitlines()) == 1
 
 
+@pytest.mark.parametrize("argv,needle", [
+    (["train", "--steps", "-5"], "argument --steps: must be >= 1, got -5"),
+    (["train", "--batch-size", "0"], "argument --batch-size: must be >= 1, got 0"),
+    (["train", "--save-every", "0"], "argument --save-every: must be >= 1"),
+    (["train", "--eval-every", "-1"], "argument --eval-every: must be >= 0"),
+    (["train", "--layers", "x"], "argument --layers: expected an integer, got 'x'"),
+    (["datagen", "pointmaze-medium-navigate-v0", "--chunk-episodes", "0"], "argument --chunk-episodes: must be >= 1"),
+    (["rollout", "pointmaze-medium-navigate-v0", "--noise", "-1"], "argument --noise: must be >= 0.0"),
+    (["eval", "--policy", "random", "--task", "lift-barrier", "--envs", "0"], "argument --envs: must be >= 1"),
+])
+def test_numbers_are_range_checked_when_parsed(tmp_path, capsys, argv, needle):
+    with pytest.raises(SystemExit) as exit_:
+        main(argv + ["--out" if argv[0] != "rollout" else "--video", str(tmp_path / "out.mp4")])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+    assert not any(tmp_path.iterdir())  # nothing written
+
+
+@pytest.mark.parametrize("setting,needle", [
+    ("lr=abc", "setting lr must be a number, got 'abc'"),
+    ("layers=2.5", "setting layers must be an integer"),
+    ("const_std=1", "setting const_std must be true or false"),
+])
+def test_set_values_of_the_wrong_type_are_refused(pm_file, tmp_path, capsys, setting, needle):
+    assert main(["train", "--dataset", str(pm_file), "--agent-conf", "2x1", "--algo", "gcmbc", "--set", setting,
+                 "--out", str(tmp_path / "run")]) == 2
+    assert needle in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_resume_refuses_flags_that_disagree_with_the_saved_run(pm_file, tmp_path, capsys):
+    T.train(tiny_config(pm_file, "gcmbc", steps=4), tmp_path / "run", progress=False)
+    before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
+    for argv, needle in [(["--algo", "icrl"], "--algo icrl disagrees with the run"),
+                         (["--batch-size", "8"], "--batch-size 8 disagrees"),
+                         (["--set", "lr=0.1"], "--set lr=0.1 disagrees"),
+                         (["--steps", "2"], "already at step 4")]:
+        assert main(["train", "--out", str(tmp_path / "run"), "--resume", *argv]) == 2
+        assert needle in capsys.readouterr().err, argv
+    assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == before
+    # flags equal to the saved run's are fine, and --steps extends it
+    assert main(["train", "--out", str(tmp_path / "run"), "--resume", "--algo", "gcmbc", "--batch-size", "32",
+                 "--steps", "6", "--no-progress"]) == 0
+    assert torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["step"] == 6
+
+
 def test_cli_missing_checkpoint(tmp_path, capsys):
     assert main(["eval", "--run", str(tmp_path / "nothing")]) == 2
     err = capsys.readouterr().err

@@ -1,1 +1,24 @@
-"""Subcommands of the `mango` CLI (see mangobench/cli.py for the contract)."""
+"""Subcommands of the `mango` CLI (see mangobench/cli.py for the contract), and the argument types they
+share: numbers are range-checked when the command line is parsed, so a bad value is a one-line error
+naming its flag before any work starts."""
+
+import argparse
+
+
+def _number(kind, low, inclusive=True):
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+        if value != value or (value < low if inclusive else value <= low):  # NaN, or out of range
+            raise argparse.ArgumentTypeError(f"must be {'>=' if inclusive else '>'} {low}, got {text}")
+        return value
+
+    parse.__name__ = f"{kind.__name__} {'>=' if inclusive else '>'} {low}"
+    return parse
+
+
+positive_int = _number(int, 1)  # counts that must be at least one: steps, batch, episodes, widths, intervals
+nonnegative_int = _number(int, 0)  # counts where 0 means "none" or "off", seeds, thread counts (0: default)
+nonnegative_float = _number(float, 0.0)  # noise scales

@@ -4,21 +4,23 @@ HELP = "generate a task's offline dataset with OGBench's recipe (parallel, resum
 
 
 def add_arguments(parser):
+    from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
+
     # No `choices=`: other task families dispatch on NAME in run(); names are validated there.
     parser.add_argument("name", help="dataset name, e.g. antmaze-medium-navigate-v0 (see `mango envs`)")
-    parser.add_argument("--episodes", type=int, default=None, help="training episodes (default: the recipe's)")
-    parser.add_argument("--steps", type=int, default=None, help="steps per episode (default: the recipe's)")
-    parser.add_argument("--noise", type=float, default=None, help="Gaussian action noise std (default: the recipe's)")
-    parser.add_argument("--val-episodes", type=int, default=None, help="episodes of the -val split (default N // 10)")
-    parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    parser.add_argument("--episodes", type=positive_int, default=None, help="training episodes (default: the recipe's)")
+    parser.add_argument("--steps", type=positive_int, default=None, help="steps per episode (default: the recipe's)")
+    parser.add_argument("--noise", type=nonnegative_float, default=None, help="Gaussian action noise std (default: the recipe's)")
+    parser.add_argument("--val-episodes", type=nonnegative_int, default=None, help="episodes of the -val split (default N // 10)")
+    parser.add_argument("--workers", type=positive_int, default=1, help="worker processes (default 1)")
     parser.add_argument("--out", default=None,
                         help="train file path (.hdf5; the -val file goes beside it); default $MANGOBENCH_DATA "
                              "or ~/.mangobench/data/NAME.hdf5")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
     parser.add_argument("--expert", default=None, help="ant expert checkpoint (default: assets/ant_expert.pt)")
     parser.add_argument("--dribbler", default=None,
                         help="antsoccer dribbler checkpoint (default: assets/ant_expert_dribble.pt if committed)")
-    parser.add_argument("--chunk-episodes", type=int, default=None, help="episodes per resumable part file")
+    parser.add_argument("--chunk-episodes", type=positive_int, default=None, help="episodes per resumable part file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--keep-failed", action="store_true", help="manipulation: keep failed expert episodes too")
 

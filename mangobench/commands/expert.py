@@ -6,20 +6,22 @@ DEFAULT_OUT = "runs/expert_ant"
 
 
 def add_arguments(parser):
+    from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
+
     sub = parser.add_subparsers(dest="expert_command", metavar="{train,eval}", parser_class=type(parser))
     sub.required = True
 
     t = sub.add_parser("train", help="train the expert with SAC on ogbench's online-ant-v0 directional task")
-    t.add_argument("--steps", type=int, default=1_000_000, help="total environment steps (default 1000000)")
+    t.add_argument("--steps", type=positive_int, default=1_000_000, help="total environment steps (default 1000000)")
     t.add_argument("--out", default=DEFAULT_OUT, help=f"run folder: checkpoint.pt, policy.pt, log.csv (default {DEFAULT_OUT})")
     t.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint.pt")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=nonnegative_int, default=0)
     t.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
-    t.add_argument("--batch-size", type=int, default=None, help="SAC batch size (default 128)")
-    t.add_argument("--learning-starts", type=int, default=None, help="random-action steps before updates (default 5000)")
-    t.add_argument("--checkpoint-every", type=int, default=None, help="env steps between checkpoints (default 10000)")
-    t.add_argument("--eval-every", type=int, default=None, help="env steps between speed evaluations (default 20000)")
-    t.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    t.add_argument("--batch-size", type=positive_int, default=None, help="SAC batch size (default 128)")
+    t.add_argument("--learning-starts", type=nonnegative_int, default=None, help="random-action steps before updates (default 5000)")
+    t.add_argument("--checkpoint-every", type=positive_int, default=None, help="env steps between checkpoints (default 10000)")
+    t.add_argument("--eval-every", type=positive_int, default=None, help="env steps between speed evaluations (default 20000)")
+    t.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads (default 1)")
     t.add_argument("--task", choices=["direction", "dribble"], default="direction",
                    help="direction: the walking expert; dribble: the soccer dribbler, fine-tuned from --init-actor")
     t.add_argument("--init-actor", default=None,
@@ -27,15 +29,15 @@ def add_arguments(parser):
 
     e = sub.add_parser("eval", help="speed along commanded directions, and success when driven by the maze oracle")
     e.add_argument("--checkpoint", default=None, help="policy or training checkpoint (default: assets/ant_expert.pt)")
-    e.add_argument("--episodes", type=int, default=50, help="episodes per evaluation (default 50)")
+    e.add_argument("--episodes", type=positive_int, default=50, help="episodes per evaluation (default 50)")
     e.add_argument(
         "--tasks", default="speed,antmaze-medium",
         help="comma list of: speed, antmaze-medium, antmaze-large, antmaze-giant, antsoccer-arena, antsoccer-medium "
         "(default speed,antmaze-medium)",
     )
-    e.add_argument("--max-steps", type=int, default=None, help="steps per maze episode (default: the task's limit)")
-    e.add_argument("--noise", type=float, default=0.0, help="Gaussian action noise added to the expert")
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--max-steps", type=positive_int, default=None, help="steps per maze episode (default: the task's limit)")
+    e.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise added to the expert")
+    e.add_argument("--seed", type=nonnegative_int, default=0)
     e.add_argument("--dribbler", default="default",
                    help="antsoccer: dribbler checkpoint, 'default' (assets/ant_expert_dribble.pt if present) or "
                    "'none' (the planner over the walking expert only)")

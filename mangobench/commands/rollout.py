@@ -5,17 +5,19 @@ HELP = ("run a scripted policy (maze oracle + ant expert, manipulation expert, o
 
 
 def add_arguments(parser):
+    from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
+
     parser.add_argument("name", help="task name, e.g. pointmaze-medium-navigate-v0 (see `mango envs`)")
     parser.add_argument("--agent-conf", default=None,
                         help="factorization: 2x4, 2x4d, 4x2 (ant) or 2x1 (pointmaze, the default there); "
                         "not used by manipulation tasks")
     parser.add_argument("--policy", choices=["oracle", "random", "expert"], default=None,
                         help="oracle (locomotion, default), expert (manipulation, default) or random")
-    parser.add_argument("--episodes", type=int, default=1, help="episodes per goal (locomotion) or episodes (default 1)")
-    parser.add_argument("--noise", type=float, default=0.0, help="Gaussian action noise of the oracle / expert")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--goals", type=int, nargs="+", default=None, help="locomotion goal ids to run (default: all five)")
-    parser.add_argument("--max-steps", type=int, default=None, help="episode length limit (default: the task's)")
+    parser.add_argument("--episodes", type=positive_int, default=1, help="episodes per goal (locomotion) or episodes (default 1)")
+    parser.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the oracle / expert")
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
+    parser.add_argument("--goals", type=positive_int, nargs="+", default=None, help="locomotion goal ids to run (default: all five)")
+    parser.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's)")
     parser.add_argument("--video", default=None, help="mp4 path: the first episode (of every goal, locomotion)")
 
 

@@ -16,26 +16,28 @@ def _kv(text):
 
 
 def add_arguments(parser):
+    from mangobench.commands import nonnegative_int, positive_int
+
     parser.add_argument("--dataset", default=None,
                         help="dataset name (lift-barrier, place-food, a locomotion task) or file path")
     parser.add_argument("--agent-conf", default=None,
                         help="factorization: 2x4, 2x4d, 4x2 (ant); 2x1 (pointmaze) and manipulation need none")
     parser.add_argument("--algo", default=None, help="gcmbc, icrl, ihiql, hiql_ctde or dp (Diffusion Policy)")
-    parser.add_argument("--steps", type=int, default=None, help="gradient steps (preset: 1M locomotion)")
-    parser.add_argument("--batch-size", type=int, default=None, help="preset: 1024 locomotion, 256 manipulation")
-    parser.add_argument("--hidden", type=int, default=None, help="hidden width of every MLP (preset 512)")
-    parser.add_argument("--layers", type=int, default=None, help="hidden layers per MLP (default 3)")
-    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--steps", type=positive_int, default=None, help="gradient steps (preset: 1M locomotion)")
+    parser.add_argument("--batch-size", type=positive_int, default=None, help="preset: 1024 locomotion, 256 manipulation")
+    parser.add_argument("--hidden", type=positive_int, default=None, help="hidden width of every MLP (preset 512)")
+    parser.add_argument("--layers", type=positive_int, default=None, help="hidden layers per MLP (default 3)")
+    parser.add_argument("--seed", type=nonnegative_int, default=None)
     parser.add_argument("--device", default=None, help="cpu (default) or cuda")
     parser.add_argument("--out", default=None, help="run folder (default runs/<task>-<conf>-<algo>-s<seed>)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its checkpoint (its saved config; --steps may extend it)")
-    parser.add_argument("--eval-every", type=int, default=None, help="evaluate every N steps (0: only at the end)")
-    parser.add_argument("--eval-episodes", type=int, default=None, help="episodes per goal, periodic evaluations")
-    parser.add_argument("--final-eval-episodes", type=int, default=None, help="episodes per goal at the end (default 50)")
-    parser.add_argument("--log-every", type=int, default=None)
-    parser.add_argument("--save-every", type=int, default=None)
-    parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's)")
+    parser.add_argument("--eval-every", type=nonnegative_int, default=None, help="evaluate every N steps (0: only at the end)")
+    parser.add_argument("--eval-episodes", type=positive_int, default=None, help="episodes per goal, periodic evaluations")
+    parser.add_argument("--final-eval-episodes", type=nonnegative_int, default=None, help="episodes per goal at the end (default 50)")
+    parser.add_argument("--log-every", type=positive_int, default=None)
+    parser.add_argument("--save-every", type=positive_int, default=None)
+    parser.add_argument("--threads", type=nonnegative_int, default=None, help="torch intra-op threads (default: torch's)")
     parser.add_argument("--precision", choices=["fp32", "bf16"], default=None,
                         help="fp32 (default) or bf16: bfloat16 autocast of the hidden-layer matmuls, ~2x faster "
                         "on GPUs and AVX512-BF16 CPUs; parameters, optimizer and losses stay float32")
@@ -59,6 +61,7 @@ def run(args):
     if args.resume:
         if not args.out:
             raise ValueError("--resume needs --out DIR (the run folder to continue)")
+        check_resume_flags(args, overrides, T.read_checkpoint(args.out))
         result = T.train({"steps": args.steps} if args.steps else {}, args.out, resume=True, progress=not args.no_progress,
                          evaluate=evaluate_agent)
     else:
@@ -72,3 +75,24 @@ def run(args):
         print(f"run folder: {out}")
     print(f"trained {result['step']} steps in {result['train_wall_s']:.0f}s")
     return 0
+
+
+def check_resume_flags(args, overrides: dict, ckpt: dict):
+    """``--resume`` continues the saved run: a flag that disagrees with its config is an error, not ignored."""
+    saved = ckpt["config"]
+    named = {"dataset": args.dataset, "agent_conf": args.agent_conf, "algo": args.algo}
+    for key, value in {**named, **overrides}.items():
+        if value is None or key == "steps":
+            continue
+        was = saved.get(key, saved.get("agent", {}).get(key, "<unset>"))
+        if key == "dataset" and str(value) in (saved.get("task"), saved.get("dataset")):
+            continue
+        if isinstance(was, list):
+            was = tuple(was)
+        if (tuple(value) if isinstance(value, list) else value) != was:
+            flag = f"--{key.replace('_', '-')} {value}" if key in named or key in saved else f"--set {key}={value}"
+            raise ValueError(f"{flag} disagrees with the run in {args.out} ({key} = {was}); --resume "
+                             "continues the saved config: drop the flag, or train a new run with another --out")
+    if args.steps is not None and args.steps < int(ckpt["step"]):
+        raise ValueError(f"--steps {args.steps}: the run in {args.out} is already at step {ckpt['step']}; "
+                         "give a larger --steps, or leave it out to finish the saved one")
