@@ -56,6 +56,27 @@ def read_checkpoint(path, device="cpu") -> dict:
     return ckpt
 
 
+def check_run_folder(path, ckpt: dict):
+    """A run folder's config.json and its checkpoint must describe the same run (a checkpoint copied in
+    from another run would otherwise be evaluated or resumed under the wrong name)."""
+    path = checkpoint_path(path)
+    config_file = path.parent / "config.json"
+    if path.name != CHECKPOINT or not config_file.exists():
+        return
+    import json
+
+    try:
+        folder = json.loads(config_file.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        raise ValueError(f"{config_file} is not readable JSON; restore it or delete it (the checkpoint holds "
+                         "its own copy of the config)") from None
+    saved = json.loads(json.dumps(ckpt["config"], default=str))  # tuples as the JSON file has them: lists
+    for key in ("algo", "task", "agent_conf", "spec", "agent"):
+        if key in folder and folder.get(key) != saved.get(key):
+            raise ValueError(f"{path} does not belong to {path.parent}: its {key} is {saved.get(key)!r}, the "
+                             f"folder's config.json says {folder.get(key)!r}; put the checkpoint back in its own run folder")
+
+
 def build_agent(config: dict, device="cpu"):
     cls = agent_class(config["algo"])
     return cls(Spec(**config["spec"]), config_from_dict(cls.Config, config["agent"])).to(device)
@@ -68,6 +89,7 @@ def load_agent(run_or_file, device="cpu"):
         raise ValueError("--device cuda requested but torch sees no CUDA device; use --device cpu")
     path = checkpoint_path(run_or_file)
     ckpt = read_checkpoint(path, device)
+    check_run_folder(path, ckpt)
     config = dict(ckpt["config"], device=str(device))
     try:
         agent = build_agent(config, device)

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from mangobench.io import atomic_path
 
 from .algos import agent_class
-from .checkpoints import CHECKPOINT, load_agent, read_checkpoint, save_checkpoint  # noqa: F401  (the run API)
+from .checkpoints import CHECKPOINT, check_run_folder, load_agent, read_checkpoint, save_checkpoint  # noqa: F401  (the run API)
 from .common import Spec, check_precision, config_from_dict
 from .encoders import warn_if_bf16_emulated
 from .presets import preset
@@ -180,6 +180,7 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
     ckpt_path = run_dir / CHECKPOINT
     if resume:
         ckpt = read_checkpoint(ckpt_path)
+        check_run_folder(ckpt_path, ckpt)
         saved = ckpt["config"]
         config = {**saved, "steps": config.get("steps", saved["steps"])}  # --steps may extend a run
     elif ckpt_path.exists():

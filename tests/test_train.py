@@ -214,3 +214,16 @@ def test_lockstep_evaluation_matches_one_env_at_a_time():
     assert batched.per_goal == single.per_goal
     outcomes = [x for v in batched.per_goal.values() for x in v]
     assert 0 < sum(outcomes) < len(outcomes), batched.per_goal
+
+
+def test_a_checkpoint_copied_into_another_run_folder_is_refused(pm_file, tmp_path, capsys):
+    import shutil
+
+    T.train(tiny_config(pm_file, "gcmbc", steps=3), tmp_path / "a", progress=False)
+    T.train(tiny_config(pm_file, "ihiql", steps=3), tmp_path / "b", progress=False)
+    shutil.copy(tmp_path / "b" / "checkpoint.pt", tmp_path / "a" / "checkpoint.pt")
+    for argv in (["eval", "--run", str(tmp_path / "a"), "--episodes", "1"],
+                 ["train", "--out", str(tmp_path / "a"), "--resume", "--steps", "5"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert "does not belong to" in err and "its algo is 'ihiql'" in err and len(err.splitlines()) == 1, argv
