@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mangobench.io import check_writable_dir, check_writable_file
+
 EVAL_SPLIT_ID = 2  # manipulation datagen's streams: train 0, val 1; evaluation draws from stream 2
 
 
@@ -284,36 +286,6 @@ def write_outputs(report: GoalReport, out, meta: dict) -> list[Path]:
     with atomic_path(csv_path) as tmp:
         tmp.write_text(buf.getvalue())
     return [json_path, csv_path]
-
-
-def check_writable_dir(path) -> Path:
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"--video-dir {path} is a file, not a folder; choose a folder")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / f".write-test-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise ValueError(f"--video-dir {path} is not writable ({exc.strerror}); choose another folder") from None
-    return path
-
-
-def check_writable_file(path, flag: str) -> Path:
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{flag} {path} is a folder; give a file name")
-    parent = path.parent
-    if parent.exists() and not parent.is_dir():
-        raise ValueError(f"{flag} {path}: {parent} is a file, not a folder")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"{flag} {path}: cannot create {parent} ({exc.strerror})") from None
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"{flag} {path}: {parent} is not writable")
-    return path
 
 
 # -------------------------------------------------------------------------------------------- CLI

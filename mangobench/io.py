@@ -1,4 +1,5 @@
-"""Small I/O helpers shared by every writer: atomic writes and video files."""
+"""Small I/O helpers shared by every writer: atomic writes, video files, and the checks that an output path
+can be written, made before a command starts its work."""
 
 from __future__ import annotations
 
@@ -41,3 +42,51 @@ def write_video(path, frames, fps: int = 20) -> Path:
             for f in frames:
                 writer.append_data(f)
     return Path(path)
+
+
+def check_writable_dir(path, flag: str = "--video-dir") -> Path:
+    """Create folder ``path`` (with parents) and check that it is writable."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{flag} {path} is a file, not a folder; choose a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"{flag} {path} is not writable ({exc.strerror}); choose another folder") from None
+    return path
+
+
+def check_writable_file(path, flag: str) -> Path:
+    """Check that file ``path`` can be written (its folder is created if missing)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{flag} {path} is a folder; give a file name")
+    parent = path.parent
+    if parent.exists() and not parent.is_dir():
+        raise ValueError(f"{flag} {path}: {parent} is a file, not a folder")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{flag} {path}: cannot create {parent} ({exc.strerror})") from None
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{flag} {path}: {parent} is not writable")
+    return path
+
+
+def check_folder_path(path, flag: str) -> Path:
+    """Check, without creating anything, that folder ``path`` could be made: it is not a file and no
+    existing parent of it is a file (a run folder is only made once the work has started)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{flag} {path} is a file, not a folder; choose a folder")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{flag} {path}: {parent} is a file, not a folder")
+            if not os.access(parent, os.W_OK):
+                raise ValueError(f"{flag} {path}: {parent} is not writable")
+            break
+    return path

@@ -227,3 +227,19 @@ def test_a_checkpoint_copied_into_another_run_folder_is_refused(pm_file, tmp_pat
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert "does not belong to" in err and "its algo is 'ihiql'" in err and len(err.splitlines()) == 1, argv
+
+
+@pytest.mark.parametrize("argv", [
+    ["train", "--dataset", "lift-barrier", "--algo", "gcmbc", "--out", "{file}/run"],
+    ["train", "--dataset", "lift-barrier", "--algo", "gcmbc", "--out", "{file}"],
+    ["datagen", "pointmaze-medium-navigate-v0", "--episodes", "1", "--out", "{file}/x.hdf5"],
+    ["eval", "--policy", "random", "--task", TASK, "--episodes", "1", "--out", "{file}/x.json"],
+    ["rollout", TASK, "--episodes", "1", "--video", "{file}/x.mp4"],
+])
+def test_outputs_that_cannot_be_written_are_refused_before_the_work(tmp_path, capsys, argv):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    assert main([a.replace("{file}", str(blocker)) for a in argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "is a file, not a folder" in err and len(err.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]  # nothing left behind

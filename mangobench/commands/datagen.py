@@ -28,6 +28,10 @@ def add_arguments(parser):
 def run(args):
     import mango_manip
 
+    if args.out:  # before any work: a path that cannot be written fails now, not after the generation
+        from mangobench.io import check_writable_file
+
+        check_writable_file(args.out, "--out")
     if args.name in mango_manip.TASKS:
         from mango_manip.datagen import run_cli
 

@@ -23,7 +23,8 @@ def add_arguments(parser):
 
 def run(args):
     import mango_manip
-    from eval.run_goals import check_writable_file, evaluate
+    from eval.run_goals import evaluate
+    from mangobench.io import check_writable_file
     from eval.policies import scripted_policy
     from mangobench.io import write_video
 

@@ -67,6 +67,10 @@ def run(args):
     else:
         if not args.dataset or not args.algo:
             raise ValueError("--dataset and --algo are required (or --out DIR --resume to continue a run)")
+        if args.out:
+            from mangobench.io import check_folder_path
+
+            check_folder_path(args.out, "--out")
         T.agent_class(args.algo)  # unknown algo: fail before loading data
         ds = T.load_dataset(args.dataset, args.agent_conf)
         config = T.resolve_config(args.dataset, ds.agent_conf, args.algo, T.task_of(ds), overrides)
