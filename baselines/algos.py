@@ -9,6 +9,8 @@ ALGO_CLASSES = {
     "icrl": ("baselines.icrl", "ICRL"),
     "ihiql": ("baselines.ihiql", "IHIQL"),
     "hiql_ctde": ("baselines.hiql_ctde", "HIQLCTDE"),
+    "gcomiga": ("baselines.gcomiga", "GCOMIGA"),
+    "gcomar": ("baselines.gcomar", "GCOMAR"),
     "dp": ("baselines.dp", "DP"),
 }
 ALGOS = tuple(ALGO_CLASSES)

@@ -2,7 +2,9 @@
 
 Locomotion: 1M steps, batch 1024, hidden 512, discount 0.99 (0.995 on antmaze-giant), subgoal k = 25,
 IHIQL/HIQL-CTDE AWR alpha 3 (10 on antmaze-explore), ICRL DDPG+BC alpha 0.1 (antmaze navigate/stitch),
-0.003 (antmaze-explore), 0.3 (antsoccer). Manipulation: batch 256, 15000 steps (lift-barrier) / 38800
+0.003 (antmaze-explore), 0.3 (antsoccer); GCOMIGA mixer 128, alpha 10; GCOMAR rectification 2 x 20 samples,
+5 elites, actor coefficient / CQL alpha 0.5 / 5 (navigate), 0.7 / 1 (stitch), 1 / 1 (explore), 1 / 5
+(antsoccer). Manipulation: batch 256, 15000 steps (lift-barrier) / 38800
 (place-food), k = 10, ICRL with AWR alpha 3; every network reads the agents' 64x64 cameras through
 OGBench's ``impala_small`` encoder, with random crops on half the batches (``p_aug = 0.5``). Pointmaze (our
 cheap development task, not in Table 6) uses the locomotion values.
@@ -49,6 +51,13 @@ def preset(task: str, algo: str) -> dict:
         alpha = 10.0 if (family == "antmaze" and dtype == "explore") else 3.0
         agent.update(expectile=0.7, tau=0.005, subgoal_steps=10 if manip else 25, rep_dim=10,
                      low_alpha=alpha, high_alpha=alpha)
+    elif algo == "gcomiga":
+        agent.update(alpha=10.0, mix_hidden=128, tau=0.005)
+    elif algo == "gcomar":  # Table 6 per dataset type; manipulation and pointmaze take the navigate values
+        beta, cql = {"stitch": (0.7, 1.0), "explore": (1.0, 1.0)}.get(dtype, (0.5, 5.0))
+        if family == "antsoccer":
+            beta, cql = 1.0, 5.0
+        agent.update(beta=beta, cql_alpha=cql, rect_iters=2, rect_samples=20, rect_elites=5, tau=0.005)
     elif algo == "icrl":
         if manip:
             agent.update(actor_loss="awr", alpha=3.0)

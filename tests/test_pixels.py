@@ -12,6 +12,8 @@ import torch
 from baselines import train as T
 from baselines.common import Spec
 from baselines.gcmbc import GCMBC, GCMBCConfig
+from baselines.gcomar import GCOMAR, GCOMARConfig
+from baselines.gcomiga import GCOMIGA, GCOMIGAConfig
 from baselines.hiql_ctde import HIQLCTDE, HIQLCTDEConfig
 from baselines.icrl import ICRL, ICRLConfig
 from baselines.ihiql import IHIQL, IHIQLConfig
@@ -83,7 +85,8 @@ def test_random_crop_probability_and_one_offset_per_sample():
 
 
 PIXEL_ALGOS = [(GCMBC, GCMBCConfig(**PIXELS)), (ICRL, ICRLConfig(**PIXELS, latent_dim=8, actor_loss="awr")),
-               (IHIQL, IHIQLConfig(**PIXELS)), (HIQLCTDE, HIQLCTDEConfig(**PIXELS))]
+               (IHIQL, IHIQLConfig(**PIXELS)), (HIQLCTDE, HIQLCTDEConfig(**PIXELS)),
+               (GCOMIGA, GCOMIGAConfig(**PIXELS, mix_hidden=8)), (GCOMAR, GCOMARConfig(**PIXELS, rect_samples=4, rect_elites=2))]
 
 
 @pytest.mark.parametrize("cls,cfg", PIXEL_ALGOS, ids=lambda x: getattr(x, "__name__", ""))
