@@ -1,4 +1,4 @@
-"""Pixel training-step speed of the baselines beside their encoder floor (``train_step.py --pixels``).
+"""Pixel training-step speed of every baseline beside its encoder floor (``train_step.py --pixels``).
 
 For each algorithm (Table 6 manipulation config: IMPALA-small encoders, 3 x 512 MLPs, AWR, k = 10, random
 crop on half the batches), batch size and precision, a step = sample a batch of uint8 images from a

@@ -1,6 +1,6 @@
 """`mango train`: train a baseline on a dataset with Table 6's preset for its task (every value overridable)."""
 
-HELP = "train a baseline (gcmbc, icrl, ihiql, hiql_ctde, dp) on a dataset; presets from Table 6"
+HELP = "train a baseline (gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar, dp) on a dataset; presets from Table 6"
 
 
 def _kv(text):
@@ -22,7 +22,7 @@ def add_arguments(parser):
                         help="dataset name (lift-barrier, place-food, a locomotion task) or file path")
     parser.add_argument("--agent-conf", default=None,
                         help="factorization: 2x4, 2x4d, 4x2 (ant); 2x1 (pointmaze) and manipulation need none")
-    parser.add_argument("--algo", default=None, help="gcmbc, icrl, ihiql, hiql_ctde or dp (Diffusion Policy)")
+    parser.add_argument("--algo", default=None, help="gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar or dp (Diffusion Policy)")
     parser.add_argument("--steps", type=positive_int, default=None, help="gradient steps (preset: 1M locomotion)")
     parser.add_argument("--batch-size", type=positive_int, default=None, help="preset: 1024 locomotion, 256 manipulation")
     parser.add_argument("--hidden", type=positive_int, default=None, help="hidden width of every MLP (preset 512)")
