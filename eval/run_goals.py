@@ -307,7 +307,7 @@ def add_arguments(p):
     p.add_argument("--video-dir", default=None, help="write mp4s of the first --video-episodes episodes here")
     p.add_argument("--video-episodes", type=nonnegative_int, default=1, help="episodes recorded (per goal, locomotion); default 1")
     p.add_argument("--out", default=None, help="write the report as JSON here (and a CSV beside it)")
-    p.add_argument("--threads", type=positive_int, default=1, help="torch intra-op threads while acting (default 1)")
+    p.add_argument("--threads", type=nonnegative_int, default=1, help="torch intra-op threads while acting (default 1; 0: torch's default)")
     p.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's, 500 / ogbench's)")
     p.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the locomotion oracle")
     p.add_argument("--device", default="cpu")
@@ -348,13 +348,6 @@ def resolve_policy(args):
 
 
 def run(args) -> int:
-    for flag, value in (("--episodes", args.episodes), ("--video-episodes", args.video_episodes), ("--threads", args.threads)):
-        if value < (1 if flag == "--episodes" else 0):
-            raise ValueError(f"{flag} must be >= {1 if flag == '--episodes' else 0}, got {value}")
-    if args.envs is not None and args.envs < 1:
-        raise ValueError(f"--envs must be >= 1, got {args.envs}")
-    if args.max_steps is not None and args.max_steps < 1:
-        raise ValueError(f"--max-steps must be >= 1, got {args.max_steps}")
     video_dir = check_writable_dir(args.video_dir) if args.video_dir else None
     if args.out:
         check_writable_file(args.out, "--out")

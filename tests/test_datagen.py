@@ -140,7 +140,7 @@ def test_datagen_cli_reports_and_rejects_bad_input(tmp_path, capsys):
     assert len(load_dataset(out, "2x1")) == 80
     for argv, needle in [
         (["datagen", "antmaze-huge-navigate-v0"], "unknown dataset 'antmaze-huge-navigate-v0'; valid names: antmaze-medium-navigate-v0"),
-        (["datagen", POINT, "--episodes", "0"], "--episodes must be >= 1"),
+        (["datagen", POINT, "--episodes", "0"], "argument --episodes: must be >= 1, got 0"),
         (["datagen", POINT, "--out", str(tmp_path / "x.npz")], "must end in .hdf5"),
     ]:
         assert mango(argv) == 2

@@ -73,7 +73,7 @@ def test_bad_input_is_one_line_and_exit_2(tiny_run, tmp_path):
         (["--policy", "random", "--task", "lift-barel"], "unknown task"),
         (["--run", tiny_run, "--video-dir", blocker / "videos"], "not writable"),
         (["--run", tiny_run, "--video-dir", blocker], "is a file"),
-        (["--run", tiny_run, "--episodes", 0], "--episodes must be >= 1"),
+        (["--run", tiny_run, "--episodes", 0], "argument --episodes: must be >= 1, got 0"),
     ]
     for args, needle in cases:
         res = run_goals(*args, "--no-progress")

@@ -134,9 +134,7 @@ def test_cli_bad_input_is_one_clear_line(pm_file, tmp_path, capsys, argv, needle
     (["eval", "--policy", "random", "--task", "lift-barrier", "--envs", "0"], "argument --envs: must be >= 1"),
 ])
 def test_numbers_are_range_checked_when_parsed(tmp_path, capsys, argv, needle):
-    with pytest.raises(SystemExit) as exit_:
-        main(argv + ["--out" if argv[0] != "rollout" else "--video", str(tmp_path / "out.mp4")])
-    assert exit_.value.code == 2
+    assert main(argv + ["--out" if argv[0] != "rollout" else "--video", str(tmp_path / "out.mp4")]) == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and len(err.splitlines()) == 1
     assert not any(tmp_path.iterdir())  # nothing written

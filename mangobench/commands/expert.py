@@ -50,8 +50,6 @@ def _train(args):
 
     from mango_loco.expert.sac import SACConfig, train
 
-    if args.steps < 1:
-        raise ValueError(f"--steps must be >= 1, got {args.steps}")
     if args.device == "cuda" and not torch.cuda.is_available():
         raise ValueError("--device cuda requested but torch sees no CUDA device; use --device cpu")
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
@@ -90,8 +88,6 @@ def _eval(args):
     from mango_loco.expert.evaluate import maze_success, soccer_success
     from mango_loco.expert.directional import evaluate_speed
 
-    if args.episodes < 1:
-        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
     bad = [t for t in tasks if t not in EVAL_TASKS]
     if bad:
