@@ -1,7 +1,7 @@
 """Development data: pointmaze navigate-style rollouts of the maze oracle, saved as global arrays (.npz).
 
-A stand-in until ``mango_loco.load_dataset`` lands: the training CLI uses it only for ``.npz`` paths
-written here. Recipe (OGBench navigate): the oracle drives to a uniformly drawn free cell, a new goal is
+A quick file for experiments without the HDF5 pipeline (``mango datagen`` makes the real datasets): the
+training CLI reads the ``.npz`` files written here. Recipe (OGBench navigate): the oracle drives to a uniformly drawn free cell, a new goal is
 drawn on arrival, Gaussian action noise; every episode is ``max_episode_steps`` long.
 
     python -m baselines.devdata --name pointmaze-medium-navigate-v0 --episodes 200 --out runs/data/pm.npz

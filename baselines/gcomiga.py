@@ -120,7 +120,7 @@ class GCOMIGA(Agent):
         g = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal, c.value_geom_sample, c.discount)
         rewards, masks = s.reward_mask(t, g)
         batch = {"obs": s.local(t), "next_obs": s.local(t + 1), "actions": s.actions(t), "goals": s.local(g),
-                 "global_obs": s.glob(t).unsqueeze(0), "global_next_obs": s.glob(t + 1).unsqueeze(0),  # (1, B, ...)
+                 "global_obs": s.global_obs(t).unsqueeze(0), "global_next_obs": s.global_obs(t + 1).unsqueeze(0),  # (1, B, ...)
                  "rewards": rewards, "masks": masks}
         return s.augment(batch, ("obs", "next_obs", "goals", "global_obs", "global_next_obs"), c.p_aug)
 

@@ -59,7 +59,7 @@ class HIQLCTDE(Agent):
         rewards, masks = s.reward_mask(t, vg)
         low = s.subgoal_idxs(t, c.subgoal_steps)
         hg, ht = s.high_idxs(t, c.subgoal_steps, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
-        g = lambda i: s.glob(i).unsqueeze(0)  # (1, B, ...): the global stack of one
+        g = lambda i: s.global_obs(i).unsqueeze(0)  # (1, B, ...): the global stack of one
         batch = {
             "obs": s.local(t), "actions": s.actions(t), "low_goals": s.local(low),
             "high_goals": s.local(hg), "high_targets": s.local(ht), "rewards": rewards, "masks": masks,

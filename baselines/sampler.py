@@ -172,7 +172,7 @@ class GoalSampler:
     def actions(self, idxs) -> torch.Tensor:
         return self.local_actions[:, idxs]
 
-    def glob(self, idxs) -> torch.Tensor:
+    def global_obs(self, idxs) -> torch.Tensor:
         """Global observations at ``idxs``: (B, D), or for images every agent's camera, (B, H, W, A*C)."""
         if self.obs is None:
             x = self.local_obs[:, idxs]  # (A, B, H, W, C)

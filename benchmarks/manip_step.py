@@ -35,9 +35,9 @@ def main(argv=None):
     rng = np.random.default_rng(0)
     actions = [{ag: np.r_[rng.uniform(-0.3, 0.3, 7), rng.choice([-1.0, 1.0])].astype(np.float32)
                 for ag in env.possible_agents} for _ in range(a.steps)]
-    fancy_cam = Camera(model, 64, 64, fancy=True)
-    plain_cam = Camera(model, 64, 64, fancy=False)
-    rates = {k: [] for k in ("mj_step", "env_step_no_render", "env_step_two_cameras", "camera_fps", "camera_fps_fancy")}
+    effects_cam = Camera(model, 64, 64, effects=True)
+    plain_cam = Camera(model, 64, 64, effects=False)
+    rates = {k: [] for k in ("mj_step", "env_step_no_render", "env_step_two_cameras", "camera_fps", "camera_fps_effects")}
     substeps = int(round(1.0 / (env.task.control_freq * model.opt.timestep)))
     for _ in range(a.repeats):
         env.reset(seed=0, options={"goals": False})
@@ -62,7 +62,7 @@ def main(argv=None):
                 env.reset(seed=0, options={"goals": False})
         rates["env_step_two_cameras"].append(a.steps / (time.perf_counter() - t))
 
-        for key, cam in (("camera_fps", plain_cam), ("camera_fps_fancy", fancy_cam)):
+        for key, cam in (("camera_fps", plain_cam), ("camera_fps_effects", effects_cam)):
             n = max(20, a.steps // 2)
             t = time.perf_counter()
             for k in range(n):
@@ -77,9 +77,9 @@ def main(argv=None):
     print(f"{a.name} [{backend()}]: mj_step {best['mj_step']:.0f}/s ({best['mj_step'] / substeps:.0f} control steps/s "
           f"of physics), env step {best['env_step_no_render']:.0f}/s without rendering, "
           f"{best['env_step_two_cameras']:.1f}/s with both agent cameras; one 64x64 agent view "
-          f"{best['camera_fps']:.0f} frames/s ({best['camera_fps_fancy']:.0f} with shadows+4x MSAA)")
+          f"{best['camera_fps']:.0f} frames/s ({best['camera_fps_effects']:.0f} with shadows+4x MSAA)")
     env.close()
-    fancy_cam.close()
+    effects_cam.close()
     plain_cam.close()
 
 

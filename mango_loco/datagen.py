@@ -314,15 +314,9 @@ def generate_chunk(report, name: str, split: str, first: int, last: int, steps: 
 
 
 def _versions() -> dict:
-    from importlib import metadata
+    from mangobench.h5store import package_versions
 
-    out = {"python": sys.version.split()[0]}
-    for pkg in ("mangobench", "ogbench", "mujoco", "gymnasium", "numpy", "h5py", "torch"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
+    return package_versions("mangobench", "ogbench", "mujoco", "gymnasium", "numpy", "h5py", "torch")
 
 
 def plan_jobs(split: str, episodes: int, steps: int, chunk_episodes: int, **kwargs):

@@ -134,16 +134,10 @@ def _stack(episodes, env):
     return out
 
 
-def _versions():
-    from importlib import metadata
+def _versions() -> dict:
+    from mangobench.h5store import package_versions
 
-    out = {"python": sys.version.split()[0]}
-    for pkg in ("mangobench", "robosuite", "mujoco", "numpy", "h5py"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            pass
-    return out
+    return package_versions("mangobench", "robosuite", "mujoco", "numpy", "h5py")
 
 
 def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOISE, jitter=DEFAULT_JITTER,

@@ -37,7 +37,7 @@ def task_class(name):
 class BimanualEnv(ParallelEnv):
     metadata = {"name": "mango_manip", "render_modes": ["rgb_array"], "is_parallelizable": True}
 
-    def __init__(self, name, image_size=64, render_size=(256, 256), proprio=False, fancy=False, goals=True,
+    def __init__(self, name, image_size=64, render_size=(256, 256), proprio=False, effects=False, goals=True,
                  max_episode_steps=HORIZON):
         if not 1 <= max_episode_steps <= HORIZON:
             raise ValueError(f"max_episode_steps must be in 1..{HORIZON}, got {max_episode_steps}")
@@ -46,7 +46,7 @@ class BimanualEnv(ParallelEnv):
         self.task = task_class(name)(horizon=HORIZON)
         self.task_name = name
         self.goal_names = tuple(self.task.goal_names)
-        self.image_size, self.render_size, self.proprio, self.fancy = image_size, tuple(render_size), proprio, fancy
+        self.image_size, self.render_size, self.proprio, self.effects = image_size, tuple(render_size), proprio, effects
         self.compute_goals = goals  # False skips the expert snapshot rollout on reset (dataset generation)
         self.max_episode_steps = max_episode_steps
         self.render_mode = "rgb_array"
@@ -112,7 +112,7 @@ class BimanualEnv(ParallelEnv):
         from .render import Camera
 
         if self._agent_cam is None:
-            self._agent_cam = Camera(self.model, self.image_size, self.image_size, fancy=self.fancy)
+            self._agent_cam = Camera(self.model, self.image_size, self.image_size, effects=self.effects)
         return np.stack([self._agent_cam.render(self.data, cam) for cam in AGENT_CAMERAS])
 
     def render(self):
@@ -120,7 +120,7 @@ class BimanualEnv(ParallelEnv):
         from .render import Camera
 
         if self._global_cam is None:
-            self._global_cam = Camera(self.model, *self.render_size, fancy=True)
+            self._global_cam = Camera(self.model, *self.render_size, effects=True)
         return self._global_cam.render(self.data, GLOBAL_CAMERA)
 
     def _observe(self):

@@ -1,7 +1,7 @@
 """Offscreen MuJoCo rendering: one GL backend chosen once (EGL, then OSMesa), cheap 64x64 agent views.
 
 Shadows and multisampling cost ~3x per 64x64 frame on the CPU renderer and add nothing a policy
-needs, so ``Camera(fancy=False)`` turns both off; the global video camera keeps them.
+needs, so ``Camera(effects=False)`` turns both off; the global video camera keeps them.
 """
 
 from __future__ import annotations
@@ -66,13 +66,13 @@ def backend() -> str:
 class Camera:
     """Renders named cameras of one model at a fixed size into uint8 RGB arrays."""
 
-    def __init__(self, model: mujoco.MjModel, width: int, height: int, fancy: bool = False):
-        self.model, self.width, self.height, self.fancy = model, width, height, fancy
+    def __init__(self, model: mujoco.MjModel, width: int, height: int, effects: bool = False):
+        self.model, self.width, self.height, self.effects = model, width, height, effects
         self._ctx = _context_class(backend())(width, height)
         self._ctx.make_current()
         saved = (model.vis.quality.offsamples, model.vis.global_.offwidth, model.vis.global_.offheight)
         # the MjrContext reads these when it is created; set them for this camera only
-        model.vis.quality.offsamples = 4 if fancy else 0
+        model.vis.quality.offsamples = 4 if effects else 0
         model.vis.global_.offwidth, model.vis.global_.offheight = max(width, saved[1]), max(height, saved[2])
         try:
             self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
@@ -80,8 +80,8 @@ class Camera:
             model.vis.quality.offsamples, model.vis.global_.offwidth, model.vis.global_.offheight = saved
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
         self._scene = mujoco.MjvScene(model, maxgeom=2000)
-        self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = fancy
-        self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = fancy
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = effects
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = effects
         self._opt = mujoco.MjvOption()
         self._opt.geomgroup[0] = 0  # robosuite puts collision geoms in group 0; show only visual geoms
         self._cam = mujoco.MjvCamera()

@@ -438,3 +438,17 @@ def merge_parts(parts, out_path, attrs: dict | None = None, offset_keys: dict | 
             for key, value in (attrs or {}).items():
                 out.attrs[key] = _attr_value(value)
     return Path(out_path)
+
+
+def package_versions(*packages: str) -> dict:
+    """Python's and the installed ``packages``' versions, for a dataset file's provenance attributes."""
+    import sys
+    from importlib import metadata
+
+    out = {"python": sys.version.split()[0]}
+    for pkg in packages:
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            pass
+    return out

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from baselines import train as T
+from baselines import train as training
 from baselines.common import Spec
 from baselines.dp import DP, ConditionalUnet1D, DPConfig, cosine_with_warmup, ema_decay
 from baselines.sampler import GoalSampler, shift_crop
@@ -178,16 +178,16 @@ def pm_file(tmp_path_factory):
 def tiny_run(pm_file, steps=6, **kw):
     over = {"steps": steps, "batch_size": 16, "log_every": 2, "save_every": 3, "final_eval_episodes": 0,
             **{k: list(v) if isinstance(v, tuple) else v for k, v in TINY.items()}, **kw}
-    return T.resolve_config(str(pm_file), "2x1", "dp", PM_TASK, over)
+    return training.resolve_config(str(pm_file), "2x1", "dp", PM_TASK, over)
 
 
 def test_dp_resumes_bit_for_bit_and_exports_its_ema_weights(pm_file, tmp_path):
     from baselines.checkpoints import export_checkpoint, load_agent
 
     full = tiny_run(pm_file, steps=8)
-    T.train(full, tmp_path / "full", progress=False)
-    T.train({**full, "steps": 5}, tmp_path / "part", progress=False)
-    T.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
+    training.train(full, tmp_path / "full", progress=False)
+    training.train({**full, "steps": 5}, tmp_path / "part", progress=False)
+    training.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
     a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
     b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
     for k in a["agent"]:
@@ -206,8 +206,8 @@ def test_dp_resumes_bit_for_bit_and_exports_its_ema_weights(pm_file, tmp_path):
 
 
 def test_plain_dp_ignores_the_goal(pm_file, tmp_path):
-    T.train(tiny_run(pm_file, steps=2, goal_conditioned=False), tmp_path / "plain", progress=False)
-    agent, _, _ = T.load_agent(tmp_path / "plain")
+    training.train(tiny_run(pm_file, steps=2, goal_conditioned=False), tmp_path / "plain", progress=False)
+    agent, _, _ = training.load_agent(tmp_path / "plain")
     obs = torch.randn(2, 3, 2, 2)
     act = lambda g: agent.predict_action(obs, g, torch.Generator().manual_seed(0))
     assert torch.equal(act(torch.randn(2, 3, 2)), act(torch.randn(2, 3, 2)))
@@ -225,11 +225,11 @@ def test_tiny_dp_on_pointmaze_beats_random(tmp_path):
     o, a, t = generate(PM_TASK, "2x1", episodes=40, noise=0.5, seed=1, progress=False)
     path = tmp_path / "pm.npz"
     np.savez(path, observations=o, actions=a, terminals=t, name=PM_TASK, agent_conf="2x1")
-    cfg = T.resolve_config(str(path), "2x1", "dp", PM_TASK, {
+    cfg = training.resolve_config(str(path), "2x1", "dp", PM_TASK, {
         "steps": 1500, "batch_size": 64, "down_dims": [16, 32, 64], "step_embed_dim": 32, "lr": 1e-3,
         "lr_warmup_steps": 100, "log_every": 250, "save_every": 1500, "final_eval_episodes": 0, "threads": 1})
-    T.train(cfg, tmp_path / "run", progress=False)
-    agent, config, _ = T.load_agent(tmp_path / "run")
+    training.train(cfg, tmp_path / "run", progress=False)
+    agent, config, _ = training.load_agent(tmp_path / "run")
     learned = evaluate_agent(agent, config, episodes=2, seed=7)
     random_report = evaluate(scripted_policy("random", "loco"), PM_TASK, "2x1", 2, seed=7, progress=False)
     print("\n".join(learned.lines() + random_report.lines()))
@@ -245,7 +245,7 @@ def test_dp_presets_train_on_as_many_samples_as_table6():
         p = preset(task, "dp")
         assert p["train"] == {"steps": 4 * steps, "batch_size": 64}
         assert p["agent"] == {"encoder": "impala_small", "encoder_dim": 512, "p_aug": 0.5}
-    cfg = T.resolve_config("lift-barrier", "2x1arm", "dp", "lift-barrier")
+    cfg = training.resolve_config("lift-barrier", "2x1arm", "dp", "lift-barrier")
     assert cfg["agent"].get("lr") is None  # DP keeps its own 1e-4, not the GC baselines' 3e-4
     with pytest.raises(ValueError, match="unknown setting 'hidden'"):
-        T.resolve_config("lift-barrier", "2x1arm", "dp", "lift-barrier", {"hidden": 64})
+        training.resolve_config("lift-barrier", "2x1arm", "dp", "lift-barrier", {"hidden": 64})

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from baselines import train as T
+from baselines import train as training
 from baselines.common import Spec
 from baselines.gcomar import GCOMAR, GCOMARConfig, cql_penalty, rectify
 from baselines.gcomiga import GCOMIGA, GCOMIGAConfig, Mixer, implicit_value_loss, mix, policy_weights
@@ -100,15 +100,15 @@ def pm_file(tmp_path_factory):
 def test_resume_is_bit_exact_and_the_checkpoint_acts(pm_file, tmp_path, algo):
     over = {"steps": 8, "batch_size": 32, "hidden": 16, "layers": 1, "log_every": 2, "save_every": 3,
             "final_eval_episodes": 0}
-    full = T.resolve_config(str(pm_file), "2x1", algo, TASK, over)
-    T.train(full, tmp_path / "full", progress=False)
-    T.train({**full, "steps": 5}, tmp_path / "part", progress=False)
-    T.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
+    full = training.resolve_config(str(pm_file), "2x1", algo, TASK, over)
+    training.train(full, tmp_path / "full", progress=False)
+    training.train({**full, "steps": 5}, tmp_path / "part", progress=False)
+    training.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
     a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
     b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
     for k in a["agent"]:
         assert torch.equal(a["agent"][k], b["agent"][k]), k
-    agent, config, step = T.load_agent(tmp_path / "full")
+    agent, config, step = training.load_agent(tmp_path / "full")
     assert step == 8 and agent.act(torch.randn(2, 3, 2), torch.randn(2, 3, 2)).shape == (2, 3, 1)
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from baselines import train as T
+from baselines import train as training
 from baselines.common import Spec
 from baselines.gcmbc import GCMBC, GCMBCConfig
 from baselines.gcomar import GCOMAR, GCOMARConfig
@@ -120,7 +120,7 @@ def test_encoder_mlp_refuses_images_and_impala_refuses_vectors():
 def test_manipulation_presets_are_table6():
     for task, steps in (("lift-barrier", 15000), ("place-food", 38800)):
         for algo in ("gcmbc", "icrl", "ihiql", "hiql_ctde"):
-            cfg = T.resolve_config(task, "2x1arm", algo, task)
+            cfg = training.resolve_config(task, "2x1arm", algo, task)
             assert cfg["steps"] == steps and cfg["batch_size"] == 256, (task, algo)
             agent = cfg["agent"]
             assert agent["encoder"] == "impala_small" and agent["p_aug"] == 0.5 and agent["hidden"] == 512
@@ -133,9 +133,9 @@ def test_manipulation_presets_are_table6():
 def test_missing_manipulation_dataset_names_the_command(tmp_path, monkeypatch):
     monkeypatch.setenv("MANGOBENCH_DATA", str(tmp_path))
     with pytest.raises(FileNotFoundError, match="mango datagen place-food"):
-        T.load_dataset("place-food", None)
+        training.load_dataset("place-food", None)
     with pytest.raises(ValueError, match="one factorization"):
-        T.load_dataset("place-food", "2x4")
+        training.load_dataset("place-food", "2x4")
 
 
 @pytest.mark.slow
@@ -147,11 +147,11 @@ def test_tiny_pixel_gcmbc_learns_to_descend(small_lift_barrier, tmp_path):
     from eval.policies import scripted_policy
     from eval.run_goals import evaluate, evaluate_agent
 
-    cfg = T.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
+    cfg = training.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
         "steps": 1500, "batch_size": 32, "hidden": 64, "layers": 2, "encoder_dim": 64, "p_aug": 0.5,
         "final_eval_episodes": 0, "log_every": 100, "save_every": 600, "precision": "bf16"})
-    T.train(cfg, tmp_path / "run", progress=False)
-    agent, config, _ = T.load_agent(tmp_path / "run")
+    training.train(cfg, tmp_path / "run", progress=False)
+    agent, config, _ = training.load_agent(tmp_path / "run")
     learned = evaluate_agent(agent, config, episodes=8, seed=1, max_steps=50, envs=2)
     random = evaluate(scripted_policy("random", "manip"), "lift-barrier", episodes=8, seed=1, max_steps=50, envs=2,
                       progress=False)

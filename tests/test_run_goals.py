@@ -9,7 +9,7 @@ from pathlib import Path
 import imageio.v3 as iio
 import pytest
 
-from baselines import train as T
+from baselines import train as training
 
 RUN_GOALS = str(Path(__file__).resolve().parents[1] / "eval" / "run_goals.py")
 
@@ -22,10 +22,10 @@ def run_goals(*args, timeout=600):
 def tiny_run(small_lift_barrier, tmp_path_factory):
     """A 2-step pixel GCMBC run on the small real dataset (what a checkpoint looks like, not a good policy)."""
     out = tmp_path_factory.mktemp("runs") / "lb-gcmbc"
-    cfg = T.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
+    cfg = training.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
         "steps": 2, "batch_size": 4, "hidden": 16, "layers": 1, "encoder_dim": 16, "final_eval_episodes": 0,
         "log_every": 1, "save_every": 2})
-    T.train(cfg, out, progress=False)
+    training.train(cfg, out, progress=False)
     return out
 
 

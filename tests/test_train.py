@@ -9,7 +9,7 @@ import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from baselines import train as T  # noqa: E402
+from baselines import train as training  # noqa: E402
 from eval.policies import AgentPolicy, scripted_policy  # noqa: E402
 from eval.run_goals import evaluate, evaluate_agent  # noqa: E402
 from mangobench.cli import main  # noqa: E402
@@ -31,17 +31,17 @@ def pm_file(tmp_path_factory):
 def tiny_config(pm_file, algo="ihiql", steps=6, **kw):
     over = {"steps": steps, "batch_size": 32, "hidden": 16, "layers": 1, "log_every": 2, "save_every": 3,
             "final_eval_episodes": 0, "eval_every": 0, **kw}
-    return T.resolve_config(str(pm_file), "2x1", algo, TASK, over)
+    return training.resolve_config(str(pm_file), "2x1", algo, TASK, over)
 
 
 @pytest.mark.parametrize("algo", ["gcmbc", "icrl", "ihiql", "hiql_ctde"])
 def test_checkpoint_roundtrip_gives_identical_actions(pm_file, tmp_path, algo):
     cfg = tiny_config(pm_file, algo)
-    T.train(cfg, tmp_path / "run", progress=False)
+    training.train(cfg, tmp_path / "run", progress=False)
     assert json.loads((tmp_path / "run" / "config.json").read_text())["agent"]["hidden"] == 16
-    agent, config, step = T.load_agent(tmp_path / "run")
+    agent, config, step = training.load_agent(tmp_path / "run")
     assert step == 6
-    ref, _ = T.build(cfg, T.load_dataset(str(pm_file), "2x1"))
+    ref, _ = training.build(cfg, training.load_dataset(str(pm_file), "2x1"))
     ref.load_state_dict(torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["agent"])
     obs, goals = torch.randn(2, 7, 2), torch.randn(2, 7, 2)
     assert torch.equal(agent.act(obs, goals), ref.act(obs, goals))
@@ -52,9 +52,9 @@ def test_checkpoint_roundtrip_gives_identical_actions(pm_file, tmp_path, algo):
 
 def test_resume_equals_uninterrupted_run(pm_file, tmp_path):
     full = tiny_config(pm_file, "ihiql", steps=8)
-    T.train(full, tmp_path / "full", progress=False)
-    T.train({**full, "steps": 5}, tmp_path / "part", progress=False)  # stops at 5 (checkpoint at 3 and 5)
-    T.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
+    training.train(full, tmp_path / "full", progress=False)
+    training.train({**full, "steps": 5}, tmp_path / "part", progress=False)  # stops at 5 (checkpoint at 3 and 5)
+    training.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
     a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
     b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
     assert a["step"] == b["step"] == 8
@@ -67,14 +67,14 @@ def test_resume_equals_uninterrupted_run(pm_file, tmp_path):
 
 def test_bf16_run_records_its_precision_and_resumes_exactly(pm_file, tmp_path):
     full = tiny_config(pm_file, "ihiql", steps=6, precision="bf16")
-    T.train(full, tmp_path / "full", progress=False)
-    T.train({**full, "steps": 3}, tmp_path / "part", progress=False)
-    T.train({"steps": 6}, tmp_path / "part", resume=True, progress=False)
+    training.train(full, tmp_path / "full", progress=False)
+    training.train({**full, "steps": 3}, tmp_path / "part", progress=False)
+    training.train({"steps": 6}, tmp_path / "part", resume=True, progress=False)
     assert json.loads((tmp_path / "part" / "config.json").read_text())["precision"] == "bf16"
     a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)["agent"]
     b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)["agent"]
     fp32 = tiny_config(pm_file, "ihiql", steps=6)
-    T.train(fp32, tmp_path / "fp32", progress=False)
+    training.train(fp32, tmp_path / "fp32", progress=False)
     c = torch.load(tmp_path / "fp32" / "checkpoint.pt", weights_only=True)["agent"]
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert any(not torch.equal(a[k], c[k]) for k in a)  # bf16 is not silently ignored
@@ -84,9 +84,9 @@ def test_bf16_run_records_its_precision_and_resumes_exactly(pm_file, tmp_path):
 
 def test_existing_run_without_resume_is_refused(pm_file, tmp_path):
     cfg = tiny_config(pm_file, "gcmbc", steps=2)
-    T.train(cfg, tmp_path / "r", progress=False)
+    training.train(cfg, tmp_path / "r", progress=False)
     with pytest.raises(ValueError, match="--resume"):
-        T.train(cfg, tmp_path / "r", progress=False)
+        training.train(cfg, tmp_path / "r", progress=False)
 
 
 def test_presets_follow_table6():
@@ -153,7 +153,7 @@ def test_set_values_of_the_wrong_type_are_refused(pm_file, tmp_path, capsys, set
 
 
 def test_resume_refuses_flags_that_disagree_with_the_saved_run(pm_file, tmp_path, capsys):
-    T.train(tiny_config(pm_file, "gcmbc", steps=4), tmp_path / "run", progress=False)
+    training.train(tiny_config(pm_file, "gcmbc", steps=4), tmp_path / "run", progress=False)
     before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
     for argv, needle in [(["--algo", "icrl"], "--algo icrl disagrees with the run"),
                          (["--batch-size", "8"], "--batch-size 8 disagrees"),
@@ -190,13 +190,13 @@ def test_tiny_training_on_pointmaze_beats_random(tmp_path, precision):
     o, a, t = generate(TASK, "2x1", episodes=40, noise=0.5, seed=1, progress=False)
     path = tmp_path / "pm.npz"
     np.savez(path, observations=o, actions=a, terminals=t, name=TASK, agent_conf="2x1")
-    cfg = T.resolve_config(str(path), "2x1", "gcmbc", TASK, {
+    cfg = training.resolve_config(str(path), "2x1", "gcmbc", TASK, {
         "steps": 4000, "batch_size": 256, "hidden": 128, "layers": 2, "log_every": 500, "save_every": 4000,
         "final_eval_episodes": 0, "threads": 1, "precision": precision})
     t0 = time.time()
-    T.train(cfg, tmp_path / "run", progress=False)
+    training.train(cfg, tmp_path / "run", progress=False)
     assert time.time() - t0 < 180
-    agent, config, _ = T.load_agent(tmp_path / "run")
+    agent, config, _ = training.load_agent(tmp_path / "run")
     learned = evaluate_agent(agent, config, episodes=2, seed=7)
     random_report = evaluate(scripted_policy("random", "loco"), TASK, "2x1", 2, seed=7, progress=False)
     print("\n".join(learned.lines() + random_report.lines()))
@@ -217,8 +217,8 @@ def test_lockstep_evaluation_matches_one_env_at_a_time():
 def test_a_checkpoint_copied_into_another_run_folder_is_refused(pm_file, tmp_path, capsys):
     import shutil
 
-    T.train(tiny_config(pm_file, "gcmbc", steps=3), tmp_path / "a", progress=False)
-    T.train(tiny_config(pm_file, "ihiql", steps=3), tmp_path / "b", progress=False)
+    training.train(tiny_config(pm_file, "gcmbc", steps=3), tmp_path / "a", progress=False)
+    training.train(tiny_config(pm_file, "ihiql", steps=3), tmp_path / "b", progress=False)
     shutil.copy(tmp_path / "b" / "checkpoint.pt", tmp_path / "a" / "checkpoint.pt")
     for argv in (["eval", "--run", str(tmp_path / "a"), "--episodes", "1"],
                  ["train", "--out", str(tmp_path / "a"), "--resume", "--steps", "5"]):

@@ -49,7 +49,7 @@ def add_arguments(parser):
 def run(args):
     from pathlib import Path
 
-    from baselines import train as T
+    from baselines import train as training
     from eval.run_goals import evaluate_agent
 
     overrides = {
@@ -61,8 +61,8 @@ def run(args):
     if args.resume:
         if not args.out:
             raise ValueError("--resume needs --out DIR (the run folder to continue)")
-        check_resume_flags(args, overrides, T.read_checkpoint(args.out))
-        result = T.train({"steps": args.steps} if args.steps else {}, args.out, resume=True, progress=not args.no_progress,
+        check_resume_flags(args, overrides, training.read_checkpoint(args.out))
+        result = training.train({"steps": args.steps} if args.steps else {}, args.out, resume=True, progress=not args.no_progress,
                          evaluate=evaluate_agent)
     else:
         if not args.dataset or not args.algo:
@@ -71,11 +71,11 @@ def run(args):
             from mangobench.io import check_folder_path
 
             check_folder_path(args.out, "--out")
-        T.agent_class(args.algo)  # unknown algo: fail before loading data
-        ds = T.load_dataset(args.dataset, args.agent_conf)
-        config = T.resolve_config(args.dataset, ds.agent_conf, args.algo, T.task_of(ds), overrides)
+        training.agent_class(args.algo)  # unknown algo: fail before loading data
+        ds = training.load_dataset(args.dataset, args.agent_conf)
+        config = training.resolve_config(args.dataset, ds.agent_conf, args.algo, training.task_of(ds), overrides)
         out = args.out or f"runs/{config['task']}-{ds.agent_conf}-{args.algo}-s{config['seed']}"
-        result = T.train(config, Path(out), progress=not args.no_progress, ds=ds, evaluate=evaluate_agent)
+        result = training.train(config, Path(out), progress=not args.no_progress, ds=ds, evaluate=evaluate_agent)
         print(f"run folder: {out}")
     print(f"trained {result['step']} steps in {result['train_wall_s']:.0f}s")
     return 0
