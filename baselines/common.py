@@ -51,6 +51,27 @@ class EncoderConfig:
     p_aug: float = 0.0  # probability that a batch gets random crops (pad 4; pixels only, Table 6: 0.5)
 
 
+@dataclass
+class ValueGoalConfig:
+    """OGBench's value-goal mixture (HIQL's): current 0.2, same-trajectory geometric future 0.5, random 0.3."""
+
+    value_p_curgoal: float = 0.2
+    value_p_trajgoal: float = 0.5
+    value_p_randomgoal: float = 0.3
+    value_geom_sample: bool = True
+
+
+def goal_transitions(s, batch_size: int, cfg) -> dict:
+    """A batch of transitions (o, o', a) with one goal index per sample from ``cfg``'s value mixture, each
+    agent's goal its own view of it, and the team reward and mask of that goal."""
+    t = s.transition_idxs(batch_size)
+    g = s.goal_idxs(t, cfg.value_p_curgoal, cfg.value_p_trajgoal, cfg.value_p_randomgoal, cfg.value_geom_sample,
+                    cfg.discount)
+    rewards, masks = s.reward_mask(t, g)
+    return {"obs": s.local(t), "next_obs": s.local(t + 1), "actions": s.actions(t), "goals": s.local(g),
+            "rewards": rewards, "masks": masks, "idxs": t}
+
+
 def make_obs_encoder(cfg: EncoderConfig, stack: int, shape: tuple):
     """A fresh encoder of the config's kind for ``stack`` copies of inputs of ``shape``."""
     return make_encoder(cfg.encoder, stack, shape, cfg.encoder_dim)

@@ -31,13 +31,13 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, EncoderConfig, hidden, make_obs_encoder
+from .common import Agent, EncoderConfig, ValueGoalConfig, goal_transitions, hidden, make_obs_encoder
 from .encoders import GCEncoder, fused_shape
 from .networks import StackedMLP, repeat_stack
 
 
 @dataclass
-class GCOMARConfig(EncoderConfig):
+class GCOMARConfig(ValueGoalConfig, EncoderConfig):
     lr: float = 3e-4
     hidden: int = 512
     layers: int = 3
@@ -51,10 +51,6 @@ class GCOMARConfig(EncoderConfig):
     rect_samples: int = 20
     rect_elites: int = 5
     rect_sigma: float = 1.0
-    value_p_curgoal: float = 0.2
-    value_p_trajgoal: float = 0.5
-    value_p_randomgoal: float = 0.3
-    value_geom_sample: bool = True
 
 
 class TwinCritic(torch.nn.Module):
@@ -120,13 +116,9 @@ class GCOMAR(Agent):
         return torch.tanh(self.actor(self.actor_encoder(obs, goals)).float())
 
     def sample(self, s, batch_size):
-        c = self.cfg
-        t = s.transition_idxs(batch_size)
-        g = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal, c.value_geom_sample, c.discount)
-        rewards, masks = s.reward_mask(t, g)
-        batch = {"obs": s.local(t), "next_obs": s.local(t + 1), "actions": s.actions(t), "goals": s.local(g),
-                 "rewards": rewards, "masks": masks}
-        return s.augment(batch, ("obs", "next_obs", "goals"), c.p_aug)
+        batch = goal_transitions(s, batch_size, self.cfg)
+        del batch["idxs"]
+        return s.augment(batch, ("obs", "next_obs", "goals"), self.cfg.p_aug)
 
     def critic_loss(self, batch, feats, mu):
         c = self.cfg

@@ -29,13 +29,13 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, EncoderConfig, hidden, make_obs_encoder
+from .common import Agent, EncoderConfig, ValueGoalConfig, goal_transitions, hidden, make_obs_encoder
 from .encoders import GCEncoder, fused_shape
 from .networks import GaussianActor, StackedMLP
 
 
 @dataclass
-class GCOMIGAConfig(EncoderConfig):
+class GCOMIGAConfig(ValueGoalConfig, EncoderConfig):
     lr: float = 3e-4
     hidden: int = 512
     layers: int = 3
@@ -47,10 +47,6 @@ class GCOMIGAConfig(EncoderConfig):
     max_weight: float = 100.0  # cap of eq. 11's weight
     const_std: bool = True
     actor_layer_norm: bool = False
-    value_p_curgoal: float = 0.2
-    value_p_trajgoal: float = 0.5
-    value_p_randomgoal: float = 0.3
-    value_geom_sample: bool = True
 
 
 class LocalCritic(torch.nn.Module):
@@ -115,14 +111,10 @@ class GCOMIGA(Agent):
                                    cfg.const_std, cfg.actor_layer_norm)
 
     def sample(self, s, batch_size):
-        c = self.cfg
-        t = s.transition_idxs(batch_size)
-        g = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal, c.value_geom_sample, c.discount)
-        rewards, masks = s.reward_mask(t, g)
-        batch = {"obs": s.local(t), "next_obs": s.local(t + 1), "actions": s.actions(t), "goals": s.local(g),
-                 "global_obs": s.global_obs(t).unsqueeze(0), "global_next_obs": s.global_obs(t + 1).unsqueeze(0),  # (1, B, ...)
-                 "rewards": rewards, "masks": masks}
-        return s.augment(batch, ("obs", "next_obs", "goals", "global_obs", "global_next_obs"), c.p_aug)
+        batch = goal_transitions(s, batch_size, self.cfg)
+        t = batch.pop("idxs")
+        batch.update(global_obs=s.global_obs(t).unsqueeze(0), global_next_obs=s.global_obs(t + 1).unsqueeze(0))  # (1, B, ...)
+        return s.augment(batch, ("obs", "next_obs", "goals", "global_obs", "global_next_obs"), self.cfg.p_aug)
 
     def q_loss(self, batch, w, b):
         c = self.cfg

@@ -13,3 +13,18 @@ def small_lift_barrier(tmp_path_factory):
     out = tmp_path_factory.mktemp("lift-barrier") / "lift-barrier.hdf5"
     datagen.generate("lift-barrier", episodes=10, val_episodes=0, workers=2, out=out, chunk_attempts=5, progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def pm_file(tmp_path_factory):
+    """A small oracle dataset of the real 2x1 pointmaze (4 episodes, noise 0.5), written by the dev-data helper."""
+    import numpy as np
+
+    from baselines.devdata import generate
+
+    task = "pointmaze-medium-navigate-v0"
+    o, a, t = generate(task, "2x1", episodes=4, noise=0.5, seed=0, progress=False)
+    path = tmp_path_factory.mktemp("data") / "pm.npz"
+    np.savez(path, observations=o, actions=a, terminals=t, name=task, agent_conf="2x1")
+    return path
+

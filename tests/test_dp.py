@@ -165,16 +165,6 @@ def test_lockstep_slots_plan_in_one_call():
     assert len(planner.calls) == 1 and planner.calls[0][0].shape == (2, 2, 2, 1) and len(out) == 2
 
 
-@pytest.fixture(scope="module")
-def pm_file(tmp_path_factory):
-    from baselines.devdata import generate
-
-    o, a, t = generate(PM_TASK, "2x1", episodes=4, noise=0.5, seed=0, progress=False)
-    path = tmp_path_factory.mktemp("data") / "pm.npz"
-    np.savez(path, observations=o, actions=a, terminals=t, name=PM_TASK, agent_conf="2x1")
-    return path
-
-
 def tiny_run(pm_file, steps=6, **kw):
     over = {"steps": steps, "batch_size": 16, "log_every": 2, "save_every": 3, "final_eval_episodes": 0,
             **{k: list(v) if isinstance(v, tuple) else v for k, v in TINY.items()}, **kw}

@@ -6,7 +6,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np
 import pytest
 import torch
 
@@ -84,16 +83,6 @@ def test_execution_is_decentralized(cls, cfg):
     moved = agent.act(obs2, goals2)
     assert torch.equal(moved[0], base[0]) and not torch.allclose(moved[1], base[1])
     assert bool((base.abs() <= 1.0).all())
-
-
-@pytest.fixture(scope="module")
-def pm_file(tmp_path_factory):
-    from baselines.devdata import generate
-
-    o, a, t = generate(TASK, "2x1", episodes=4, noise=0.5, seed=0, progress=False)
-    path = tmp_path_factory.mktemp("data") / "pm.npz"
-    np.savez(path, observations=o, actions=a, terminals=t, name=TASK, agent_conf="2x1")
-    return path
 
 
 @pytest.mark.parametrize("algo", ["gcomiga", "gcomar"])

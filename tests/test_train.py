@@ -17,17 +17,6 @@ from mangobench.cli import main  # noqa: E402
 TASK = "pointmaze-medium-navigate-v0"
 
 
-@pytest.fixture(scope="module")
-def pm_file(tmp_path_factory):
-    """A small oracle dataset of the real 2x1 pointmaze (noise 0.5), written by the dev-data helper."""
-    from baselines.devdata import generate
-
-    o, a, t = generate(TASK, "2x1", episodes=4, noise=0.5, seed=0, progress=False)
-    path = tmp_path_factory.mktemp("data") / "pm.npz"
-    np.savez(path, observations=o, actions=a, terminals=t, name=TASK, agent_conf="2x1")
-    return path
-
-
 def tiny_config(pm_file, algo="ihiql", steps=6, **kw):
     over = {"steps": steps, "batch_size": 32, "hidden": 16, "layers": 1, "log_every": 2, "save_every": 3,
             "final_eval_episodes": 0, "eval_every": 0, **kw}
