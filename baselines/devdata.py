@@ -4,12 +4,11 @@ A quick file for experiments without the HDF5 pipeline (``mango datagen`` makes 
 training CLI reads the ``.npz`` files written here. Recipe (OGBench navigate): the oracle drives to a uniformly drawn free cell, a new goal is
 drawn on arrival, Gaussian action noise; every episode is ``max_episode_steps`` long.
 
-    python -m baselines.devdata --name pointmaze-medium-navigate-v0 --episodes 200 --out runs/data/pm.npz
+    mango devdata --name pointmaze-medium-navigate-v0 --episodes 200 --out runs/data/pm.npz
 """
 
 from __future__ import annotations
 
-import argparse
 
 import numpy as np
 from tqdm import tqdm
@@ -59,23 +58,10 @@ def load_npz(path, agent_conf: str):
     return ds
 
 
-def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--name", default="pointmaze-medium-navigate-v0")
-    p.add_argument("--agent-conf", default="2x1")
-    p.add_argument("--episodes", type=int, default=200)
-    p.add_argument("--noise", type=float, default=0.5)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", required=True)
-    args = p.parse_args()
+def save_npz(path, name, agent_conf, observations, actions, terminals):
+    """Write the arrays as the ``.npz`` the trainer reads (atomically)."""
     from mangobench.io import atomic_path
 
-    o, a, t = generate(args.name, args.agent_conf, args.episodes, args.noise, args.seed)
-    with atomic_path(args.out) as tmp:
+    with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
-            np.savez(fh, observations=o, actions=a, terminals=t, name=args.name, agent_conf=args.agent_conf)
-    print(f"wrote {args.out}: {len(t)} steps, {int(t.sum())} episodes")
-
-
-if __name__ == "__main__":
-    main()
+            np.savez(fh, observations=observations, actions=actions, terminals=terminals, name=name, agent_conf=agent_conf)

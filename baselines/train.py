@@ -51,7 +51,7 @@ def load_dataset(name_or_path: str, agent_conf: str | None):
     if path.suffix == ".npz" and path.exists():
         with np.load(path) as f:
             is_dev = "agent_conf" in f.files and "name" in f.files
-        if is_dev:  # written by `python -m baselines.devdata`
+        if is_dev:  # written by `mango devdata`
             from .devdata import load_npz
 
             return load_npz(path, agent_conf or "2x1")

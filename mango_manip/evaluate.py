@@ -1,4 +1,4 @@
-"""Expert success per goal over many seeds, without rendering: ``python -m mango_manip.evaluate TASK``.
+"""Expert success per goal over many seeds, without rendering: ``mango expert-success TASK``.
 
 A goal counts as reached when its predicate holds after every earlier goal was reached (the sequential
 evaluation order); the whole task succeeds when the last goal is reached.
@@ -6,8 +6,6 @@ evaluation order); the whole task succeeds when the last goal is reached.
 
 from __future__ import annotations
 
-import argparse
-import json
 import multiprocessing as mp
 
 import numpy as np
@@ -90,26 +88,3 @@ def expert_success(name, seeds=100, noise=0.0, jitter=0, frozen=None, workers=2,
     out["mean_steps_to_success"] = float(np.mean(steps)) if steps else None
     out["first_steps"] = firsts
     return out
-
-
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("name")
-    p.add_argument("--seeds", type=int, default=100)
-    p.add_argument("--noise", type=float, default=0.0)
-    p.add_argument("--jitter", type=int, default=0)
-    p.add_argument("--frozen", type=int, default=None, help="an arm index that never moves")
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--out", default=None, help="write the result as JSON here")
-    a = p.parse_args(argv)
-    r = expert_success(a.name, a.seeds, a.noise, a.jitter, a.frozen, a.workers)
-    print(json.dumps({k: v for k, v in r.items() if k != "first_steps"}))
-    if a.out:
-        from mangobench.io import atomic_path
-
-        with atomic_path(a.out) as tmp:
-            tmp.write_text(json.dumps(r, indent=1))
-
-
-if __name__ == "__main__":
-    main()

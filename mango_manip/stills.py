@@ -1,6 +1,6 @@
 """Still images for the docs: each agent's view at reset and the five goal images, for both tasks.
 
-    python -m mango_manip.stills [--out assets/manip] [--seed 0]
+    mango stills [--out assets/manip] [--seed 0] [--tasks lift-barrier place-food]
 
 Writes, per task, the raw 64x64 PNGs (``TASK/agentI_view.png``, ``TASK/agentI_goalK_NAME.png``), the two
 views side by side (``TASK_views.png``) and a grid ``TASK_goals.png`` (rows: agent 0, agent 1; columns: the
@@ -9,7 +9,6 @@ five goals), both scaled 3x for the docs.
 
 from __future__ import annotations
 
-import argparse
 import os
 from pathlib import Path
 
@@ -45,20 +44,3 @@ def stills(name, out, seed=0):
     grid = np.concatenate([rows[0], np.full((4, rows[0].shape[1], 3), 255, np.uint8), rows[1]], axis=0)
     _save(out / f"{name}_goals.png", np.kron(grid, np.ones((3, 3, 1), np.uint8)))
     env.close()
-
-
-def main(argv=None):
-    from .tasks import TASKS
-
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="assets/manip")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
-    a = p.parse_args(argv)
-    for name in a.tasks:
-        stills(name, a.out, a.seed)
-        print(f"{name}: stills in {a.out}/{name}/ and {a.out}/{name}_goals.png")
-
-
-if __name__ == "__main__":
-    main()

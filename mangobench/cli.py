@@ -23,6 +23,9 @@ COMMANDS = {
     "eval": "mangobench.commands.evaluate",
     "export": "mangobench.commands.export",
     "report": "mangobench.commands.report",
+    "expert-success": "mangobench.commands.expert_success",
+    "stills": "mangobench.commands.stills",
+    "devdata": "mangobench.commands.devdata",
 }
 
 

@@ -50,3 +50,19 @@ def test_oracle_rollout_succeeds_and_writes_mp4(tmp_path):
 def test_random_policy_rarely_reaches_far_goal():
     res = mango("rollout", "pointmaze-medium-navigate-v0", "--agent-conf", "2x1", "--policy", "random", "--goals", "1")
     assert res.returncode == 0 and "goal 1: success   0.0%" in res.stdout
+
+
+def test_devdata_and_expert_success_commands(tmp_path, capsys):
+    import json
+
+    from baselines import train as training
+    from mangobench.cli import main as mango
+
+    out = tmp_path / "dev.npz"
+    assert mango(["devdata", "--episodes", "2", "--out", str(out)]) == 0
+    assert len(training.load_dataset(str(out), "2x1")) == 2 * 1001
+    assert mango(["devdata", "--episodes", "2", "--out", str(tmp_path / "dev.hdf5")]) == 2
+    assert "must end in .npz" in capsys.readouterr().err
+    assert mango(["expert-success", "lift-barrier", "--seeds", "1", "--workers", "1", "--out", str(tmp_path / "e.json")]) == 0
+    result = json.loads((tmp_path / "e.json").read_text())
+    assert result["task_success"] == 1.0 and result["seeds"] == 1
