@@ -179,11 +179,10 @@ def load_entry(path) -> Entry:
 class Group:
     entries: list
 
-    def __getattr__(self, name):  # the shared key fields
-        if name in ("task", "agent_conf", "family", "method", "steps", "batch_size", "machine", "max_steps",
-                    "budget", "goal_names"):
-            return getattr(self.entries[0], name)
-        raise AttributeError(name)
+    @property
+    def first(self) -> Entry:
+        """The group's first entry: its task, method, budget and machine are every entry's."""
+        return self.entries[0]
 
     def stat(self, values) -> tuple[float, float]:
         values = np.asarray([v for v in values if v is not None], dtype=float)
@@ -217,17 +216,20 @@ def group_entries(entries: list[Entry]) -> list[Group]:
     for e in entries:
         groups[e.group_key].append(e)
     order = {m: i for i, m in enumerate(known_methods())}
-    return sorted((Group(v) for v in groups.values()),
-                  key=lambda g: (g.family, g.task, g.agent_conf, order.get(g.method, 99), g.steps or 0))
+    def order_key(g):
+        e = g.first
+        return e.family, e.task, e.agent_conf, order.get(e.method, 99), e.steps or 0
+
+    return sorted((Group(v) for v in groups.values()), key=order_key)
 
 
 def dp_reference(groups: list[Group], g: Group) -> Group | None:
     """The DP group on ``g``'s task and machine (goal-conditioned DP first; the largest budget)."""
     for method in DP_METHODS:
-        same = [d for d in groups if d.method == method and d.task == g.task and d.machine == g.machine
-                and d.train_min is not None]
+        same = [d for d in groups if d.first.method == method and d.first.task == g.first.task
+                and d.first.machine == g.first.machine and d.train_min is not None]
         if same:
-            return max(same, key=lambda d: d.steps or 0)
+            return max(same, key=lambda d: d.first.steps or 0)
     return None
 
 
@@ -241,18 +243,19 @@ def _pct(mean_std: tuple, runs: int) -> str:
 def table7(groups: list[Group]) -> list[dict]:
     rows = []
     for g in groups:
-        if g.family != "manip":
+        if g.first.family != "manip":
             continue
         ref = dp_reference(groups, g)
         t = g.train_min
-        row = {"task": g.task, "method": g.method, "runs": g.runs, "budget": g.budget, "machine": g.machine,
-               "eval": f"{sum(e.episodes for e in g.entries)} episodes x {g.max_steps or 'horizon'} steps"}
+        e = g.first
+        row = {"task": e.task, "method": e.method, "runs": g.runs, "budget": e.budget, "machine": e.machine,
+               "eval": f"{sum(x.episodes for x in g.entries)} episodes x {e.max_steps or 'horizon'} steps"}
         for k in sorted(g.entries[0].per_goal):
-            row[f"goal {k} {g.goal_names.get(k, '')}".strip()] = _pct(g.goal(k), g.runs)
+            row[f"goal {k} {g.first.goal_names.get(k, '')}".strip()] = _pct(g.goal(k), g.runs)
         row["whole task %"] = _pct(g.success, g.runs)
         row["train min"] = "-" if t is None else f"{t:.1f}"
         row["% of DP time"] = f"{100 * t / ref.train_min:.1f}" if (t is not None and ref is not None) else "-"
-        paper = PAPER_TABLE7.get(g.task, {}).get("dp" if g.method == "dp-plain" else g.method)
+        paper = PAPER_TABLE7.get(g.first.task, {}).get("dp" if g.first.method == "dp-plain" else g.first.method)
         row["paper % / min"] = f"{paper[0]} / {paper[1]}" if paper else "-"
         rows.append(row)
     return rows
@@ -260,15 +263,15 @@ def table7(groups: list[Group]) -> list[dict]:
 
 def table8(groups: list[Group]) -> list[dict]:
     """One row per (dataset, agent_conf); a column per method (and budget, where a method has several)."""
-    loco = [g for g in groups if g.family == "loco"]
+    loco = [g for g in groups if g.first.family == "loco"]
     budgets = defaultdict(set)
     for g in loco:
-        budgets[g.method].add(g.budget)
-    label = lambda g: g.method if len(budgets[g.method]) == 1 else f"{g.method} ({g.budget})"
+        budgets[g.first.method].add(g.first.budget)
+    label = lambda g: g.first.method if len(budgets[g.first.method]) == 1 else f"{g.first.method} ({g.first.budget})"
     columns = list(dict.fromkeys(label(g) for g in loco))
     rows = []
-    for key in dict.fromkeys((g.task, g.agent_conf) for g in loco):
-        cells = {label(g): g for g in loco if (g.task, g.agent_conf) == key}
+    for key in dict.fromkeys((g.first.task, g.first.agent_conf) for g in loco):
+        cells = {label(g): g for g in loco if (g.first.task, g.first.agent_conf) == key}
         best = max(g.mean[0] for g in cells.values())
         row = {"dataset": key[0], "agent_conf": key[1]}
         for c in columns:
@@ -314,9 +317,9 @@ def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [g for g in groups if g.task == task]
+    rows = [g for g in groups if g.first.task == task]
     goals = sorted({k for g in rows for k in g.entries[0].per_goal})
-    names = rows[0].goal_names
+    names = rows[0].first.goal_names
     width = 0.8 / len(rows)
     fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(goals), 3.6))
     for i, g in enumerate(rows):
@@ -324,11 +327,11 @@ def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
         errs = [100 * g.goal(k)[1] for k in goals]
         x = np.arange(len(goals)) + (i - (len(rows) - 1) / 2) * width
         ax.bar(x, means, width, yerr=errs if g.runs > 1 else None, capsize=2,
-               label=f"{g.method} ({g.budget})" if g.steps else g.method)
+               label=f"{g.first.method} ({g.first.budget})" if g.first.steps else g.first.method)
     ax.set_xticks(np.arange(len(goals)), [f"{k} {names.get(k, '')}".strip() for k in goals])
     ax.set_ylim(0, 105)
     ax.set_ylabel("success (%)")
-    ax.set_title(f"{task}: per-goal success" + (f" ({rows[0].agent_conf})" if rows[0].family == "loco" else ""))
+    ax.set_title(f"{task}: per-goal success" + (f" ({rows[0].first.agent_conf})" if rows[0].first.family == "loco" else ""))
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     return _save(fig, path)
@@ -340,7 +343,7 @@ def plot_curves(groups: list[Group], task: str, path: Path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [g for g in groups if g.task == task and any(e.curve for e in g.entries)]
+    rows = [g for g in groups if g.first.task == task and any(e.curve for e in g.entries)]
     if not rows:
         return None
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
@@ -348,7 +351,7 @@ def plot_curves(groups: list[Group], task: str, path: Path) -> Path | None:
         for e in g.entries:
             if e.curve:
                 steps, means = zip(*e.curve)
-                ax.plot(steps, [100 * m for m in means], marker=".", label=f"{g.method} seed {e.seed}")
+                ax.plot(steps, [100 * m for m in means], marker=".", label=f"{g.first.method} seed {e.seed}")
     ax.set_xlabel("gradient step")
     ax.set_ylabel("mean success over goals (%)")
     ax.set_ylim(0, 105)
@@ -402,8 +405,8 @@ def build_report(paths, out) -> tuple[str, list[Path]]:
                "Mean success over the five evaluation goals (%), mean ± std over seeds; bold: at least 95% of the row's best.", "",
                markdown_table(t8), ""]
         for task in dict.fromkeys(r["dataset"] for r in t8):
-            written.append(plot_goal_bars([g for g in groups if g.family == "loco"], task, out / f"goals_{_safe(task)}.png"))
-    for task in dict.fromkeys(g.task for g in groups):
+            written.append(plot_goal_bars([g for g in groups if g.first.family == "loco"], task, out / f"goals_{_safe(task)}.png"))
+    for task in dict.fromkeys(g.first.task for g in groups):
         curve = plot_curves(groups, task, out / f"curves_{_safe(task)}.png")
         if curve:
             written.append(curve)
@@ -411,7 +414,7 @@ def build_report(paths, out) -> tuple[str, list[Path]]:
     md += ["", "## What each group combined", ""]
     for g in groups:
         srcs = ", ".join(f"{e.source} ({Path(e.eval_file).name}, {e.episodes} episodes)" for e in g.entries)
-        md.append(f"- {g.task} {g.agent_conf} {g.method} {g.budget} on {g.machine}: {srcs}")
+        md.append(f"- {g.first.task} {g.first.agent_conf} {g.first.method} {g.first.budget} on {g.first.machine}: {srcs}")
     text = "\n".join(md) + "\n"
     for name, content in (("report.md", text), ("table7.csv", csv_text(t7)), ("table8.csv", csv_text(t8))):
         if name != "report.md" and not content:
