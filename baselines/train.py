@@ -33,6 +33,7 @@ from .sampler import GoalSampler
 TRAIN_DEFAULTS = {
     "seed": 0, "device": "cpu", "log_every": 1000, "eval_every": 0, "eval_episodes": 5,
     "final_eval_episodes": 50, "save_every": 10000, "threads": 0, "precision": "fp32",
+    "eval_max_steps": None,  # episode length of the periodic and final evaluations (None: the task's)
 }
 
 
@@ -212,7 +213,8 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
     evals = _CSV(run_dir / "eval.csv", step if resume else None)
 
     def run_eval(episodes):
-        report = evaluate(agent, config, episodes, seed=config["seed"])
+        extra = {"max_steps": config["eval_max_steps"]} if config.get("eval_max_steps") else {}
+        report = evaluate(agent, config, episodes, seed=config["seed"], **extra)
         row = {"step": step, **{f"goal_{k}": report.rate(k) for k in sorted(report.per_goal)}, "mean": report.mean}
         if report.family == "manip":
             row["goals_reached"] = report.goals_reached

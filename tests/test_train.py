@@ -230,3 +230,16 @@ def test_outputs_that_cannot_be_written_are_refused_before_the_work(tmp_path, ca
     err = capsys.readouterr().err.strip()
     assert "is a file, not a folder" in err and len(err.splitlines()) == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]  # nothing left behind
+
+
+def test_trainer_evaluations_use_the_configured_episode_length(pm_file, tmp_path):
+    calls = []
+
+    def fake_evaluate(agent, config, episodes, seed, **kwargs):
+        calls.append((episodes, kwargs))
+        return evaluate(scripted_policy("random", "loco"), TASK, "2x1", 1, seed=seed, max_steps=kwargs.get("max_steps"),
+                        progress=False)
+
+    cfg = tiny_config(pm_file, "gcmbc", steps=4, eval_every=2, eval_episodes=1, final_eval_episodes=1, eval_max_steps=7)
+    training.train(cfg, tmp_path / "run", progress=False, evaluate=fake_evaluate)
+    assert calls == [(1, {"max_steps": 7}), (1, {"max_steps": 7})]  # periodic at step 2, final at 4

@@ -35,6 +35,8 @@ def add_arguments(parser):
     parser.add_argument("--eval-every", type=nonnegative_int, default=None, help="evaluate every N steps (0: only at the end)")
     parser.add_argument("--eval-episodes", type=positive_int, default=None, help="episodes per goal, periodic evaluations")
     parser.add_argument("--final-eval-episodes", type=nonnegative_int, default=None, help="episodes per goal at the end (default 50)")
+    parser.add_argument("--eval-max-steps", type=positive_int, default=None,
+                        help="episode length of the trainer's evaluations (default: the task's; manipulation CPU runs: 250)")
     parser.add_argument("--log-every", type=positive_int, default=None)
     parser.add_argument("--save-every", type=positive_int, default=None)
     parser.add_argument("--threads", type=nonnegative_int, default=None, help="torch intra-op threads (default: torch's)")
@@ -55,7 +57,8 @@ def run(args):
     overrides = {
         "steps": args.steps, "batch_size": args.batch_size, "hidden": args.hidden, "layers": args.layers,
         "seed": args.seed, "device": args.device, "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
-        "final_eval_episodes": args.final_eval_episodes, "log_every": args.log_every, "save_every": args.save_every,
+        "final_eval_episodes": args.final_eval_episodes, "eval_max_steps": args.eval_max_steps,
+        "log_every": args.log_every, "save_every": args.save_every,
         "threads": args.threads, "precision": args.precision, **dict(_kv(s) for s in args.set),
     }
     if args.resume:
