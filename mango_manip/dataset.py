@@ -52,21 +52,17 @@ def expert_sha256() -> str:
 
 
 def _create(h5, key, shape, dtype):
-    import h5py  # noqa: F401
+    from mangobench.h5store import create_dataset
 
-    kwargs = {}
-    if shape[0] > 0:
-        rows = IMAGE_CHUNK_ROWS if len(shape) == 4 else min(shape[0], 4096)
-        kwargs = dict(chunks=(min(rows, shape[0]),) + tuple(shape[1:]), compression="gzip", compression_opts=4,
-                      shuffle=True)
-    return h5.create_dataset(key, shape=shape, dtype=dtype, **kwargs)
+    rows = IMAGE_CHUNK_ROWS if len(shape) == 4 else 4096  # image chunks of a few frames: reads gather rows
+    return create_dataset(h5, key, shape=shape, dtype=dtype, chunk_rows=min(rows, shape[0]) or None)
 
 
 def write_episodes(path, episodes, attrs):
     """Write a list of episode dicts (step arrays + ``seed``/``attempt``) as one file, atomically."""
     import h5py
 
-    from mangobench.h5store import _attr_value
+    from mangobench.h5store import encode_attr
 
     lengths = [len(e["terminals"]) for e in episodes]
     total = sum(lengths)
@@ -85,7 +81,7 @@ def write_episodes(path, episodes, attrs):
             h5.create_dataset("episode_seeds", data=np.array([e["seed"] for e in episodes], dtype=np.int64))
             h5.create_dataset("episode_attempts", data=np.array([e["attempt"] for e in episodes], dtype=np.int64))
             for k, v in attrs.items():
-                h5.attrs[k] = _attr_value(v)
+                h5.attrs[k] = encode_attr(v)
     return Path(path)
 
 

@@ -36,8 +36,9 @@ def fail(path, problem: str, exc_type=ValueError):
 # ------------------------------------------------------------------------------------------------ write
 
 
-def _attr_value(value):
-    # HDF5 attributes hold scalars, strings and flat arrays; anything structured goes in as JSON text.
+def encode_attr(value):
+    """One attribute as HDF5 holds it: scalars, strings and flat arrays as they are; anything structured as
+    JSON text (``decode_attr`` reads it back)."""
     if value is None:
         return ""
     if isinstance(value, (dict, list, tuple)):
@@ -59,8 +60,9 @@ def decode_attr(value):
     return value
 
 
-def _create(h5, key, data=None, shape=None, dtype=None, compression="gzip", level=4, chunk_rows=None):
-    """Create a row-chunked dataset; ``compression=None`` for scratch files where CPU time matters more."""
+def create_dataset(h5, key, data=None, shape=None, dtype=None, compression="gzip", level=4, chunk_rows=None):
+    """Create a row-chunked dataset (about 1 MiB chunks, or ``chunk_rows`` rows); ``compression=None`` for
+    scratch files where CPU time matters more."""
     shape = data.shape if data is not None else shape
     dtype = data.dtype if data is not None else dtype
     kwargs = {}
@@ -85,9 +87,9 @@ def write_h5(path, arrays: dict, attrs: dict | None = None, compression="gzip", 
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as h5:
             for key, value in arrays.items():
-                _create(h5, key, np.asarray(value), compression=compression, level=level, chunk_rows=chunk_rows)
+                create_dataset(h5, key, np.asarray(value), compression=compression, level=level, chunk_rows=chunk_rows)
             for key, value in (attrs or {}).items():
-                h5.attrs[key] = _attr_value(value)
+                h5.attrs[key] = encode_attr(value)
     return Path(path)
 
 
@@ -423,7 +425,7 @@ def merge_parts(parts, out_path, attrs: dict | None = None, offset_keys: dict | 
                 lengths[k] = lengths.get(k, 0) + h5[k].shape[0]
     with atomic_path(out_path) as tmp:
         with h5py.File(tmp, "w") as out:
-            dsets = {k: _create(out, k, shape=(lengths[k],) + tuple(s), dtype=d, compression=compression, level=level)
+            dsets = {k: create_dataset(out, k, shape=(lengths[k],) + tuple(s), dtype=d, compression=compression, level=level)
                      for k, (s, d) in layout.items()}
             cursor = dict.fromkeys(layout, 0)
             for p in parts:
@@ -436,7 +438,7 @@ def merge_parts(parts, out_path, attrs: dict | None = None, offset_keys: dict | 
                     for k in layout:
                         cursor[k] += h5[k].shape[0]
             for key, value in (attrs or {}).items():
-                out.attrs[key] = _attr_value(value)
+                out.attrs[key] = encode_attr(value)
     return Path(out_path)
 
 
