@@ -142,16 +142,43 @@ def _versions() -> dict:
 
 def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOISE, jitter=DEFAULT_JITTER,
              keep_failed=False, val_episodes=None, chunk_attempts=CHUNK_ATTEMPTS, progress=True, keep_parts=False):
-    """Generate a manipulation task's train (and ``-val``) files; returns a summary dict with ``paths``."""
-    from mangobench.h5store import Job, read_h5, run_jobs
+    """Generate a manipulation task's train (and ``-val``) files; returns a summary dict with ``paths``.
 
+    Expert attempts run as resumable part files in ``OUT.parts-<config digest>``, more attempts are planned
+    until every split has enough successful episodes, and each split is then merged into its file."""
+    from .dataset import FORMAT, expert_sha256
+
+    val_episodes = max(1, episodes // 10) if val_episodes is None else int(val_episodes)
+    out = _check_request(name, episodes, workers, val_episodes, noise, out)
+    config = {"format": FORMAT, "name": name, "seed": seed, "noise": noise, "jitter": jitter, "keep_failed": keep_failed,
+              "chunk": chunk_attempts, "expert_sha256": expert_sha256()}
+    digest = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:10]
+    parts_dir = out.with_name(f"{out.name}.parts-{digest}")
+    want = {"train": episodes, "val": val_episodes}
+    common = dict(name=name, seed=seed, noise=noise, jitter=jitter, keep_failed=keep_failed)
+    jobs, wall, reused = _run_attempts(name, want, common, parts_dir, chunk_attempts, workers, progress)
+    paths, summary = [], {}
+    created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    for split, n in want.items():
+        if n == 0:
+            continue
+        path = out if split == "train" else split_path(out, "val")
+        summary[split] = _merge_split(path, split, n, [j for j in jobs if j.kwargs["split"] == split], parts_dir,
+                                      {**config, "created_utc": created})
+        paths.append(path)
+    if not val_episodes:
+        split_path(out, "val").unlink(missing_ok=True)
+    if not keep_parts:
+        shutil.rmtree(parts_dir, ignore_errors=True)
+    return {"paths": paths, "wall_s": wall, "reused_parts": reused, "splits": summary}
+
+
+def _check_request(name, episodes, workers, val_episodes, noise, out) -> Path:
+    """The output path, once the task and numbers are valid."""
     from .tasks import TASKS
-    from .dataset import FORMAT, expert_sha256, write_episodes
-    from .env import HORIZON
 
     if name not in TASKS:
         raise ValueError(f"unknown manipulation task {name!r}; choose one of {', '.join(TASKS)}")
-    val_episodes = max(1, episodes // 10) if val_episodes is None else int(val_episodes)
     for flag, value, low in (("--episodes", episodes, 1), ("--workers", workers, 1), ("--val-episodes", val_episodes, 0)):
         if value < low:
             raise ValueError(f"{flag} must be >= {low}, got {value}")
@@ -160,19 +187,20 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
     out = Path(out).expanduser() if out is not None else task_file(name)
     if out.suffix not in (".hdf5", ".h5"):
         raise ValueError(f"--out {out}: the dataset file name must end in .hdf5")
-    config = {"format": FORMAT, "name": name, "seed": seed, "noise": noise, "jitter": jitter, "keep_failed": keep_failed,
-              "chunk": chunk_attempts, "expert_sha256": expert_sha256()}
-    digest = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:10]
-    parts_dir = out.with_name(f"{out.name}.parts-{digest}")
-    common = dict(name=name, seed=seed, noise=noise, jitter=jitter, keep_failed=keep_failed)
-    want = {"train": episodes, "val": val_episodes}
+    return out
+
+
+def _run_attempts(name, want, common, parts_dir, chunk_attempts, workers, progress):
+    """Run expert attempts in chunks until every split has ``want[split]`` successes (at most 8 rounds,
+    each planning 1.3x the shortfall); returns (all jobs, wall seconds, reused parts)."""
+    from mangobench.h5store import Job, read_h5, run_jobs
+
     planned = {s: 0 for s in want}
     jobs, wall, reused = [], 0.0, 0
-    for _round in range(8):  # plan more attempts until every split has enough successes
+    for _round in range(8):
         new = []
         for split, n in want.items():
-            have = _count(jobs, parts_dir, split, read_h5)
-            missing = n - have
+            missing = n - _count(jobs, parts_dir, split, read_h5)
             if missing <= 0:
                 continue
             extra = missing if _round == 0 else int(np.ceil(missing * 1.3)) + 1
@@ -188,39 +216,34 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
                           progress=progress)
         wall += result["wall_s"]
         reused += result["reused"]
-    paths, summary = [], {}
-    created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-    for split, n in want.items():
-        if n == 0:
-            continue
-        episodes_kept, attempts, successes = [], 0, 0
-        from .dataset import read_episodes
+    return jobs, wall, reused
 
-        for job in (j for j in jobs if j.kwargs["split"] == split):
-            eps, attrs = read_episodes(parts_dir / f"{job.id}.hdf5")
-            attempts += int(attrs["attempts"])
-            successes += int(attrs["successes"])
-            episodes_kept += eps
-        if len(episodes_kept) < n:
-            raise RuntimeError(f"{name}: only {len(episodes_kept)} of {n} {split} episodes succeeded in {attempts} attempts")
-        episodes_kept = episodes_kept[:n]
-        rate = successes / max(attempts, 1)
-        attrs = {"format": FORMAT, "name": name, "split": split, "num_episodes": n,
-                 "num_steps": int(sum(len(e["terminals"]) for e in episodes_kept)), "seed": seed, "noise": noise,
-                 "jitter": jitter, "keep_failed": keep_failed, "attempts": attempts, "successes": successes,
-                 "expert_success_rate": rate, "max_episode_steps": HORIZON, "generator": "mango_manip.datagen",
-                 "expert_sha256": config["expert_sha256"], "versions": _versions(), "created_utc": created,
-                 "command": " ".join(sys.argv)}
-        path = out if split == "train" else split_path(out, "val")
-        write_episodes(path, episodes_kept, attrs)
-        paths.append(path)
-        summary[split] = {"episodes": n, "attempts": attempts, "successes": successes, "expert_success_rate": rate,
-                          "steps": attrs["num_steps"]}
-    if not val_episodes:
-        split_path(out, "val").unlink(missing_ok=True)
-    if not keep_parts:
-        shutil.rmtree(parts_dir, ignore_errors=True)
-    return {"paths": paths, "wall_s": wall, "reused_parts": reused, "splits": summary}
+
+def _merge_split(path, split, n, jobs, parts_dir, config) -> dict:
+    """Write the first ``n`` successful episodes of a split's part files to ``path``; returns its summary."""
+    from .dataset import read_episodes, write_episodes
+    from .env import HORIZON
+
+    episodes_kept, attempts, successes = [], 0, 0
+    for job in jobs:
+        eps, attrs = read_episodes(parts_dir / f"{job.id}.hdf5")
+        attempts += int(attrs["attempts"])
+        successes += int(attrs["successes"])
+        episodes_kept += eps
+    if len(episodes_kept) < n:
+        raise RuntimeError(f"{config['name']}: only {len(episodes_kept)} of {n} {split} episodes succeeded in "
+                           f"{attempts} attempts")
+    episodes_kept = episodes_kept[:n]
+    rate = successes / max(attempts, 1)
+    attrs = {"format": config["format"], "name": config["name"], "split": split, "num_episodes": n,
+             "num_steps": int(sum(len(e["terminals"]) for e in episodes_kept)), "seed": config["seed"],
+             "noise": config["noise"], "jitter": config["jitter"], "keep_failed": config["keep_failed"],
+             "attempts": attempts, "successes": successes, "expert_success_rate": rate, "max_episode_steps": HORIZON,
+             "generator": "mango_manip.datagen", "expert_sha256": config["expert_sha256"], "versions": _versions(),
+             "created_utc": config["created_utc"], "command": " ".join(sys.argv)}
+    write_episodes(path, episodes_kept, attrs)
+    return {"episodes": n, "attempts": attempts, "successes": successes, "expert_success_rate": rate,
+            "steps": attrs["num_steps"]}
 
 
 def _count(jobs, parts_dir, split, read_h5):
