@@ -126,8 +126,7 @@ def breakdown(agent, sampler, batch_size, steps):
     return {k: statistics.median(v) for k, v in phases.items()}
 
 
-def main():
-    global DEVICE, CLOCK
+def parse_args():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=5, help="timed steps per variant per round")
     p.add_argument("--repeats", type=int, default=3, help="interleaved rounds; figures are medians over rounds")
@@ -140,12 +139,16 @@ def main():
     p.add_argument("--precision", default="fp32,bf16",
                    help="comma list of fp32, bf16: the training precisions to time (default both)")
     p.add_argument("--pixels", action="store_true",
-                   help="time the pixel steps of the four baselines (Table 6 manipulation) and DP instead; see pixel_step.py")
+                   help="time the pixel steps of every baseline (Table 6 manipulation) and DP instead; see pixel_step.py")
     p.add_argument("--pixel-batches", default="256,64", help="with --pixels: comma list of batch sizes")
     p.add_argument("--glibc-default-malloc", action="store_true",
                    help="do not apply baselines.common.keep_freed_memory (for A/B runs in separate processes)")
-    args = p.parse_args()
-    precisions = [common.check_precision(x.strip()) for x in args.precision.split(",") if x.strip()]
+    return p.parse_args()
+
+
+def setup(args):
+    """Device, clock, threads and allocator as the flags say."""
+    global DEVICE, CLOCK
     DEVICE = torch.device(args.device)
     if args.cpu_time:
         CLOCK = time.process_time
@@ -156,19 +159,11 @@ def main():
     elif DEVICE.type == "cpu":
         common.keep_freed_memory()
     torch.manual_seed(0)
-    if args.pixels:
-        import pixel_step
 
-        return pixel_step.run(args, DEVICE, sync)
-    print(f"device {DEVICE}, torch {torch.__version__}, threads {torch.get_num_threads()}, "
-          f"malloc keeps freed memory: {bool(common._ALLOCATOR_TUNED)}, steps {args.steps} x {args.repeats} rounds, "
-          f"clock: {'process CPU time' if args.cpu_time else 'wall'}")
-    peak0 = matmul_peak()
-    print(f"reference bmm (2x1024x512 @ 512x512) now: {peak0:.0f} GFLOP/s", flush=True)
-    if "bf16" in precisions:
-        print(f"same bmm in bfloat16: {matmul_peak(torch.bfloat16):.0f} GFLOP/s", flush=True)
 
-    variants = {}  # (batch, hidden, conf, kind, precision) -> (agent, sampler, flops)
+def build_variants(precisions) -> dict:
+    """(batch, hidden, conf, kind, precision) -> (agent, sampler, FLOPs per step); kind: stacked or loop."""
+    variants = {}
     datasets = {conf: synthetic_dataset(*dims) for conf, dims in CONFS.items()}
     for precision in precisions:
         for batch_size, hidden in ((1024, 512), (256, 256)):
@@ -183,38 +178,38 @@ def main():
                 if conf == "4x2":
                     loop = LoopIHIQL(n, Spec.from_sampler(sampler), cfg, precision)
                     variants[(batch_size, hidden, conf, "loop", precision)] = (loop, sampler, None)
-    for (batch_size, *_), (agent, sampler, _) in variants.items():  # warm-up
-        timed(agent, sampler, batch_size, 2)
+    return variants
 
+
+def time_rounds(variants, steps, repeats) -> dict:
+    """Steps/s of every variant per round, the variants interleaved within each round (after a warm-up)."""
+    for (batch_size, *_), (agent, sampler, _) in variants.items():
+        timed(agent, sampler, batch_size, 2)
     rounds = {k: [] for k in variants}
-    for _ in range(args.repeats):
+    for _ in range(repeats):
         for k, (agent, sampler, _) in variants.items():
-            rounds[k].append(timed(agent, sampler, k[0], args.steps))
-    med = {k: statistics.median(v) for k, v in rounds.items()}
-    for k, sps in med.items():
+            rounds[k].append(timed(agent, sampler, k[0], steps))
+    return rounds
+
+
+def print_variants(variants, rounds):
+    for k, v in rounds.items():
         batch_size, hidden, conf, kind, precision = k
-        flops = variants[k][2]
-        spread = f"[{min(rounds[k]):.2f}-{max(rounds[k]):.2f}]"
+        sps, flops, spread = statistics.median(v), variants[k][2], f"[{min(v):.2f}-{max(v):.2f}]"
         if kind == "stacked":
             print(f"IHIQL {conf} batch {batch_size} hidden {hidden} {precision} stacked: {sps:6.2f} steps/s {spread}, "
                   f"{flops / 1e9:6.1f} GFLOP/step, {sps * flops / 1e9:6.1f} GFLOP/s", flush=True)
         else:
             print(f"IHIQL {conf} batch {batch_size} hidden {hidden} {precision} per-agent loop: {sps:6.2f} steps/s "
                   f"{spread}", flush=True)
-    if args.breakdown:
-        for precision in precisions:
-            agent, sampler, flops = variants[(1024, 512, "2x4", "stacked", precision)]
-            ph = breakdown(agent, sampler, 1024, max(3, args.steps))
-            total = sum(ph.values())
-            print(f"2x4 batch 1024 hidden 512 {precision} step phases (median s): " +
-                  ", ".join(f"{k} {v:.3f} ({v / total:.0%})" for k, v in ph.items()) + f"; total {total:.3f}")
-    peak1 = matmul_peak()
-    print(f"reference bmm after: {peak1:.0f} GFLOP/s")
+
+
+def print_summary(variants, rounds, precisions, peak):
+    med = {k: statistics.median(v) for k, v in rounds.items()}
 
     def ratio(a, b):  # median over rounds of time(a) / time(b)
         return statistics.median(rb / ra for ra, rb in zip(rounds[a], rounds[b]))
 
-    peak = (peak0 + peak1) / 2
     for precision in precisions:
         s24, s42 = (1024, 512, "2x4", "stacked", precision), (1024, 512, "4x2", "stacked", precision)
         loop42 = (1024, 512, "4x2", "loop", precision)
@@ -232,6 +227,36 @@ def main():
     if set(precisions) == {"fp32", "bf16"}:
         key = (1024, 512, "2x4", "stacked")
         print(f"bf16 vs fp32, 2x4 Table 6 config: {ratio(key + ('fp32',), key + ('bf16',)):.2f}x faster")
+
+
+def main():
+    args = parse_args()
+    precisions = [common.check_precision(x.strip()) for x in args.precision.split(",") if x.strip()]
+    setup(args)
+    if args.pixels:
+        import pixel_step
+
+        return pixel_step.run(args, DEVICE, sync)
+    print(f"device {DEVICE}, torch {torch.__version__}, threads {torch.get_num_threads()}, "
+          f"malloc keeps freed memory: {bool(common._ALLOCATOR_TUNED)}, steps {args.steps} x {args.repeats} rounds, "
+          f"clock: {'process CPU time' if args.cpu_time else 'wall'}")
+    peak0 = matmul_peak()
+    print(f"reference bmm (2x1024x512 @ 512x512) now: {peak0:.0f} GFLOP/s", flush=True)
+    if "bf16" in precisions:
+        print(f"same bmm in bfloat16: {matmul_peak(torch.bfloat16):.0f} GFLOP/s", flush=True)
+    variants = build_variants(precisions)
+    rounds = time_rounds(variants, args.steps, args.repeats)
+    print_variants(variants, rounds)
+    if args.breakdown:
+        for precision in precisions:
+            agent, sampler, flops = variants[(1024, 512, "2x4", "stacked", precision)]
+            ph = breakdown(agent, sampler, 1024, max(3, args.steps))
+            total = sum(ph.values())
+            print(f"2x4 batch 1024 hidden 512 {precision} step phases (median s): " +
+                  ", ".join(f"{k} {v:.3f} ({v / total:.0%})" for k, v in ph.items()) + f"; total {total:.3f}")
+    peak1 = matmul_peak()
+    print(f"reference bmm after: {peak1:.0f} GFLOP/s")
+    print_summary(variants, rounds, precisions, (peak0 + peak1) / 2)
 
 
 DEVICE = torch.device("cpu")
