@@ -141,6 +141,9 @@ def parse_args():
     p.add_argument("--pixels", action="store_true",
                    help="time the pixel steps of every baseline (Table 6 manipulation) and DP instead; see pixel_step.py")
     p.add_argument("--pixel-batches", default="256,64", help="with --pixels: comma list of batch sizes")
+    p.add_argument("--algos", default=None,
+                   help="instead: comma list of algorithms (e.g. ihiql,gcomiga,gcomar) timed at Table 6's locomotion "
+                        "config (2x4, batch 1024, 3 x 512), interleaved, with ratios to the first")
     p.add_argument("--glibc-default-malloc", action="store_true",
                    help="do not apply baselines.common.keep_freed_memory (for A/B runs in separate processes)")
     return p.parse_args()
@@ -229,6 +232,37 @@ def print_summary(variants, rounds, precisions, peak):
         print(f"bf16 vs fp32, 2x4 Table 6 config: {ratio(key + ('fp32',), key + ('bf16',)):.2f}x faster")
 
 
+def compare_algos(algos, precisions, steps, repeats):
+    """Steps/s of each algorithm at Table 6's locomotion config on the 2x4 ant's sizes, in one run."""
+    from baselines.algos import agent_class
+    from baselines.common import config_from_dict
+    from baselines.train import resolve_config
+
+    sampler = GoalSampler(synthetic_dataset(*CONFS["2x4"]), device=DEVICE, seed=0)
+    variants = {}
+    for precision in precisions:
+        for algo in algos:
+            cls = agent_class(algo)
+            agent_cfg = resolve_config("synthetic", "2x4", algo, "antmaze-medium-navigate-v0")["agent"]
+            agent = cls(Spec.from_sampler(sampler), config_from_dict(cls.Config, agent_cfg)).to(DEVICE)
+            agent.precision = precision
+            agent.configure_optimizer()
+            variants[(algo, precision)] = (agent, sampler, None)
+    rounds = {k: [] for k in variants}
+    for agent, s, _ in variants.values():
+        timed(agent, s, 1024, 1)
+    for _ in range(repeats):
+        for k, (agent, s, _) in variants.items():
+            rounds[k].append(timed(agent, s, 1024, steps))
+    print(f"Table 6 locomotion config (2x4 ant sizes, batch 1024, 3 x 512), device {DEVICE}, threads "
+          f"{torch.get_num_threads()}, {steps} steps x {repeats} rounds (medians)")
+    for precision in precisions:
+        ref = statistics.median(rounds[(algos[0], precision)])
+        for algo in algos:
+            sps = statistics.median(rounds[(algo, precision)])
+            print(f"{algo:10s} {precision}: {sps:6.2f} steps/s  ({sps / ref:.2f}x {algos[0]}'s; 1M steps: {1e6 / sps / 3600:.1f} h)")
+
+
 def main():
     args = parse_args()
     precisions = [common.check_precision(x.strip()) for x in args.precision.split(",") if x.strip()]
@@ -237,6 +271,8 @@ def main():
         import pixel_step
 
         return pixel_step.run(args, DEVICE, sync)
+    if args.algos:
+        return compare_algos([a.strip() for a in args.algos.split(",") if a.strip()], precisions, args.steps, args.repeats)
     print(f"device {DEVICE}, torch {torch.__version__}, threads {torch.get_num_threads()}, "
           f"malloc keeps freed memory: {bool(common._ALLOCATOR_TUNED)}, steps {args.steps} x {args.repeats} rounds, "
           f"clock: {'process CPU time' if args.cpu_time else 'wall'}")
