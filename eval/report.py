@@ -326,8 +326,9 @@ def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
         means = [100 * g.goal(k)[0] for k in goals]
         errs = [100 * g.goal(k)[1] for k in goals]
         x = np.arange(len(goals)) + (i - (len(rows) - 1) / 2) * width
-        ax.bar(x, means, width, yerr=errs if g.runs > 1 else None, capsize=2,
-               label=f"{g.first.method} ({g.first.budget})" if g.first.steps else g.first.method)
+        bars = ax.bar(x, means, width, yerr=errs if g.runs > 1 else None, capsize=2,
+                      label=f"{g.first.method} ({g.first.budget})" if g.first.steps else g.first.method)
+        ax.bar_label(bars, fmt="%.0f", fontsize=6, padding=1)  # zeros stay visible as labels
     ax.set_xticks(np.arange(len(goals)), [f"{k} {names.get(k, '')}".strip() for k in goals])
     ax.set_ylim(0, 105)
     ax.set_ylabel("success (%)")
