@@ -28,3 +28,24 @@ def pm_file(tmp_path_factory):
     np.savez(path, observations=o, actions=a, terminals=t, name=task, agent_conf="2x1")
     return path
 
+
+@pytest.fixture
+def resumed_equals_uninterrupted(tmp_path):
+    """``check(config, stop)``: train ``config`` straight through and again stopped at ``stop`` then resumed,
+    assert the two final checkpoints' agent states are bit-identical, return the straight run's checkpoint."""
+    import torch
+
+    from baselines import train as training
+
+    def check(config, stop=5):
+        training.train(config, tmp_path / "full", progress=False)
+        training.train({**config, "steps": stop}, tmp_path / "part", progress=False)
+        training.train({"steps": config["steps"]}, tmp_path / "part", resume=True, progress=False)
+        a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
+        b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
+        for k in a["agent"]:
+            assert torch.equal(a["agent"][k], b["agent"][k]), k
+        return a
+
+    return check
+

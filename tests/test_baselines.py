@@ -8,6 +8,8 @@ import torch
 
 from baselines.common import Spec, awr_weights, expectile_loss
 from baselines.gcmbc import GCMBC, GCMBCConfig
+from baselines.gcomar import GCOMAR, GCOMARConfig
+from baselines.gcomiga import GCOMIGA, GCOMIGAConfig
 from baselines.hiql_ctde import HIQLCTDE, HIQLCTDEConfig
 from baselines.icrl import ICRL, ICRLConfig, contrastive_loss
 from baselines.ihiql import IHIQL, IHIQLConfig
@@ -195,7 +197,9 @@ def every_algo(width: int):
     return [(GCMBC, GCMBCConfig(hidden=width, layers=2)),
             (ICRL, ICRLConfig(hidden=width, layers=2, latent_dim=width // 2)),
             (IHIQL, IHIQLConfig(hidden=width, layers=2)),
-            (HIQLCTDE, HIQLCTDEConfig(hidden=width, layers=2))]
+            (HIQLCTDE, HIQLCTDEConfig(hidden=width, layers=2)),
+            (GCOMIGA, GCOMIGAConfig(hidden=width, layers=2, mix_hidden=8)),
+            (GCOMAR, GCOMARConfig(hidden=width, layers=2, rect_samples=4, rect_elites=2))]
 
 
 @pytest.mark.parametrize("cls,cfg", every_algo(16))

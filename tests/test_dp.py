@@ -171,17 +171,10 @@ def tiny_run(pm_file, steps=6, **kw):
     return training.resolve_config(str(pm_file), "2x1", "dp", PM_TASK, over)
 
 
-def test_dp_resumes_bit_for_bit_and_exports_its_ema_weights(pm_file, tmp_path):
+def test_dp_resumes_bit_for_bit_and_exports_its_ema_weights(pm_file, tmp_path, resumed_equals_uninterrupted):
     from baselines.checkpoints import export_checkpoint, load_agent
 
-    full = tiny_run(pm_file, steps=8)
-    training.train(full, tmp_path / "full", progress=False)
-    training.train({**full, "steps": 5}, tmp_path / "part", progress=False)
-    training.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
-    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
-    b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
-    for k in a["agent"]:
-        assert torch.equal(a["agent"][k], b["agent"][k]), k
+    a = resumed_equals_uninterrupted(tiny_run(pm_file, steps=8))
     assert int(a["agent"]["updates"]) == 8
 
     export_checkpoint(tmp_path / "full", tmp_path / "dp.pt")

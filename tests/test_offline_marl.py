@@ -1,5 +1,5 @@
 """GCOMIGA and GCOMAR: the mixing network, eq. 11's weights, OMIGA's value loss, the CQL penalty, actor
-rectification, decentralized execution, and bit-exact resume through the trainer."""
+rectification, and bit-exact resume through the trainer (decentralized execution: test_baselines.py)."""
 
 import math
 import os
@@ -11,8 +11,8 @@ import torch
 
 from baselines import train as training
 from baselines.common import Spec
-from baselines.gcomar import GCOMAR, GCOMARConfig, cql_penalty, rectify
-from baselines.gcomiga import GCOMIGA, GCOMIGAConfig, Mixer, implicit_value_loss, mix, policy_weights
+from baselines.gcomar import cql_penalty, rectify
+from baselines.gcomiga import GCOMIGAConfig, Mixer, implicit_value_loss, mix, policy_weights
 
 SPEC = Spec(2, 5, 3, 10)
 SMALL = {"hidden": 16, "layers": 1}
@@ -70,33 +70,11 @@ def test_rectification_returns_the_elite_mean_within_bounds_and_improves_q():
     assert torch.equal(a3, at_best)  # nothing beats the optimum: no pull away from it
 
 
-@pytest.mark.parametrize("cls,cfg", [(GCOMIGA, GCOMIGAConfig(**SMALL)), (GCOMAR, GCOMARConfig(**SMALL))],
-                         ids=["gcomiga", "gcomar"])
-def test_execution_is_decentralized(cls, cfg):
-    torch.manual_seed(0)
-    agent = cls(SPEC, cfg)
-    obs, goals = torch.randn(2, 6, 5), torch.randn(2, 6, 5)
-    base = agent.act(obs, goals)
-    obs2, goals2 = obs.clone(), goals.clone()
-    obs2[1] += 1.0
-    goals2[1] -= 1.0
-    moved = agent.act(obs2, goals2)
-    assert torch.equal(moved[0], base[0]) and not torch.allclose(moved[1], base[1])
-    assert bool((base.abs() <= 1.0).all())
-
-
 @pytest.mark.parametrize("algo", ["gcomiga", "gcomar"])
-def test_resume_is_bit_exact_and_the_checkpoint_acts(pm_file, tmp_path, algo):
+def test_resume_is_bit_exact_and_the_checkpoint_acts(pm_file, tmp_path, algo, resumed_equals_uninterrupted):
     over = {"steps": 8, "batch_size": 32, "hidden": 16, "layers": 1, "log_every": 2, "save_every": 3,
             "final_eval_episodes": 0}
-    full = training.resolve_config(str(pm_file), "2x1", algo, TASK, over)
-    training.train(full, tmp_path / "full", progress=False)
-    training.train({**full, "steps": 5}, tmp_path / "part", progress=False)
-    training.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
-    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
-    b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
-    for k in a["agent"]:
-        assert torch.equal(a["agent"][k], b["agent"][k]), k
+    resumed_equals_uninterrupted(training.resolve_config(str(pm_file), "2x1", algo, TASK, over))
     agent, config, step = training.load_agent(tmp_path / "full")
     assert step == 8 and agent.act(torch.randn(2, 3, 2), torch.randn(2, 3, 2)).shape == (2, 3, 1)
 
