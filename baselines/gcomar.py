@@ -62,14 +62,25 @@ class TwinCritic(torch.nn.Module):
         super().__init__()
         n = spec.num_agents
         self.encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(spec.obs_shape)))
-        self.heads = StackedMLP(n * ensemble, self.encoder.out_dim + spec.action_dim, hidden(cfg), 1)
+        # Q^1 on its own (it alone drives the actor and the rectification), the other members stacked
+        self.first = StackedMLP(n, self.encoder.out_dim + spec.action_dim, hidden(cfg), 1)
+        self.rest = StackedMLP(n * (ensemble - 1), self.encoder.out_dim + spec.action_dim, hidden(cfg), 1)
         self.stack, self.ensemble = n, ensemble
 
-    def forward(self, obs, goals, actions, feats=None):
+    def _inputs(self, obs, goals, actions, feats):
         feats = self.encoder(obs, goals) if feats is None else feats
         reps = actions.shape[1] // feats.shape[1]
-        x = torch.cat([feats.repeat(1, reps, 1), actions.to(feats.dtype)], -1)
-        return self.heads(repeat_stack(x, self.ensemble)).reshape(self.stack, self.ensemble, -1).float()
+        return torch.cat([feats.repeat(1, reps, 1), actions.to(feats.dtype)], -1)
+
+    def forward(self, obs, goals, actions, feats=None):
+        x = self._inputs(obs, goals, actions, feats)
+        q1 = self.first(x).reshape(self.stack, 1, -1)
+        rest = self.rest(repeat_stack(x, self.ensemble - 1)).reshape(self.stack, self.ensemble - 1, -1)
+        return torch.cat([q1, rest], 1).float()
+
+    def q1(self, obs, goals, actions, feats=None):
+        """Q^1 alone: (S, B) or (S, K*B)."""
+        return self.first(self._inputs(obs, goals, actions, feats)).squeeze(-1).float()
 
 
 def cql_penalty(q_sampled: torch.Tensor, q_data: torch.Tensor) -> torch.Tensor:
@@ -145,7 +156,7 @@ class GCOMAR(Agent):
         frozen = feats.detach()
 
         def q1(actions):
-            return self.critic(batch["obs"], batch["goals"], actions, feats=frozen)[:, 0]
+            return self.critic.q1(batch["obs"], batch["goals"], actions, feats=frozen)
 
         with torch.no_grad():
             a_hat, _ = rectify(q1, mu.detach(), c.rect_iters, c.rect_samples, c.rect_elites, c.rect_sigma)
