@@ -339,8 +339,9 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
     interrupted call leaves its finished parts in ``<out>.parts-<hash>/``; the same call again resumes.
     """
     from mangobench.h5store import merge_parts, run_jobs
+    from mangobench.paths import split_path
 
-    from .datasets import FORMAT, default_path, split_path
+    from .datasets import FORMAT, default_path
 
     fam, maze_name, kind = tasks.parse(name)
     full = recipe(name)

@@ -21,7 +21,7 @@ from mangobench.h5store import (
     check_episode_ends, check_finite, check_finite_unread, check_shape, fail, h5_shapes, read_h5, require_keys,
 )
 
-from mangobench.paths import data_dir, split_path, task_file  # noqa: F401  (data_dir, split_path: this module's API)
+from mangobench.paths import split_path, task_file
 
 from . import tasks
 

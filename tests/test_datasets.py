@@ -12,6 +12,7 @@ from mango_loco import datasets, load_dataset
 from mango_loco.datagen import generate
 from mango_loco.partitions import ANT_CONFS, resolve
 from mangobench.cli import main as mango
+from mangobench.paths import split_path
 from mangobench.h5store import write_h5
 
 POINT = "pointmaze-medium-navigate-v0"
@@ -58,7 +59,7 @@ def test_round_trip_views_are_the_partition_of_the_global_arrays(point_file):
     assert ds.meta["recipe"] == "navigate" and ds.meta["split"] == "train" and ds.meta["seed"] == 0
     val = load_dataset(point_file, "2x1", split="val")  # the train file's path stands for its -val sibling
     assert len(val) == 2 * 80 and val.meta["split"] == "val"
-    assert load_dataset(datasets.split_path(point_file, "val"), "2x1").meta["path"] == val.meta["path"]
+    assert load_dataset(split_path(point_file, "val"), "2x1").meta["path"] == val.meta["path"]
 
 
 def test_names_resolve_in_mangobench_data_then_ogbench_dir(point_file, tmp_path, monkeypatch):
