@@ -45,6 +45,9 @@ def read_checkpoint(path, device="cpu") -> dict:
     if not path.exists():
         where = path.parent if path.name == CHECKPOINT else path
         raise FileNotFoundError(f"no checkpoint at {path}; train first (`mango train ... --out {where}`)")
+    if not zipfile.is_zipfile(path):  # what torch.save writes; a cut-off copy loses the zip's end record
+        raise ValueError(f"{path} is not a readable checkpoint: not a complete torch archive (truncated, or another "
+                         "kind of file); use another file or retrain")
     try:
         ckpt = torch.load(path, map_location=device, weights_only=True)
     except (RuntimeError, EOFError, OSError, pickle.UnpicklingError, zipfile.BadZipFile, ValueError) as exc:

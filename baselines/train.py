@@ -49,25 +49,13 @@ def load_dataset(name_or_path: str, agent_conf: str | None):
             raise ValueError(f"manipulation datasets have one factorization, {manip_data.AGENT_CONF} (one arm per "
                              f"agent), not {agent_conf!r}; leave --agent-conf out")
         return manip_data.load_multiagent(name_or_path)
-    if path.suffix == ".npz" and path.exists():
-        with np.load(path) as f:
-            is_dev = "agent_conf" in f.files and "name" in f.files
-        if is_dev:  # written by `mango devdata`
-            from .devdata import load_npz
-
-            return load_npz(path, agent_conf or "2x1")
     from mango_loco import load_dataset as loco_load
-    from mango_loco.tasks import LOCO_TASKS, default_conf
+    from mango_loco.tasks import LOCO_TASKS
 
-    agent_conf = default_conf(str(name_or_path), agent_conf)
     if not path.exists() and str(name_or_path) not in LOCO_TASKS and not path.suffix:
         raise ValueError(f"unknown dataset {name_or_path!r}: not a file, nor a task "
                          f"({', '.join(mango_manip.TASKS)}, or a locomotion task from `mango envs`)")
-    ds = loco_load(name_or_path, agent_conf)
-    if ds.agent_conf != agent_conf:
-        raise ValueError(f"dataset {name_or_path} was built for agent_conf {ds.agent_conf!r}, not {agent_conf!r}; "
-                         f"pass --agent-conf {ds.agent_conf}")
-    return ds
+    return loco_load(name_or_path, agent_conf)
 
 
 def task_of(ds) -> str:
@@ -184,6 +172,9 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
         check_run_folder(ckpt_path, ckpt)
         saved = ckpt["config"]
         config = {**saved, "steps": config.get("steps", saved["steps"])}  # --steps may extend a run
+        done = run_dir / "results.json"
+        if int(ckpt["step"]) >= config["steps"] and done.is_file():  # finished: keep its evaluation, add none
+            return {**json.loads(done.read_text()), "already_finished": True}
     elif ckpt_path.exists():
         raise ValueError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
     if config["threads"]:

@@ -75,7 +75,7 @@ class GoalReport:
         n = len(next(iter(self.per_goal.values())))
         if self.family == "loco":
             out = [f"{self.task} ({self.agent_conf}) {self.policy}".rstrip()]
-            out += [f"  goal {k}: success {100 * self.rate(k):5.1f}%  ({len(self.per_goal[k])} episodes)"
+            out += [f"  goal {k}: success {100 * self.rate(k):5.1f}%  ({len(self.per_goal[k])} episode{'s' * (len(self.per_goal[k]) != 1)})"
                     for k in sorted(self.per_goal)]
             return out + [f"  mean over goals: {100 * self.mean:5.1f}%"]
         out = [f"{self.task} {self.policy}: {n} episode{'s' * (n != 1)}, the goals given in order".replace("  ", " ")]

@@ -399,8 +399,8 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
     if not keep_parts:
         shutil.rmtree(parts_dir, ignore_errors=True)
     total = sum(n for _, n in splits) * steps
-    return {"paths": paths, "steps": total, "wall_s": result["wall_s"], "reused_parts": result["reused"],
-            "steps_per_s": result["size_run"] / max(result["wall_s"], 1e-9)}
+    return {"paths": paths, "steps": total, "steps_run": result["size_run"], "wall_s": result["wall_s"],
+            "reused_parts": result["reused"], "steps_per_s": result["size_run"] / max(result["wall_s"], 1e-9)}
 
 
 def load_or_generate(name: str, agent_conf: str, split: str = "train"):

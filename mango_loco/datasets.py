@@ -28,6 +28,7 @@ from . import tasks
 FORMAT = "mangobench-loco-v1"
 REQUIRED_KEYS = ("observations", "actions", "terminals", "qpos", "qvel", "episode_ends")
 NPZ_REQUIRED_KEYS = ("observations", "actions", "terminals")
+NPZ_LABELS = ("name", "agent_conf")  # string entries of a `mango devdata` file
 VIEW_KEYS = ("observations", "actions", "terminals", "episode_ends")  # what the multi-agent view needs
 OGBENCH_DIR = Path("~/.ogbench/data")
 
@@ -94,9 +95,12 @@ def _read_npz(path: Path) -> tuple[dict, dict]:
 
     try:
         with np.load(path, allow_pickle=False) as f:
-            return {k: f[k] for k in f.files}, {}
+            arrays = {k: f[k] for k in f.files}
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
         fail(path, f"not a readable .npz file, probably truncated or corrupt ({str(exc).splitlines()[0][:120]})")
+    # `mango devdata` files say what they hold; official OGBench files are named by their task instead
+    attrs = {k: str(arrays.pop(k)) for k in NPZ_LABELS if k in arrays}
+    return arrays, attrs
 
 
 def validate(path, arrays: dict, attrs: dict, name: str, shapes: dict | None = None) -> np.ndarray:
@@ -153,8 +157,10 @@ def load_arrays(name_or_path, split: str = "train", keys=None) -> tuple[dict, di
     return arrays, attrs
 
 
-def load_dataset(name_or_path, agent_conf: str, split: str = "train"):
+def load_dataset(name_or_path, agent_conf: str | None = None, split: str = "train"):
     """The multi-agent view (``mangobench.dataset.MultiAgentDataset``) of a locomotion dataset.
+
+    ``agent_conf`` may be left out where the file or the task has only one (a `mango devdata` file, pointmaze).
 
     ``name_or_path``: a task name (looked up in ``$MANGOBENCH_DATA``/``~/.mangobench/data``, then in
     ``~/.ogbench/data``) or a path to an ``.hdf5``/``.npz`` file (``mango_loco.datagen.load_or_generate``
@@ -166,6 +172,10 @@ def load_dataset(name_or_path, agent_conf: str, split: str = "train"):
 
     arrays, attrs = load_arrays(name_or_path, split, keys=VIEW_KEYS)
     name = attrs["name"]
+    saved = attrs.get("agent_conf")
+    if saved is not None and agent_conf not in (None, saved):
+        fail(attrs["path"], f"holds agent_conf {saved!r}, not {agent_conf!r}; pass --agent-conf {saved}")
+    agent_conf = tasks.default_conf(name, agent_conf if saved is None else saved)
     tasks.check_conf(name, agent_conf)
     if attrs.get("small_default"):
         warnings.warn(

@@ -20,7 +20,7 @@ def pm_file(tmp_path_factory):
     """A small oracle dataset of the real 2x1 pointmaze (4 episodes, noise 0.5), written by the dev-data helper."""
     import numpy as np
 
-    from baselines.devdata import generate
+    from mango_loco.devdata import generate
 
     task = "pointmaze-medium-navigate-v0"
     o, a, t = generate(task, "2x1", episodes=4, noise=0.5, seed=0, progress=False)
@@ -31,16 +31,17 @@ def pm_file(tmp_path_factory):
 
 @pytest.fixture
 def resumed_equals_uninterrupted(tmp_path):
-    """``check(config, stop)``: train ``config`` straight through and again stopped at ``stop`` then resumed,
-    assert the two final checkpoints' agent states are bit-identical, return the straight run's checkpoint."""
+    """``check(config, stop, **train_kw)``: train ``config`` straight through (in ``tmp_path/"full"``) and again
+    stopped at ``stop`` then resumed (``tmp_path/"part"``), assert the two final checkpoints' agent states are
+    bit-identical, return the straight run's checkpoint."""
     import torch
 
     from baselines import train as training
 
-    def check(config, stop=5):
-        training.train(config, tmp_path / "full", progress=False)
-        training.train({**config, "steps": stop}, tmp_path / "part", progress=False)
-        training.train({"steps": config["steps"]}, tmp_path / "part", resume=True, progress=False)
+    def check(config, stop=5, **train_kw):
+        training.train(config, tmp_path / "full", progress=False, **train_kw)
+        training.train({**config, "steps": stop}, tmp_path / "part", progress=False, **train_kw)
+        training.train({"steps": config["steps"]}, tmp_path / "part", resume=True, progress=False, **train_kw)
         a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
         b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
         for k in a["agent"]:

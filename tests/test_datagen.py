@@ -108,7 +108,7 @@ def test_recipe_sizes_match_ogbench():
     assert datagen.recipe("antsoccer-medium-navigate-v0")["episodes"] == 4000
 
 
-def test_killed_generation_resumes_without_lost_or_duplicate_episodes(tmp_path):
+def test_killed_generation_resumes_without_lost_or_duplicate_episodes(tmp_path, capsys):
     args = ["--episodes", "30", "--steps", "300", "--val-episodes", "0", "--chunk-episodes", "1", "--no-progress"]
     out = tmp_path / "run.hdf5"
     proc = subprocess.Popen([sys.executable, "-m", "mangobench.cli", "datagen", POINT, "--out", str(out), *args],
@@ -123,7 +123,10 @@ def test_killed_generation_resumes_without_lost_or_duplicate_episodes(tmp_path):
     assert not out.exists(), "the run finished before it could be interrupted"
     finished = len(list(tmp_path.glob("run.hdf5.parts-*/*.hdf5")))
     assert 3 <= finished < 30
+    capsys.readouterr()
     assert mango(["datagen", POINT, "--out", str(out), *args]) == 0
+    said = capsys.readouterr().out
+    assert f"({(30 - finished) * 300} made now, {finished} parts reused from an earlier run)" in said, said
     resumed, attrs = read(out)
     np.testing.assert_array_equal(resumed["episode_ids"], np.arange(30))
     assert attrs["num_episodes"] == 30 and len(resumed["terminals"]) == 30 * 300
@@ -191,6 +194,15 @@ def test_ant_datasets_record_the_expert_checksum(tmp_path, expert_ckpt, dribbler
     assert ds.meta["noise"] == datagen.recipe(name)["noise"]
     assert ds.local_observations[0].shape == (80, local_dim)
     assert np.abs(ds.observations[1:40, :2] - ds.observations[0, :2]).max() > 0.01  # the ant moved
+
+
+def test_ant_workers_do_not_change_the_data(tmp_path, expert_ckpt):
+    kw = dict(episodes=2, steps=40, val_episodes=0, chunk_episodes=1, expert=expert_ckpt, progress=False)
+    one = generate("antmaze-medium-navigate-v0", workers=1, out=tmp_path / "w1.hdf5", **kw)
+    two = generate("antmaze-medium-navigate-v0", workers=2, out=tmp_path / "w2.hdf5", **kw)
+    a, b = read(one["paths"][0])[0], read(two["paths"][0])[0]
+    assert_same(a, b)
+    assert not np.array_equal(a["observations"][:40], a["observations"][40:])  # two different episodes
 
 
 def test_soccer_stitch_episodes_either_walk_or_dribble(expert_ckpt):

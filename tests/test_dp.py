@@ -201,7 +201,7 @@ def test_tiny_dp_on_pointmaze_beats_random(tmp_path):
     """Goal-conditioned DP (state vectors, a 16/32/64 U-Net, 1500 steps of batch 64: about a minute) trained on
     real oracle data reaches goals that a random policy never does on the same seeds, evaluated through
     run_goals with the chunked adapter. (Measured on the loaded 2-core machine: 20% mean against 0%.)"""
-    from baselines.devdata import generate
+    from mango_loco.devdata import generate
     from eval.policies import scripted_policy
     from eval.run_goals import evaluate, evaluate_agent
 

@@ -106,6 +106,11 @@ def test_local_goals_are_views_of_global_goal_and_success_is_ogbench(envs, fam, 
     _, rewards, _, _, infos = env.step(zero)
     assert infos["agent_0"]["success"] == float(env.maze.compute_success()) == 0.0
     assert rewards["agent_0"] == -1.0
+    env.maze.set_state(goal[:nq], goal[nq:])  # at the goal state (antsoccer: the ball at its goal too)
+    env.global_obs = env.maze.get_ob()
+    _, rewards, terms, _, infos = env.step(zero)
+    assert all(infos[a]["success"] == 1.0 for a in env.possible_agents) and env.maze.compute_success()
+    assert rewards["agent_0"] == 0.0 and all(terms.values())
 
 
 def test_pointmaze_oracle_reaches_goal_success_and_reward():

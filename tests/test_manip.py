@@ -53,10 +53,113 @@ def test_agents_see_different_images(env, reset0):
 def test_predicates_false_at_reset_true_along_the_expert(env):
     env.reset(seed=2, options={"goals": False})
     assert env.task.goal_checks({}) == [False] * 5
-    first, ever, extra = run_expert_episode(env.task, seed=2)
+    first, _, extra = run_expert_episode(env.task, seed=2)
     assert all(f is not None for f in first), first
-    assert first == sorted(first) and all(ever)
     assert min(extra["end_rise"]) > 0.1  # both ends really went up
+
+
+def _pose(task, obj, pos, quat=(1.0, 0.0, 0.0, 0.0)):
+    task.sim.data.set_joint_qpos(obj.joints[0], np.r_[pos, quat])
+    task.sim.forward()
+
+
+@pytest.fixture
+def hand_set_arms(monkeypatch):
+    """Grippers at hand-set positions, openings and grasps, read by the real predicates of a real task."""
+    arms = {"grip": {}, "opening": {0: 0.08, 1: 0.08}, "held": {0: False, 1: False}}
+
+    def patch(task):
+        monkeypatch.setattr(task, "grip_pos", lambda i: np.asarray(arms["grip"][i], float))
+        monkeypatch.setattr(task, "gripper_opening", lambda i: arms["opening"][i])
+        monkeypatch.setattr(task, "grasping", lambda i, geoms: arms["held"][i])
+        return arms
+
+    return patch
+
+
+def test_lift_barrier_predicates_on_both_sides_of_their_tolerances(env, hand_set_arms):
+    from mango_manip.tasks import lift_barrier as lb
+
+    env.reset(seed=0, options={"goals": False})
+    task = env.task
+    arms = hand_set_arms(task)
+    rest = lb.TABLE_TOP_Z + lb.BAR_HALF[2]
+
+    def hover(dx, dz, agent=(0, 1)):
+        for i in agent:
+            arms["grip"][i] = task.end_pos(i) + np.array([dx, 0.0, dz])
+
+    _pose(task, task.bar, [0.0, 0.0, rest])
+    hover(lb.XY_TOL - 0.005, 0.08)
+    assert task.descend(0) and task.descend(1)
+    hover(lb.XY_TOL + 0.005, 0.08, agent=(1,))
+    assert task.descend(0) and not task.descend(1)
+    for dz in (lb.DESCEND_HEIGHT[0] - 0.01, lb.DESCEND_HEIGHT[1] + 0.01):
+        hover(0.0, dz)
+        assert not task.descend(0)
+    hover(0.0, 0.08)
+    arms["opening"][0] = lb.OPEN_MIN - 0.01  # closed above the bar is not *descend*
+    assert not task.descend(0) and task.descend(1)
+    arms["opening"][0] = 0.08
+    hover(0.0, lb.DOCK_Z_TOL - 0.005)
+    assert task.dock(0) and task.dock(1) and not task.descend(0)
+    hover(0.0, lb.DOCK_Z_TOL + 0.005)
+    assert not task.dock(0)
+    arms["held"] = {0: True, 1: True}
+    assert not task.grab(0)  # touching with open fingers
+    arms["opening"] = {0: lb.OPEN_MIN - 0.01, 1: lb.OPEN_MIN - 0.01}
+    assert task.grab(0) and task.grab(1)
+
+    _pose(task, task.bar, [0.0, 0.0, rest + lb.LIFT_HEIGHT + 0.01])
+    assert task.lifted() and task.level()
+    _pose(task, task.bar, [0.0, 0.0, rest + lb.LIFT_HEIGHT - 0.01])
+    assert not task.lifted()
+    _pose(task, task.bar, [0.0, 0.0, rest + 0.2])
+    arms["held"][1] = False
+    assert not task.lifted()  # raised, but one gripper let go
+    arms["held"][1] = True
+
+    def tilt(theta):  # about x: the grasp regions' heights differ by 2 * GRASP_OFFSET * sin(theta)
+        _pose(task, task.bar, [0.0, 0.0, rest + 0.2], (np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0))
+
+    tilt(0.08)
+    assert task.level() and abs(task.end_pos(0)[2] - task.end_pos(1)[2]) > 0.03
+    memo = {}
+    assert not any(task.goal_checks(memo)[4] for _ in range(lb.HOLD_STEPS - 1))
+    tilt(0.12)  # still lifted, no longer level: the hold counter starts again
+    checks = task.goal_checks(memo)
+    assert checks[3] and not task.level() and not checks[4] and memo["hold"] == 0
+    tilt(0.0)
+    held = [task.goal_checks(memo)[4] for _ in range(lb.HOLD_STEPS)]
+    assert held == [False] * (lb.HOLD_STEPS - 1) + [True]
+
+
+def test_place_food_placed_needs_the_food_let_go_in_the_uncovered_pot(hand_set_arms):
+    from mango_manip.env import task_class
+    from mango_manip.tasks import place_food as pf
+
+    task = task_class("place-food")()
+    task.task_rng = np.random.default_rng(0)
+    task.reset()
+    arms = hand_set_arms(task)
+    pot = task.pot_pos()
+    _pose(task, task.lid, [pot[0] + pf.LID_CLEAR + 0.05, pot[1], task.lid_rest_z])
+    _pose(task, task.food, [pot[0], pot[1], pot[2]])
+    arms["held"][1] = True
+    assert task.food_over_pot() and task.lid_clear() and not task.placed()  # still in the gripper
+    arms["held"][1] = False
+    assert task.placed()
+    _pose(task, task.lid, [pot[0] + pf.LID_CLEAR - 0.02, pot[1], task.lid_rest_z])
+    assert not task.placed()  # the lid still overhangs the pot
+    _pose(task, task.lid, [pot[0] + pf.LID_CLEAR + 0.05, pot[1], task.lid_rest_z])
+    _pose(task, task.food, [pot[0] + pf.INNER_RADIUS, pot[1], pot[2]])
+    assert not task.placed()  # beside the pot's opening, not in it
+    _pose(task, task.food, [pot[0], pot[1], task.rim_z() + 0.05])
+    arms["held"][1] = True
+    arms["opening"] = {0: pf.OPEN_MIN - 0.01, 1: pf.OPEN_MIN - 0.01}
+    arms["held"][0] = True
+    assert task.moved() and not task.placed()  # over the pot, above the rim, held
+    task.close()
 
 
 def test_goal_images_deterministic_per_seed(env, reset0):

@@ -43,6 +43,17 @@ def test_round_trip(generated):
     assert not out.with_name("lb-val.hdf5").exists()
 
 
+def test_workers_do_not_change_the_data(generated, tmp_path):
+    out, _ = generated
+    two = datagen.generate("lift-barrier", episodes=2, val_episodes=0, workers=2, out=tmp_path / "w2.hdf5",
+                           chunk_attempts=1, progress=False)
+    one, _ = dataset.load(out)
+    other, _ = dataset.load(two["paths"][0])
+    assert set(one) == set(other)
+    for k in one:
+        np.testing.assert_array_equal(one[k], other[k], err_msg=k)
+
+
 def test_stored_states_re_render_the_images(generated):
     import mango_manip
 
@@ -83,11 +94,11 @@ def _corrupt(src, dst, fn):
 
 
 @pytest.mark.parametrize("case, match", [
-    ("missing_key", "missing key"),
+    ("missing_key", "missing key\\(s\\) qvel \\(found"),
     ("nan_action", "NaN"),
     ("bad_ends", "episode_ends"),
-    ("bad_format", "format"),
-    ("image_dtype", "uint8"),
+    ("bad_format", "format attribute is 'something-else'"),
+    ("image_dtype", "has dtype float32, expected uint8"),
 ])
 def test_corrupted_files_name_the_problem(generated, tmp_path, case, match):
     out, _ = generated
@@ -113,7 +124,7 @@ def test_corrupted_files_name_the_problem(generated, tmp_path, case, match):
         del h5["images/agent_1"]
         h5.create_dataset("images/agent_1", data=img.astype(np.float32))
 
-    bad = _corrupt(out, tmp_path / f"{case}.hdf5", locals()[case])
+    bad = _corrupt(out, tmp_path / "copy.hdf5", locals()[case])  # a neutral name: the needle is in the message
     with pytest.raises(ValueError, match=match) as err:
         dataset.load(bad)
     assert str(bad) in str(err.value)
@@ -121,9 +132,9 @@ def test_corrupted_files_name_the_problem(generated, tmp_path, case, match):
 
 def test_truncated_file(generated, tmp_path):
     out, _ = generated
-    bad = tmp_path / "truncated.hdf5"
+    bad = tmp_path / "copy.hdf5"
     bad.write_bytes(out.read_bytes()[: out.stat().st_size // 2])
-    with pytest.raises(ValueError, match="truncated|corrupt") as err:
+    with pytest.raises(ValueError, match="probably truncated") as err:
         dataset.load(bad)
     assert str(bad) in str(err.value)
 

@@ -54,6 +54,22 @@ def test_resume_equals_uninterrupted_run(pm_file, tmp_path):
     assert [r.split(",")[0] for r in rows[1:]] == ["2", "4", "5", "6", "8"]
 
 
+def test_resume_is_exact_with_periodic_evaluation_on(pm_file, resumed_equals_uninterrupted, tmp_path):
+    """Evaluations between steps draw from their own seeds, never from the training RNG, and are not redone."""
+    cfg = tiny_config(pm_file, "gcmbc", steps=8, eval_every=2, eval_episodes=1, eval_max_steps=30,
+                      final_eval_episodes=1)
+    resumed_equals_uninterrupted(cfg, stop=5, evaluate=evaluate_agent)
+    full = (tmp_path / "full" / "eval.csv").read_text().splitlines()
+    part = (tmp_path / "part" / "eval.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in full[1:]] == ["2", "4", "6", "8"]
+    # the stopped run's evaluations (2, 4 and its final one at 5) are kept; 6 and the final 8 come once
+    assert [r.split(",")[0] for r in part[1:]] == ["2", "4", "5", "6", "8"]
+    assert [r for r in part if not r.startswith("5,")] == full
+    again = training.train({}, tmp_path / "part", resume=True, progress=False, evaluate=evaluate_agent)
+    assert again["already_finished"] and again["step"] == 8  # a finished run is not evaluated again
+    assert (tmp_path / "part" / "eval.csv").read_text().splitlines() == part
+
+
 def test_bf16_run_records_its_precision_and_resumes_exactly(pm_file, tmp_path):
     full = tiny_config(pm_file, "ihiql", steps=6, precision="bf16")
     training.train(full, tmp_path / "full", progress=False)
@@ -174,7 +190,7 @@ def test_tiny_training_on_pointmaze_beats_random(tmp_path, precision):
     values across the maze; IHIQL's learning is shown by the background run in docs/baselines.md.)"""
     import time
 
-    from baselines.devdata import generate
+    from mango_loco.devdata import generate
 
     o, a, t = generate(TASK, "2x1", episodes=40, noise=0.5, seed=1, progress=False)
     path = tmp_path / "pm.npz"

@@ -22,3 +22,15 @@ def _number(kind, low, inclusive=True):
 positive_int = _number(int, 1)  # counts that must be at least one: steps, batch, episodes, widths, intervals
 nonnegative_int = _number(int, 0)  # counts where 0 means "none" or "off", seeds, thread counts (0: default)
 nonnegative_float = _number(float, 0.0)  # noise scales
+
+
+def duration(seconds: float) -> str:
+    """Seconds as a person reads them: '0.4 s', '12 s', '3 min 05 s', '2 h 07 min'."""
+    if seconds < 10:
+        return f"{seconds:.1f} s"
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"

@@ -49,9 +49,10 @@ def run(args):
                       workers=args.workers, out=args.out, val_episodes=args.val_episodes,
                       chunk_episodes=args.chunk_episodes, expert=args.expert, dribbler=args.dribbler,
                       progress=not args.no_progress)
-    reused = f", {result['reused_parts']} parts reused" if result["reused_parts"] else ""
-    print(f"{args.name}: {result['steps']} steps in {result['wall_s']:.1f} s "
-          f"({result['steps_per_s']:.0f} steps/s on {args.workers} worker(s){reused})")
+    reused = (f" ({result['steps_run']} made now, {result['reused_parts']} parts reused from an earlier run)"
+              if result["reused_parts"] else "")
+    print(f"{args.name}: {result['steps']} steps{reused} in {result['wall_s']:.1f} s "
+          f"({result['steps_per_s']:.0f} steps/s on {args.workers} worker(s))")
     for path in result["paths"]:
         print(format_stats(stats(path)))
     return 0

@@ -15,7 +15,7 @@ def add_arguments(parser):
 
 
 def run(args):
-    from baselines.devdata import generate, save_npz
+    from mango_loco.devdata import generate, save_npz
     from mangobench.io import check_writable_file
 
     if not str(args.out).endswith(".npz"):

@@ -53,6 +53,7 @@ def run(args):
 
     from baselines import train as training
     from eval.run_goals import evaluate_agent
+    from mangobench.commands import duration
 
     overrides = {
         "steps": args.steps, "batch_size": args.batch_size, "hidden": args.hidden, "layers": args.layers,
@@ -65,8 +66,12 @@ def run(args):
         if not args.out:
             raise ValueError("--resume needs --out DIR (the run folder to continue)")
         check_resume_flags(args, overrides, training.read_checkpoint(args.out))
-        result = training.train({"steps": args.steps} if args.steps else {}, args.out, resume=True, progress=not args.no_progress,
-                         evaluate=evaluate_agent)
+        result = training.train({"steps": args.steps} if args.steps else {}, args.out, resume=True,
+                                progress=not args.no_progress, evaluate=evaluate_agent)
+        if result.get("already_finished"):
+            print(f"{args.out} finished at step {result['step']} already (results in {Path(args.out) / 'results.json'});"
+                  f" pass a larger --steps to train it further")
+            return 0
     else:
         if not args.dataset or not args.algo:
             raise ValueError("--dataset and --algo are required (or --out DIR --resume to continue a run)")
@@ -80,7 +85,7 @@ def run(args):
         out = args.out or f"runs/{config['task']}-{ds.agent_conf}-{args.algo}-s{config['seed']}"
         result = training.train(config, Path(out), progress=not args.no_progress, ds=ds, evaluate=evaluate_agent)
         print(f"run folder: {out}")
-    print(f"trained {result['step']} steps in {result['train_wall_s']:.0f}s")
+    print(f"trained {result['step']} steps in {duration(result['train_wall_s'])} (evaluations not counted)")
     return 0
 
 

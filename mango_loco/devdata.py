@@ -1,7 +1,8 @@
 """Development data: pointmaze navigate-style rollouts of the maze oracle, saved as global arrays (.npz).
 
 A quick file for experiments without the HDF5 pipeline (``mango datagen`` makes the real datasets): the
-training CLI reads the ``.npz`` files written here. Recipe (OGBench navigate): the oracle drives to a uniformly drawn free cell, a new goal is
+training CLI reads the ``.npz`` files written here, through ``mango_loco.datasets`` like any other file
+(the ``name`` and ``agent_conf`` entries say what they hold). Recipe (OGBench navigate): the oracle drives to a uniformly drawn free cell, a new goal is
 drawn on arrival, Gaussian action noise; every episode is ``max_episode_steps`` long.
 
     mango devdata --name pointmaze-medium-navigate-v0 --episodes 200 --out runs/data/pm.npz
@@ -15,8 +16,8 @@ from tqdm import tqdm
 
 
 def generate(name: str, agent_conf: str, episodes: int, noise: float, seed: int, progress: bool = True):
-    from mango_loco import make_env
-    from mango_loco.oracle import OraclePolicy
+    from .env import make_env
+    from .oracle import OraclePolicy
 
     env = make_env(name, agent_conf, terminate_at_goal=False)  # goals are redrawn on arrival instead
     maze = env.maze
@@ -41,21 +42,6 @@ def generate(name: str, agent_conf: str, episodes: int, noise: float, seed: int,
         obs_l.append(np.asarray(obs, np.float32)), act_l.append(np.asarray(acts, np.float32)), term_l.append(term)
     env.close()
     return np.concatenate(obs_l), np.concatenate(act_l), np.concatenate(term_l)
-
-
-def load_npz(path, agent_conf: str):
-    """A MultiAgentDataset from a file written by ``main`` below."""
-    from mango_loco import make_env
-    from mangobench.dataset import from_global_arrays
-
-    with np.load(path) as f:
-        name = str(f["name"])
-        if str(f["agent_conf"]) != agent_conf:
-            raise ValueError(f"{path} holds agent_conf {str(f['agent_conf'])!r}, not {agent_conf!r}; pass --agent-conf {str(f['agent_conf'])}")
-        env = make_env(name, agent_conf)
-        ds = from_global_arrays(name, agent_conf, env.partition, f["observations"], f["actions"], f["terminals"])
-        env.close()
-    return ds
 
 
 def save_npz(path, name, agent_conf, observations, actions, terminals):
