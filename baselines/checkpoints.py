@@ -95,6 +95,7 @@ def load_agent(run_or_file, device="cpu"):
     check_run_folder(path, ckpt)
     config = dict(ckpt["config"], device=str(device))
     try:
+        check_dims(path, config)
         agent = build_agent(config, device)
     except (KeyError, TypeError) as exc:
         raise ValueError(f"{path}: its config cannot build an agent ({exc}); the file is from another version") from None
@@ -107,13 +108,28 @@ def load_agent(run_or_file, device="cpu"):
             for k, v in list(state.items()):
                 if k.startswith(kept + "."):
                     state.setdefault(dropped + k[len(kept):], v)
+    load_weights(agent, state, path, config)
+    return agent.eval(), config, int(ckpt["step"])
+
+
+def check_dims(path, config: dict):
+    """The agents' sizes a config records (what envs and datasets are checked against) are its networks'."""
+    spec = Spec(**config["spec"])
+    have = (len(config["agents"]), max(config["obs_dims"]), max(config["action_dims"]))
+    if have != (spec.num_agents, spec.obs_dim, spec.action_dim):
+        raise ValueError(f"{path}: its config says {have[0]} agents with obs_dims {config['obs_dims']} and action_dims "
+                         f"{config['action_dims']}, its networks are for {spec.num_agents} agents of obs {spec.obs_dim} "
+                         f"and action {spec.action_dim}; the file was edited or is from another version")
+
+
+def load_weights(agent, state: dict, path, config: dict):
+    """``agent.load_state_dict(state)``; weights of another shape or set are one line naming the file."""
     try:
         agent.load_state_dict(state)
     except RuntimeError as exc:
         detail = str(exc).strip().splitlines()
         raise ValueError(f"{path}: the weights do not fit a {config['algo']} agent of its config "
                          f"({detail[1].strip() if len(detail) > 1 else detail[0][:120]})") from None
-    return agent.eval(), config, int(ckpt["step"])
 
 
 def export_checkpoint(run_or_file, out, dtype=torch.float16) -> Path:

@@ -24,7 +24,9 @@ from tqdm import tqdm
 from mangobench.io import atomic_path
 
 from .algos import agent_class
-from .checkpoints import CHECKPOINT, check_run_folder, load_agent, read_checkpoint, save_checkpoint  # noqa: F401  (the run API)
+from .checkpoints import (  # noqa: F401  (the run API)
+    CHECKPOINT, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, save_checkpoint,
+)
 from .common import Spec, check_precision, config_from_dict
 from .encoders import warn_if_bf16_emulated
 from .presets import preset
@@ -171,6 +173,7 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
         ckpt = read_checkpoint(ckpt_path)
         check_run_folder(ckpt_path, ckpt)
         saved = ckpt["config"]
+        check_dims(ckpt_path, saved)
         config = {**saved, "steps": config.get("steps", saved["steps"])}  # --steps may extend a run
         done = run_dir / "results.json"
         if int(ckpt["step"]) >= config["steps"] and done.is_file():  # finished: keep its evaluation, add none
@@ -185,10 +188,14 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
               "spec": dataclasses.asdict(agent.spec), "dataset_seeds": list(ds.meta.get("episode_seeds", []))}
     step, prior_wall = 0, 0.0
     if resume:
+        for key in ("obs_dims", "action_dims"):
+            if saved.get(key) not in (None, config[key]):
+                raise ValueError(f"{config['dataset']} now gives {key} {config[key]}, the run in {run_dir} was trained "
+                                 f"with {saved[key]}; restore that dataset or start a new run")
         prior_wall = ckpt.get("train_wall_s")
         if prior_wall is None:  # checkpoints from before the field: the logged intervals' times
             prior_wall = _logged_wall(run_dir / "metrics.csv", int(ckpt["step"]))
-        agent.load_state_dict(ckpt["agent"])
+        load_weights(agent, ckpt["agent"], ckpt_path, saved)
         agent.optimizer.load_state_dict(ckpt["optimizer"])
         sampler.load_state_dict(ckpt["sampler"])
         torch.set_rng_state(ckpt["torch_rng"])
