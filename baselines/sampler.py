@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from mangobench.dataset import MultiAgentDataset
+from mangobench.multiagent_dataset import MultiAgentDataset
 
 
 def _pad_stack(arrays: list[np.ndarray]) -> tuple[np.ndarray, list[int]]:

@@ -39,31 +39,6 @@ TRAIN_DEFAULTS = {
 }
 
 
-def load_dataset(name_or_path: str, agent_conf: str | None):
-    """The MultiAgentDataset for ``--dataset`` (a dataset name or a file path) under ``agent_conf``
-    (``None``: the task's only factorization, for manipulation and pointmaze)."""
-    import mango_manip
-    from mango_manip import dataset as manip_data
-
-    path = Path(name_or_path)
-    if str(name_or_path) in mango_manip.TASKS or manip_data.is_manip_file(path):
-        if agent_conf not in (None, manip_data.AGENT_CONF):
-            raise ValueError(f"manipulation datasets have one factorization, {manip_data.AGENT_CONF} (one arm per "
-                             f"agent), not {agent_conf!r}; leave --agent-conf out")
-        return manip_data.load_multiagent(name_or_path)
-    from mango_loco import load_dataset as loco_load
-    from mango_loco.tasks import LOCO_TASKS
-
-    if not path.exists() and str(name_or_path) not in LOCO_TASKS and not path.suffix:
-        raise ValueError(f"unknown dataset {name_or_path!r}: not a file, nor a task "
-                         f"({', '.join(mango_manip.TASKS)}, or a locomotion task from `mango envs`)")
-    return loco_load(name_or_path, agent_conf)
-
-
-def task_of(ds) -> str:
-    return str(ds.meta.get("task", ds.name))
-
-
 def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, overrides: dict | None = None) -> dict:
     """Preset for (task, algo), then ``overrides``: keys of the train section or of the algorithm's config."""
     cls = agent_class(algo)
@@ -182,7 +157,10 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
         raise ValueError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
     if config["threads"]:
         torch.set_num_threads(int(config["threads"]))
-    ds = ds if ds is not None else load_dataset(config["dataset"], config["agent_conf"])
+    if ds is None:
+        from mangobench.loading import load_dataset
+
+        ds = load_dataset(config["dataset"], config["agent_conf"])
     agent, sampler = build(config, ds)
     config = {**config, "agents": list(ds.agents), "obs_dims": sampler.obs_dims, "action_dims": sampler.action_dims,
               "spec": dataclasses.asdict(agent.spec), "dataset_seeds": list(ds.meta.get("episode_seeds", []))}

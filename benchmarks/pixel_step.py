@@ -26,7 +26,7 @@ from baselines.algos import ALGOS, agent_class
 from baselines.common import Spec, config_from_dict
 from baselines.sampler import GoalSampler
 from baselines.train import resolve_config
-from mangobench.dataset import MultiAgentDataset
+from mangobench.multiagent_dataset import MultiAgentDataset
 
 
 # OGBench's own JAX pixel agents (impala_small, one agent, batch 256), measured on this project's 2-core CPU

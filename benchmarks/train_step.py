@@ -36,7 +36,7 @@ from baselines import common
 from baselines.common import Spec
 from baselines.ihiql import IHIQL, IHIQLConfig
 from baselines.sampler import GoalSampler
-from mangobench.dataset import MultiAgentDataset
+from mangobench.multiagent_dataset import MultiAgentDataset
 
 CONFS = {"2x4": (2, 21, 4), "4x2": (4, 17, 2)}  # agents, local obs dim, local action dim (Table 1)
 

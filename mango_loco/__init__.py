@@ -1,6 +1,6 @@
 """Multi-agent locomotion: ogbench ant/point mazes factorized into agents (PettingZoo ParallelEnv)."""
 
-from .datasets import load_dataset
+from .dataset_files import load_dataset
 from .env import MultiAgentMazeEnv, make_env
 from .tasks import LOCO_TASKS, agent_confs
 

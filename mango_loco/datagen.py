@@ -80,7 +80,7 @@ def dribbler_checkpoint(path=None) -> Path | None:
     """The learned soccer dribbler to use: ``path``, else the committed one if it exists, else None (planner only)."""
     if path is not None:
         return Path(path).expanduser()
-    from .expert.dribble import DEFAULT_DRIBBLER
+    from .expert.learned_dribbler import DEFAULT_DRIBBLER
 
     return DEFAULT_DRIBBLER if DEFAULT_DRIBBLER.is_file() else None
 
@@ -103,7 +103,7 @@ def controller_info(family: str, expert=None, dribbler=None) -> dict:
         if drib is not None and not drib.is_file():
             raise FileNotFoundError(f"{drib}: no dribbler checkpoint; train one with "
                                     "`mango expert train --task dribble` or leave --dribbler out")
-        info["controller"] += " + mango_loco.expert.dribble.DribbleController"
+        info["controller"] += " + mango_loco.expert.soccer_controller.DribbleController"
         info["dribbler_path"] = "" if drib is None else str(drib)
         info["dribbler_sha256"] = "" if drib is None else sha256_of(drib)
     return info
@@ -114,7 +114,7 @@ def controller_for(family: str, expert=None, maze=None, dribbler=None):
 
     Pointmaze: the oracle direction is the action. Ant: the learned directional expert (joints looked up in
     ``maze.model`` when given). AntSoccer returns ``(walk, dribble)``: the expert for walking and a
-    ``mango_loco.expert.dribble.DribbleController`` (``act(global_obs, goal_xy)``) for dribbling, over the
+    ``mango_loco.expert.soccer_controller.DribbleController`` (``act(global_obs, goal_xy)``) for dribbling, over the
     learned dribbler when one is committed or given, else over the walking expert.
     """
     if family == "pointmaze":
@@ -127,7 +127,8 @@ def controller_for(family: str, expert=None, maze=None, dribbler=None):
     walk = load_expert(expert_checkpoint(expert), model=model)
     if family == "antmaze":
         return walk
-    from .expert.dribble import DribbleController, load_dribbler
+    from .expert.learned_dribbler import load_dribbler
+    from .expert.soccer_controller import DribbleController
 
     if maze is None:
         raise ValueError("antsoccer dribbling needs the maze env: controller_for('antsoccer', maze=env)")
@@ -341,7 +342,7 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
     from mangobench.h5store import merge_parts, run_jobs
     from mangobench.paths import split_path
 
-    from .datasets import FORMAT, default_path
+    from .dataset_files import FORMAT, default_path
 
     fam, maze_name, kind = tasks.parse(name)
     full = recipe(name)
@@ -406,7 +407,7 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
 def load_or_generate(name: str, agent_conf: str, split: str = "train"):
     """``load_dataset(name, agent_conf, split)``, first generating the quickstart dataset (``generate_small``)
     when the task has no dataset yet."""
-    from .datasets import find_file, load_dataset
+    from .dataset_files import find_file, load_dataset
 
     try:
         find_file(name, split)
@@ -417,7 +418,7 @@ def load_or_generate(name: str, agent_conf: str, split: str = "train"):
 
 def generate_small(name: str, workers: int | None = None) -> Path:
     """The quickstart dataset of a task at its default path (``SMALL_EPISODES`` episodes, 10% validation)."""
-    from .datasets import default_path
+    from .dataset_files import default_path
 
     print(f"{name}: no dataset yet; generating the {SMALL_EPISODES}-episode quickstart dataset at "
           f"{default_path(name)} (run `mango datagen {name}` for the full one)", file=sys.stderr)

@@ -1,7 +1,7 @@
 """Development data: pointmaze navigate-style rollouts of the maze oracle, saved as global arrays (.npz).
 
 A quick file for experiments without the HDF5 pipeline (``mango datagen`` makes the real datasets): the
-training CLI reads the ``.npz`` files written here, through ``mango_loco.datasets`` like any other file
+training CLI reads the ``.npz`` files written here, through ``mango_loco.dataset_files`` like any other file
 (the ``name`` and ``agent_conf`` entries say what they hold). Recipe (OGBench navigate): the oracle drives to a uniformly drawn free cell, a new goal is
 drawn on arrival, Gaussian action noise; every episode is ``max_episode_steps`` long.
 

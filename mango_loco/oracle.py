@@ -29,7 +29,8 @@ def default_ant_controller(env, rng: np.random.Generator):
         return random_controller(rng, env.partition.global_action_dim)
     expert = load_expert(model=env.maze.model)
     if env.family == "antsoccer":
-        from mango_loco.expert.dribble import DEFAULT_DRIBBLER, DribbleController, load_dribbler
+        from mango_loco.expert.learned_dribbler import DEFAULT_DRIBBLER, load_dribbler
+        from mango_loco.expert.soccer_controller import DribbleController
 
         dribbler = load_dribbler(model=env.maze.model) if DEFAULT_DRIBBLER.is_file() else None
         return DribbleController(env.maze, expert, dribbler)

@@ -86,7 +86,7 @@ def run_episode(env, seed, noise, jitter, report=None):
 
 def generate_chunk(report, name, split, first, last, seed, noise, jitter, keep_failed):
     """Attempts ``first..last-1`` of a split (a ``run_jobs`` job); only successful ones unless ``keep_failed``."""
-    from .dataset import write_episodes  # noqa: F401  (imported so a broken install fails in the worker early)
+    from .dataset_files import write_episodes  # noqa: F401  (imported so a broken install fails in the worker early)
 
     env = _env(name)
     kept, successes = [], 0
@@ -103,7 +103,7 @@ def generate_chunk(report, name, split, first, last, seed, noise, jitter, keep_f
 
 
 def _stack(episodes, env):
-    from .dataset import STEP_KEYS
+    from .dataset_files import STEP_KEYS
 
     if not episodes:  # an all-failure part: zero rows with the right trailing shapes
         shapes = {"images/agent_0": (0, env.image_size, env.image_size, 3), "images/agent_1": (0, env.image_size, env.image_size, 3)}
@@ -146,7 +146,7 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
 
     Expert attempts run as resumable part files in ``OUT.parts-<config digest>``, more attempts are planned
     until every split has enough successful episodes, and each split is then merged into its file."""
-    from .dataset import FORMAT, expert_sha256
+    from .dataset_files import FORMAT, expert_sha256
 
     val_episodes = max(1, episodes // 10) if val_episodes is None else int(val_episodes)
     out = _check_request(name, episodes, workers, val_episodes, noise, out)
@@ -221,7 +221,7 @@ def _run_attempts(name, want, common, parts_dir, chunk_attempts, workers, progre
 
 def _merge_split(path, split, n, jobs, parts_dir, config) -> dict:
     """Write the first ``n`` successful episodes of a split's part files to ``path``; returns its summary."""
-    from .dataset import read_episodes, write_episodes
+    from .dataset_files import read_episodes, write_episodes
     from .env import HORIZON
 
     episodes_kept, attempts, successes = [], 0, 0

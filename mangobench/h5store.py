@@ -1,6 +1,6 @@
 """Format-neutral dataset storage: atomic HDF5 writes, validated reads, and a resumable pool of generator jobs.
 
-Nothing here knows about mazes or robots; ``mango_loco.datasets``/``mango_loco.datagen`` (state datasets) and
+Nothing here knows about mazes or robots; ``mango_loco.dataset_files``/``mango_loco.datagen`` (state datasets) and
 ``mango_manip`` (image datasets) build on it. Every problem with a file is raised as a one-line ``ValueError``
 (or ``FileNotFoundError``) that starts with the file's path, so the CLI can print it as is.
 

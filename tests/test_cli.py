@@ -55,12 +55,12 @@ def test_random_policy_rarely_reaches_far_goal():
 def test_devdata_and_expert_success_commands(tmp_path, capsys):
     import json
 
-    from baselines import train as training
+    from mangobench.loading import load_dataset
     from mangobench.cli import main as mango
 
     out = tmp_path / "dev.npz"
     assert mango(["devdata", "--episodes", "2", "--out", str(out)]) == 0
-    assert len(training.load_dataset(str(out), "2x1")) == 2 * 1001
+    assert len(load_dataset(str(out), "2x1")) == 2 * 1001
     assert mango(["devdata", "--episodes", "2", "--out", str(tmp_path / "dev.hdf5")]) == 2
     assert "must end in .npz" in capsys.readouterr().err
     assert mango(["expert-success", "lift-barrier", "--seeds", "1", "--workers", "1", "--out", str(tmp_path / "e.json")]) == 0

@@ -170,7 +170,7 @@ def expert_ckpt(tmp_path_factory):
 @pytest.fixture(scope="module")
 def dribbler_ckpt(tmp_path_factory):
     import torch
-    from mango_loco.expert.dribble import DRIBBLE_OBS_DIM
+    from mango_loco.expert.learned_dribbler import DRIBBLE_OBS_DIM
     from mango_loco.expert.policy import Actor, policy_payload
 
     torch.manual_seed(1)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import ogbench.locomaze  # noqa: F401
-from mango_loco import datasets, load_dataset
+from mango_loco import dataset_files, load_dataset
 from mango_loco.datagen import generate
 from mango_loco.partitions import ANT_CONFS, resolve
 from mangobench.cli import main as mango
@@ -64,7 +64,7 @@ def test_round_trip_views_are_the_partition_of_the_global_arrays(point_file):
 
 def test_names_resolve_in_mangobench_data_then_ogbench_dir(point_file, tmp_path, monkeypatch):
     monkeypatch.setenv("MANGOBENCH_DATA", str(tmp_path / "mb"))
-    monkeypatch.setattr(datasets, "OGBENCH_DIR", tmp_path / "ogb")
+    monkeypatch.setattr(dataset_files, "OGBENCH_DIR", tmp_path / "ogb")
     with pytest.raises(FileNotFoundError) as e:
         load_dataset(POINT, "2x1")
     one_line_error(e, "mango datagen " + POINT, tmp_path / "mb", tmp_path / "ogb")
@@ -107,7 +107,7 @@ def _ant_rollout(steps=30):
 @pytest.mark.parametrize("conf", ["2x4", "2x4d", "4x2"])
 def test_ant_views_follow_the_joint_tables(tmp_path, conf):
     arrays, model = _ant_rollout()
-    path = write_h5(tmp_path / "ant.hdf5", arrays, {"format": datasets.FORMAT, "name": "antmaze-medium-navigate-v0"})
+    path = write_h5(tmp_path / "ant.hdf5", arrays, {"format": dataset_files.FORMAT, "name": "antmaze-medium-navigate-v0"})
     ds = load_dataset(path, conf)
     obs, act = arrays["observations"], arrays["actions"]
     for agent, spec in enumerate(ANT_CONFS[conf]):
@@ -211,11 +211,11 @@ def test_npz_missing_key_and_unknown_task_name(tmp_path):
 def test_cells_of_agrees_with_ogbench_xy_to_ij():
     env = gymnasium.make("antmaze-large-v0").unwrapped
     xy = np.random.default_rng(0).uniform(-6, 46, size=(500, 2))
-    np.testing.assert_array_equal(datasets.cells_of(env.xy_to_ij, xy), [env.xy_to_ij(p) for p in xy])
+    np.testing.assert_array_equal(dataset_files.cells_of(env.xy_to_ij, xy), [env.xy_to_ij(p) for p in xy])
 
 
 def test_stats_and_dataset_info_command(point_file, capsys):
-    s = datasets.stats(point_file)
+    s = dataset_files.stats(point_file)
     assert (s["episodes"], s["steps"], s["transitions"]) == (5, 400, 395)
     assert 0 < s["cells_visited"] <= s["free_cells"] == 26
     assert 0.0 <= s["episode_success"] <= 1.0 and s["goals_reached_per_episode"] >= s["episode_success"]

@@ -12,7 +12,7 @@ import torch
 
 import ogbench.locomaze  # noqa: F401
 from mango_loco.expert import DEFAULT_CHECKPOINT, ExpertController, load_expert
-from mango_loco.expert.dribble import load_dribbler
+from mango_loco.expert.learned_dribbler import load_dribbler
 from mango_loco.expert.policy import Actor, policy_payload
 from mango_loco.expert.sac import SACConfig, load_training_checkpoint, train
 
@@ -43,7 +43,7 @@ def test_committed_expert_walks_commanded_directions_in_antmaze_medium():
 @needs_checkpoint
 def test_oracle_policy_uses_the_expert_by_default():
     from mango_loco import make_env
-    from mango_loco.expert.dribble import DribbleController
+    from mango_loco.expert.soccer_controller import DribbleController
     from mango_loco.oracle import OraclePolicy
 
     env = make_env("antmaze-medium-navigate-v0", "2x4")
@@ -148,7 +148,7 @@ def test_cli_reports_missing_checkpoint_as_one_line(tmp_path, capsys):
 
 
 def test_dribble_planner_lines_up_behind_the_ball_then_pushes_through():
-    from mango_loco.expert.dribble import plan_direction
+    from mango_loco.navigation import plan_direction
 
     ball, u = np.array([5.0, 5.0]), np.array([1.0, 0.0])  # push the ball toward +x
     # Right behind the ball, on the line: walk through it, along u.
@@ -165,7 +165,7 @@ def test_dribble_planner_lines_up_behind_the_ball_then_pushes_through():
 @needs_checkpoint
 def test_dribble_controller_acts_in_antsoccer_medium():
     from mango_loco import make_env
-    from mango_loco.expert.dribble import DribbleController
+    from mango_loco.expert.soccer_controller import DribbleController
 
     env = make_env("antsoccer-medium-navigate-v0", "2x4")
     env.reset(seed=0, options={"task_id": 1})
@@ -188,8 +188,8 @@ def test_dribbler_input_is_the_same_for_the_whole_scene_rotated_about_z():
     """The learned dribbler sees the scene in the ant's heading frame: turning ant, ball, their velocities and
     the two commanded directions by any angle about z leaves its 35-d input unchanged, and the yaw is gone."""
     from mango_loco import make_env
-    from mango_loco.expert.dribble import _qmul, _qz
-    from mango_loco.expert.dribbler import DRIBBLE_OBS_DIM, DribblerInput
+    from mango_loco.expert.geometry import qmul, qz
+    from mango_loco.expert.learned_dribbler import DRIBBLE_OBS_DIM, DribblerInput
 
     env = make_env("antsoccer-arena-navigate-v0", "2x4")
     env.reset(seed=0, options={"task_id": 2})
@@ -210,7 +210,7 @@ def test_dribbler_input_is_the_same_for_the_whole_scene_rotated_about_z():
         for xy in (slice(0, 2), slice(15, 17), slice(nq, nq + 2), slice(nq + 14, nq + 16)):  # positions, lin. vel.
             h[xy] = rot @ g[xy]
         for q in (slice(3, 7), slice(18, 22)):  # torso and ball orientations
-            h[q] = _qmul(_qz(angle), g[q])
+            h[q] = qmul(qz(angle), g[q])
         assert np.allclose(inputs(h, rot @ walk, rot @ u), ref, atol=1e-9)
     assert not np.allclose(inputs(g, walk, -u), ref)  # and it does see the direction
 
@@ -219,7 +219,7 @@ def test_symmetric_walker_sees_a_physically_identical_ant_and_walks_with_every_f
     import mujoco
 
     from mango_loco import make_env
-    from mango_loco.expert.dribble import SymmetricWalker
+    from mango_loco.expert.soccer_controller import SymmetricWalker
 
     env = make_env("antsoccer-arena-navigate-v0", "2x4")
     env.reset(seed=0, options={"task_id": 1})
@@ -263,7 +263,7 @@ def test_symmetric_walker_sees_a_physically_identical_ant_and_walks_with_every_f
 @needs_checkpoint
 def test_dribble_controller_moves_the_ball_toward_the_goal_in_the_arena():
     from mango_loco import make_env
-    from mango_loco.expert.dribble import DribbleController
+    from mango_loco.expert.soccer_controller import DribbleController
     from mango_loco.oracle import OraclePolicy
 
     env = make_env("antsoccer-arena-navigate-v0", "2x4")
@@ -282,7 +282,7 @@ def test_dribble_controller_moves_the_ball_toward_the_goal_in_the_arena():
 
 
 def test_dribble_training_task_places_ball_and_goal_as_documented():
-    from mango_loco.expert.dribbler import DRIBBLE_OBS_DIM, make_dribble_env
+    from mango_loco.expert.learned_dribbler import DRIBBLE_OBS_DIM, make_dribble_env
 
     env = make_dribble_env(episode_steps=5)
     base = env.unwrapped
@@ -311,7 +311,7 @@ def test_learned_dribbler_takes_over_only_near_the_ball():
     """Far from the ball the walker follows the planner; within 3 m (4 m once dribbling) the learned dribbler
     gets the planner's direction and the unit direction from the ball to its target."""
     from mango_loco import make_env
-    from mango_loco.expert.dribble import DribbleController
+    from mango_loco.expert.soccer_controller import DribbleController
 
     calls = []
 

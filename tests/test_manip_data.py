@@ -10,7 +10,7 @@ import h5py
 import numpy as np
 import pytest
 
-from mango_manip import dataset, datagen
+from mango_manip import datagen, dataset_files
 
 
 @pytest.fixture(scope="module")
@@ -23,11 +23,11 @@ def generated(tmp_path_factory):
 
 def test_round_trip(generated):
     out, r = generated
-    arrays, attrs = dataset.load(out)
-    assert attrs["format"] == dataset.FORMAT and attrs["name"] == "lift-barrier" and attrs["num_episodes"] == 2
+    arrays, attrs = dataset_files.load(out)
+    assert attrs["format"] == dataset_files.FORMAT and attrs["name"] == "lift-barrier" and attrs["num_episodes"] == 2
     assert attrs["attempts"] >= 2 and 0 < attrs["expert_success_rate"] <= 1
     n = len(arrays["terminals"])
-    for a in dataset.AGENTS:
+    for a in dataset_files.AGENTS:
         assert arrays[f"images/{a}"].shape == (n, 64, 64, 3) and arrays[f"images/{a}"].dtype == np.uint8
         assert arrays[f"actions/{a}"].shape == (n, 8) and arrays[f"proprio/{a}"].shape == (n, 23)
     assert not np.array_equal(arrays["images/agent_0"], arrays["images/agent_1"])
@@ -47,8 +47,8 @@ def test_workers_do_not_change_the_data(generated, tmp_path):
     out, _ = generated
     two = datagen.generate("lift-barrier", episodes=2, val_episodes=0, workers=2, out=tmp_path / "w2.hdf5",
                            chunk_attempts=1, progress=False)
-    one, _ = dataset.load(out)
-    other, _ = dataset.load(two["paths"][0])
+    one, _ = dataset_files.load(out)
+    other, _ = dataset_files.load(two["paths"][0])
     assert set(one) == set(other)
     for k in one:
         np.testing.assert_array_equal(one[k], other[k], err_msg=k)
@@ -58,7 +58,7 @@ def test_stored_states_re_render_the_images(generated):
     import mango_manip
 
     out, _ = generated
-    arrays, _ = dataset.load(out)
+    arrays, _ = dataset_files.load(out)
     env = mango_manip.make_env("lift-barrier", goals=False)
     env.reset(seed=0)
     nq = env.model.nq
@@ -73,14 +73,14 @@ def test_stored_states_re_render_the_images(generated):
 
 def test_resume_reuses_parts_without_duplicates(generated):
     out, first = generated
-    before, _ = dataset.load(out)
+    before, _ = dataset_files.load(out)
     parts = sorted(out.parent.glob("lb.hdf5.parts-*/*.hdf5"))
     assert len(parts) == 2
     parts[1].unlink()  # as if the run had been killed before its second job finished
     r = datagen.generate("lift-barrier", episodes=2, val_episodes=0, workers=1, out=out, chunk_attempts=1,
                          progress=False, keep_parts=True)
     assert r["reused_parts"] == 1
-    after, _ = dataset.load(out)
+    after, _ = dataset_files.load(out)
     assert sorted(after["episode_attempts"]) == sorted(set(after["episode_attempts"]))
     for k in ("qpos", "actions/agent_1", "images/agent_0", "episode_seeds"):
         np.testing.assert_array_equal(before[k], after[k])  # the redone episode is the same episode
@@ -126,7 +126,7 @@ def test_corrupted_files_name_the_problem(generated, tmp_path, case, match):
 
     bad = _corrupt(out, tmp_path / "copy.hdf5", locals()[case])  # a neutral name: the needle is in the message
     with pytest.raises(ValueError, match=match) as err:
-        dataset.load(bad)
+        dataset_files.load(bad)
     assert str(bad) in str(err.value)
 
 
@@ -135,7 +135,7 @@ def test_truncated_file(generated, tmp_path):
     bad = tmp_path / "copy.hdf5"
     bad.write_bytes(out.read_bytes()[: out.stat().st_size // 2])
     with pytest.raises(ValueError, match="probably truncated") as err:
-        dataset.load(bad)
+        dataset_files.load(bad)
     assert str(bad) in str(err.value)
 
 
@@ -170,7 +170,7 @@ def test_dataset_info_cli_reads_manipulation_files(generated, tmp_path, monkeypa
     out, _ = generated
     assert main(["dataset", "info", str(out), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
-    assert info["name"] == "lift-barrier" and info["episodes"] == 2 and info["steps"] == len(dataset.load(out)[0]["terminals"])
+    assert info["name"] == "lift-barrier" and info["episodes"] == 2 and info["steps"] == len(dataset_files.load(out)[0]["terminals"])
     monkeypatch.setenv("MANGOBENCH_DATA", str(tmp_path))
     assert main(["dataset", "info", "lift-barrier"]) == 2
     assert "mango datagen lift-barrier" in capsys.readouterr().err

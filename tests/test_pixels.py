@@ -18,7 +18,8 @@ from baselines.hiql_ctde import HIQLCTDE, HIQLCTDEConfig
 from baselines.icrl import ICRL, ICRLConfig
 from baselines.ihiql import IHIQL, IHIQLConfig
 from baselines.sampler import GoalSampler
-from mangobench.dataset import MultiAgentDataset
+from mangobench.loading import load_dataset
+from mangobench.multiagent_dataset import MultiAgentDataset
 
 PIXELS = {"encoder": "impala_small", "encoder_dim": 16, "hidden": 16, "layers": 1}
 
@@ -133,9 +134,9 @@ def test_manipulation_presets_are_table6():
 def test_missing_manipulation_dataset_names_the_command(tmp_path, monkeypatch):
     monkeypatch.setenv("MANGOBENCH_DATA", str(tmp_path))
     with pytest.raises(FileNotFoundError, match="mango datagen place-food"):
-        training.load_dataset("place-food", None)
+        load_dataset("place-food", None)
     with pytest.raises(ValueError, match="one factorization"):
-        training.load_dataset("place-food", "2x4")
+        load_dataset("place-food", "2x4")
 
 
 @pytest.mark.slow

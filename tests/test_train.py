@@ -13,6 +13,7 @@ from baselines import train as training  # noqa: E402
 from eval.policies import AgentPolicy, scripted_policy  # noqa: E402
 from eval.run_goals import evaluate, evaluate_agent  # noqa: E402
 from mangobench.cli import main  # noqa: E402
+from mangobench.loading import load_dataset  # noqa: E402
 
 TASK = "pointmaze-medium-navigate-v0"
 
@@ -30,7 +31,7 @@ def test_checkpoint_roundtrip_gives_identical_actions(pm_file, tmp_path, algo):
     assert json.loads((tmp_path / "run" / "config.json").read_text())["agent"]["hidden"] == 16
     agent, config, step = training.load_agent(tmp_path / "run")
     assert step == 6
-    ref, _ = training.build(cfg, training.load_dataset(str(pm_file), "2x1"))
+    ref, _ = training.build(cfg, load_dataset(str(pm_file), "2x1"))
     ref.load_state_dict(torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["agent"])
     obs, goals = torch.randn(2, 7, 2), torch.randn(2, 7, 2)
     assert torch.equal(agent.act(obs, goals), ref.act(obs, goals))

@@ -71,7 +71,7 @@ def load_expert(path=None, model=None) -> ExpertController:
     actor, payload = load_actor(DEFAULT_CHECKPOINT if path is None else path)
     if payload["obs_dim"] != OBS_DIM:
         raise ValueError(f"{path or DEFAULT_CHECKPOINT} is a {payload['obs_dim']}-input policy, not the {OBS_DIM}-input "
-                         "walking expert (a dribbler? load it with mango_loco.expert.dribble.load_dribbler)")
+                         "walking expert (a dribbler? load it with mango_loco.expert.learned_dribbler.load_dribbler)")
     state_index, ctrl_index = ant_state_index(model) if model is not None else (None, None)
     info = {k: payload[k] for k in ("steps", "hidden", "layers", "config")}
     return ExpertController(NumpyPolicy(actor), state_index, ctrl_index, info)

@@ -88,7 +88,7 @@ class TwinQ(nn.Module):
 
 
 def task_obs_dim(task: str) -> int:
-    from .dribbler import DRIBBLE_OBS_DIM
+    from .learned_dribbler import DRIBBLE_OBS_DIM
     from .policy import OBS_DIM
 
     return {"direction": OBS_DIM, "dribble": DRIBBLE_OBS_DIM}[task]
@@ -96,7 +96,7 @@ def task_obs_dim(task: str) -> int:
 
 def make_task_env(cfg: "SACConfig"):
     if cfg.task == "dribble":
-        from .dribbler import make_dribble_env
+        from .learned_dribbler import make_dribble_env
 
         return make_dribble_env()
     return make_direction_env(cfg.resample_interval)
@@ -105,7 +105,7 @@ def make_task_env(cfg: "SACConfig"):
 def evaluate_task(cfg: "SACConfig", policy, seed: int):
     """The figure that picks best_policy.pt: speed (m/s) for walking, ball-to-goal success for dribbling."""
     if cfg.task == "dribble":
-        from .dribbler import evaluate_dribble
+        from .learned_dribbler import evaluate_dribble
 
         return evaluate_dribble(policy, cfg.eval_episodes, seed=seed)
     speed, _, falls = evaluate_speed(policy, cfg.eval_episodes, seed=seed)

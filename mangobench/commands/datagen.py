@@ -43,7 +43,7 @@ def run(args):
         raise ValueError(f"unknown dataset {args.name!r}; valid names: {', '.join(valid)}")
 
     from mango_loco.datagen import generate
-    from mango_loco.datasets import stats
+    from mango_loco.dataset_files import stats
 
     result = generate(args.name, episodes=args.episodes, steps=args.steps, noise=args.noise, seed=args.seed,
                       workers=args.workers, out=args.out, val_episodes=args.val_episodes,

@@ -37,13 +37,13 @@ def _manip_file(target: str, split: str):
 def run(args):
     import json
 
-    from mango_loco.datasets import stats
+    from mango_loco.dataset_files import stats
 
     from .datagen import format_stats
 
     manip = _manip_file(args.target, args.split)
     if manip is not None:
-        from mango_manip.dataset import info
+        from mango_manip.dataset_files import info
 
         s = info(manip)
         print(json.dumps(s, default=str) if args.json else

@@ -85,7 +85,7 @@ EVAL_TASKS = ("speed", "antmaze-medium", "antmaze-large", "antmaze-giant", "ants
 
 def _eval(args):
     from mango_loco.expert import DEFAULT_CHECKPOINT, load_expert
-    from mango_loco.expert.evaluate import maze_success, soccer_success
+    from mango_loco.expert.maze_success import maze_success, soccer_success
     from mango_loco.expert.directional import evaluate_speed
 
     tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]

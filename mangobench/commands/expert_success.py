@@ -19,7 +19,7 @@ def add_arguments(parser):
 def run(args):
     import json
 
-    from mango_manip.evaluate import expert_success
+    from mango_manip.expert_success import expert_success
     from mangobench.io import atomic_path, check_writable_file
 
     if args.out:

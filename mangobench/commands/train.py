@@ -54,6 +54,7 @@ def run(args):
     from baselines import train as training
     from eval.run_goals import evaluate_agent
     from mangobench.commands import duration
+    from mangobench.loading import load_dataset, task_of
 
     overrides = {
         "steps": args.steps, "batch_size": args.batch_size, "hidden": args.hidden, "layers": args.layers,
@@ -80,8 +81,8 @@ def run(args):
 
             check_folder_path(args.out, "--out")
         training.agent_class(args.algo)  # unknown algo: fail before loading data
-        ds = training.load_dataset(args.dataset, args.agent_conf)
-        config = training.resolve_config(args.dataset, ds.agent_conf, args.algo, training.task_of(ds), overrides)
+        ds = load_dataset(args.dataset, args.agent_conf)
+        config = training.resolve_config(args.dataset, ds.agent_conf, args.algo, task_of(ds), overrides)
         out = args.out or f"runs/{config['task']}-{ds.agent_conf}-{args.algo}-s{config['seed']}"
         result = training.train(config, Path(out), progress=not args.no_progress, ds=ds, evaluate=evaluate_agent)
         print(f"run folder: {out}")

@@ -55,11 +55,11 @@ def soccer_success(maze: str, checkpoint=None, episodes: int = 50, seed: int = 0
     from mango_loco.oracle import OraclePolicy
 
     from . import load_expert
-    from .dribble import DribbleController
+    from .soccer_controller import DribbleController
 
     env = make_env(f"antsoccer-{maze}-navigate-v0", "2x4")
     controller = load_expert(checkpoint, model=env.maze.model)
-    from .dribble import DEFAULT_DRIBBLER, load_dribbler
+    from .learned_dribbler import DEFAULT_DRIBBLER, load_dribbler
 
     if dribbler == "default":
         dribbler = DEFAULT_DRIBBLER if DEFAULT_DRIBBLER.is_file() else None

@@ -25,7 +25,7 @@ over the push line through the pocket, full speed far from the staging point and
 maze oracle when a wall is in the way. When the ant has walked onto the ball (ball under its front) it *backs
 off* straight behind it (speed ``backoff``) instead of walking around it.
 
-With a learned ``dribbler`` (``mango_loco.expert.dribbler``, trained by ``mango expert train --task dribble``)
+With a learned ``dribbler`` (``mango_loco.expert.learned_dribbler``, trained by ``mango expert train --task dribble``)
 the funnel planner gives it its walking direction (ogbench's maze oracle around walls) and it picks the joints.
 """
 
@@ -35,8 +35,7 @@ import numpy as np
 
 from mango_loco.navigation import plan_aim, plan_direction, subgoal_direction
 
-from .dribbler import DEFAULT_DRIBBLER, DRIBBLE_OBS_DIM, load_dribbler  # noqa: F401  (the learned dribbler)
-from .geometry import qmul as _qmul, qz as _qz, rot as _rot, unit as _unit, wrap as _wrap, yaw_of
+from .geometry import qmul, qz, rot as _rot, unit as _unit, wrap as _wrap, yaw_of
 
 
 # Ankle joint axis = leg direction rotated by +90 deg (sign +1) or -90 deg (sign -1; those legs' ranges are negated).
@@ -79,11 +78,11 @@ class SymmetricWalker:
         """(the observation the expert sees with front k, the world rotation applied to it)."""
         g = np.asarray(global_obs, dtype=np.float64)
         o = g.copy()
-        quat = _qmul(g[self.q_root[3:7]], _qz(k * np.pi / 2))
+        quat = qmul(g[self.q_root[3:7]], qz(k * np.pi / 2))
         turn = yaw_of(quat)
         if self.quarter:  # keep the yaw within +-45 deg, as the expert walked in training, instead of at 0
             turn = float(np.round(turn / (np.pi / 2)) * np.pi / 2)
-        quat = _qmul(_qz(-turn), quat)
+        quat = qmul(qz(-turn), quat)
         o[self.q_root[3:7]] = quat if quat[0] >= 0 else -quat  # same rotation; the expert saw w > 0
         vel = g[self.v_root]
         o[self.v_root[:2]] = _rot(-turn) @ vel[:2]

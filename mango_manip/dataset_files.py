@@ -183,9 +183,9 @@ def is_manip_file(path) -> bool:
 
 
 def load_multiagent(name_or_path, split: str = "train"):
-    """The ``mangobench.dataset.MultiAgentDataset`` of a manipulation file: each agent observes its own camera,
+    """The ``mangobench.multiagent_dataset.MultiAgentDataset`` of a manipulation file: each agent observes its own camera,
     (T, 64, 64, 3) uint8; no separate global observation (the agents' images together are the global one)."""
-    from mangobench.dataset import MultiAgentDataset
+    from mangobench.multiagent_dataset import MultiAgentDataset
 
     path = find_file(name_or_path, split)
     arrays, attrs = load(path)

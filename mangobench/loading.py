@@ -1,0 +1,35 @@
+"""Any task's dataset by name or path, as the ``MultiAgentDataset`` the algorithms train on.
+
+The one place that asks each simulator family for its files: the algorithms (``baselines``) call this and see
+only ``mangobench.multiagent_dataset``, never ogbench or robosuite.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def load_dataset(name_or_path, agent_conf: str | None = None):
+    """The dataset ``--dataset`` names (a task, or an ``.hdf5``/``.npz`` path) under ``agent_conf``
+    (``None``: the only factorization of a manipulation task, a pointmaze task or a `mango devdata` file)."""
+    import mango_manip
+    from mango_manip import dataset_files as manip_files
+
+    path = Path(name_or_path)
+    if str(name_or_path) in mango_manip.TASKS or manip_files.is_manip_file(path):
+        if agent_conf not in (None, manip_files.AGENT_CONF):
+            raise ValueError(f"manipulation datasets have one factorization, {manip_files.AGENT_CONF} (one arm per "
+                             f"agent), not {agent_conf!r}; leave --agent-conf out")
+        return manip_files.load_multiagent(name_or_path)
+    from mango_loco import load_dataset as load_loco
+    from mango_loco.tasks import LOCO_TASKS
+
+    if not path.exists() and str(name_or_path) not in LOCO_TASKS and not path.suffix:
+        raise ValueError(f"unknown dataset {name_or_path!r}: not a file, nor a task "
+                         f"({', '.join(mango_manip.TASKS)}, or a locomotion task from `mango envs`)")
+    return load_loco(name_or_path, agent_conf)
+
+
+def task_of(ds) -> str:
+    """The task a dataset was made for (a file's ``task`` attribute, else its name)."""
+    return str(ds.meta.get("task", ds.name))
