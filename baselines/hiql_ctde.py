@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, hidden, hierarchical_actor_losses, make_obs_encoder
+from .common import Agent, hidden, make_obs_encoder
 from .encoders import fused_shape
 from .ihiql import IHIQL, IMAGE_KEYS, IHIQLConfig, add_hierarchical_actors, goal_value
 from .networks import GoalRep
@@ -42,6 +42,7 @@ class HIQLCTDE(Agent):
     target_pairs = (("value", "target_value"),)
     value_loss = IHIQL.value_loss  # eq. 9 is eq. 6 on a stack of one global value
     advantages = IHIQL.advantages
+    actor_loss = IHIQL.actor_loss  # eqs. 7-8 on the shared advantages
     act = IHIQL.act  # decentralized execution: the same hierarchical policies as IHIQL
 
     def __init__(self, spec, cfg: HIQLCTDEConfig):
@@ -69,7 +70,6 @@ class HIQLCTDE(Agent):
         return s.augment(batch, [k for k in IMAGE_KEYS if k in batch] + list(GLOBAL_KEYS), c.p_aug)
 
     def losses(self, batch):
-        c = self.cfg
         g_obs = batch["g_obs"]
         g_state = self.value.state_encoder(g_obs)
         value_loss, info = self.value_loss(self.value, self.target_value, g_obs, batch["g_next_obs"],
@@ -81,10 +81,7 @@ class HIQLCTDE(Agent):
         low_rep = self.local_rep(obs, batch["low_goals"])  # gradient from the low actor trains phi^local
         with torch.no_grad():
             high_target = self.local_rep(obs, batch["high_targets"])
-        actor_loss, actor_info = hierarchical_actor_losses(
-            self.low_actor, self.high_actor, torch.cat([self.low_encoder(obs), low_rep], -1),
-            self.high_encoder(obs, batch["high_goals"]), high_target, batch["actions"],
-            adv_low, adv_high, c.low_alpha, c.high_alpha)
+        actor_loss, actor_info = self.actor_loss(batch, low_rep, high_target, adv_low, adv_high)
         info.update(actor_info)
         return value_loss + actor_loss, info
 

@@ -104,19 +104,23 @@ class IHIQL(Agent):
         return nv_lo - v_lo, nv_hi - v_hi, rep[:, :b], rep[:, 4 * b:] if with_z else None
 
     def losses(self, batch):
-        c = self.cfg
         obs, next_obs = batch["obs"], batch["next_obs"]
         obs_state = self.value.state_encoder(obs)
         value_loss, info = self.value_loss(self.value, self.target_value, obs, next_obs, batch["value_goals"],
                                            batch["rewards"], batch["masks"], state=obs_state)
         adv_low, adv_high, low_rep, high_target = self.advantages(
             self.value, obs, next_obs, batch["low_goals"], batch["high_goals"], batch["high_targets"], obs_state.detach())
-        actor_loss, actor_info = hierarchical_actor_losses(
+        actor_loss, actor_info = self.actor_loss(batch, low_rep, high_target, adv_low, adv_high)
+        info.update(actor_info)
+        return value_loss + actor_loss, info
+
+    def actor_loss(self, batch, low_rep, high_target, adv_low, adv_high):
+        """Eqs. 7-8 for the per-agent hierarchical actors, given phi(o, o^{t+k}), the target z and the advantages."""
+        c, obs = self.cfg, batch["obs"]
+        return hierarchical_actor_losses(
             self.low_actor, self.high_actor, torch.cat([self.low_encoder(obs), low_rep], -1),
             self.high_encoder(obs, batch["high_goals"]), high_target, batch["actions"],
             adv_low, adv_high, c.low_alpha, c.high_alpha)
-        info.update(actor_info)
-        return value_loss + actor_loss, info
 
     @torch.no_grad()
     def act(self, obs, goals, temperature=0.0, generator=None):

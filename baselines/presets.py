@@ -16,6 +16,8 @@ lift-barrier, 155 200 on place-food).
 
 from __future__ import annotations
 
+from mangobench.task_names import split_loco_name
+
 from .algos import ALGOS
 
 MANIPULATION = {"lift-barrier": 15000, "place-food": 38800}
@@ -27,9 +29,9 @@ def task_kind(task: str) -> tuple[str, str, str]:
     for name in MANIPULATION:
         if base.startswith(name):
             return "manip", name, ""
-    parts = base.split("-")
-    if len(parts) >= 3 and parts[0] in ("antmaze", "antsoccer", "pointmaze"):
-        return parts[0], parts[1], parts[2]
+    loco = split_loco_name(base)
+    if loco is not None:
+        return loco
     raise ValueError(f"no Table 6 preset for task {task!r}; expected an antmaze-/antsoccer-/pointmaze- name "
                      f"or one of {sorted(MANIPULATION)}")
 

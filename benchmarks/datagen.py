@@ -20,7 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 
-from mango_loco import datagen, tasks
+from mango_loco import datagen, oracle, tasks
 from mangobench.h5store import single_threaded_blas
 
 
@@ -51,7 +51,7 @@ def main():
     args = p.parse_args()
     name = args.name
     if name is None:
-        has_expert = datagen.expert_checkpoint(args.expert).is_file()
+        has_expert = oracle.expert_checkpoint(args.expert).is_file()
         name = "antmaze-medium-navigate-v0" if has_expert else "pointmaze-medium-navigate-v0"
     kind = tasks.parse(name)[2]
     noise = datagen.recipe(name)["noise"]

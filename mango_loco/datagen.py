@@ -28,6 +28,7 @@ import numpy as np
 
 from . import tasks
 from .navigation import subgoal_direction, subgoal_target, unit
+from .oracle import controller_for, dribbler_checkpoint, expert_checkpoint
 
 STITCH_DISTANCE = 4  # BFS cells from start to goal in 'stitch'
 EXPLORE_INTERVAL = 10  # steps between direction changes in 'explore'
@@ -62,27 +63,12 @@ def recipe(name: str) -> dict:
 # ------------------------------------------------------------------------------------------ controllers
 
 
-def expert_checkpoint(path=None) -> Path:
-    from .expert import DEFAULT_CHECKPOINT
-
-    return Path(DEFAULT_CHECKPOINT if path is None else path).expanduser()
-
-
 def sha256_of(path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def dribbler_checkpoint(path=None) -> Path | None:
-    """The learned soccer dribbler to use: ``path``, else the committed one if it exists, else None (planner only)."""
-    if path is not None:
-        return Path(path).expanduser()
-    from .expert.learned_dribbler import DEFAULT_DRIBBLER
-
-    return DEFAULT_DRIBBLER if DEFAULT_DRIBBLER.is_file() else None
 
 
 def controller_info(family: str, expert=None, dribbler=None) -> dict:
@@ -107,33 +93,6 @@ def controller_info(family: str, expert=None, dribbler=None) -> dict:
         info["dribbler_path"] = "" if drib is None else str(drib)
         info["dribbler_sha256"] = "" if drib is None else sha256_of(drib)
     return info
-
-
-def controller_for(family: str, expert=None, maze=None, dribbler=None):
-    """``controller(global_obs, direction) -> action`` for a family (the one place generation picks it).
-
-    Pointmaze: the oracle direction is the action. Ant: the learned directional expert (joints looked up in
-    ``maze.model`` when given). AntSoccer returns ``(walk, dribble)``: the expert for walking and a
-    ``mango_loco.expert.soccer_controller.DribbleController`` (``act(global_obs, goal_xy)``) for dribbling, over the
-    learned dribbler when one is committed or given, else over the walking expert.
-    """
-    if family == "pointmaze":
-        from .oracle import point_controller
-
-        return point_controller
-    from .expert import load_expert
-
-    model = None if maze is None else maze.model
-    walk = load_expert(expert_checkpoint(expert), model=model)
-    if family == "antmaze":
-        return walk
-    from .expert.learned_dribbler import load_dribbler
-    from .expert.soccer_controller import DribbleController
-
-    if maze is None:
-        raise ValueError("antsoccer dribbling needs the maze env: controller_for('antsoccer', maze=env)")
-    drib = dribbler_checkpoint(dribbler)
-    return walk, DribbleController(maze, walk, None if drib is None else load_dribbler(drib, model=model))
 
 
 # --------------------------------------------------------------------------------------------- episodes

@@ -7,8 +7,6 @@ re-expresses rewards in the goal-conditioned convention (0 at the goal, -1 elsew
 
 from __future__ import annotations
 
-import functools
-
 import gymnasium
 import numpy as np
 from gymnasium.spaces import Box
@@ -49,12 +47,9 @@ class MultiAgentMazeEnv(ParallelEnv):
         self.global_obs = None
         self.global_goal = None
 
-    # PettingZoo requires these to return the same object for the same agent.
-    @functools.lru_cache(maxsize=None)
-    def observation_space(self, agent):
+    def observation_space(self, agent):  # PettingZoo wants the same object each call: the dict's
         return self._obs_spaces[agent]
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent):
         return self._act_spaces[agent]
 

@@ -6,6 +6,8 @@ sanity-check policy in `mango rollout`, never by the learning agents.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .navigation import subgoal_direction  # noqa: F401  (part of the oracle's API)
@@ -23,18 +25,52 @@ def random_controller(rng: np.random.Generator, action_dim: int):
 def default_ant_controller(env, rng: np.random.Generator):
     """The committed learned expert (in antsoccer a DribbleController over it and the committed dribbler, if any);
     random actions if no expert is committed."""
-    from mango_loco.expert import expert_available, load_expert
+    from mango_loco.expert import expert_available
 
     if not expert_available():
         return random_controller(rng, env.partition.global_action_dim)
-    expert = load_expert(model=env.maze.model)
-    if env.family == "antsoccer":
-        from mango_loco.expert.learned_dribbler import DEFAULT_DRIBBLER, load_dribbler
-        from mango_loco.expert.soccer_controller import DribbleController
+    controller = controller_for(env.family, maze=env.maze)
+    return controller[1] if env.family == "antsoccer" else controller  # the dribbler walks where it needs to
 
-        dribbler = load_dribbler(model=env.maze.model) if DEFAULT_DRIBBLER.is_file() else None
-        return DribbleController(env.maze, expert, dribbler)
-    return expert
+
+def expert_checkpoint(path=None) -> Path:
+    from .expert import DEFAULT_CHECKPOINT
+
+    return Path(DEFAULT_CHECKPOINT if path is None else path).expanduser()
+
+
+def dribbler_checkpoint(path=None) -> Path | None:
+    """The learned soccer dribbler to use: ``path``, else the committed one if it exists, else None (planner only)."""
+    if path is not None:
+        return Path(path).expanduser()
+    from .expert.learned_dribbler import DEFAULT_DRIBBLER
+
+    return DEFAULT_DRIBBLER if DEFAULT_DRIBBLER.is_file() else None
+
+
+def controller_for(family: str, expert=None, maze=None, dribbler=None):
+    """``controller(global_obs, direction) -> action`` for a family (generation's and the oracle's).
+
+    Pointmaze: the oracle direction is the action. Ant: the learned directional expert (joints looked up in
+    ``maze.model`` when given). AntSoccer returns ``(walk, dribble)``: the expert for walking and a
+    ``mango_loco.expert.soccer_controller.DribbleController`` (``act(global_obs, goal_xy)``) for dribbling, over the
+    learned dribbler when one is committed or given, else over the walking expert.
+    """
+    if family == "pointmaze":
+        return point_controller
+    from .expert import load_expert
+
+    model = None if maze is None else maze.model
+    walk = load_expert(expert_checkpoint(expert), model=model)
+    if family == "antmaze":
+        return walk
+    from .expert.learned_dribbler import load_dribbler
+    from .expert.soccer_controller import DribbleController
+
+    if maze is None:
+        raise ValueError("antsoccer dribbling needs the maze env: controller_for('antsoccer', maze=env)")
+    drib = dribbler_checkpoint(dribbler)
+    return walk, DribbleController(maze, walk, None if drib is None else load_dribbler(drib, model=model))
 
 
 class OraclePolicy:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from mangobench.task_names import split_loco_name
+
 from .partitions import FAMILY_CONFS
 
 ANTMAZE_TASKS = tuple(
@@ -23,9 +25,8 @@ def family(name: str) -> str:
 
 def parse(name: str) -> tuple[str, str, str]:
     """(family, maze, dataset type) of a task name, e.g. ('antmaze', 'medium', 'navigate')."""
-    fam = family(name)
-    _, maze, dtype, _ = name.split("-")
-    return fam, maze, dtype
+    family(name)  # ValueError naming the valid tasks
+    return split_loco_name(name)
 
 
 def agent_confs(name: str) -> tuple[str, ...]:

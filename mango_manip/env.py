@@ -8,8 +8,6 @@ state (same seed), first satisfied that goal's predicate; snapshots are cached p
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 from gymnasium.spaces import Box, Dict
 from pettingzoo import ParallelEnv
@@ -62,11 +60,9 @@ class BimanualEnv(ParallelEnv):
         self.seed_value = None
         self._np_random = np.random.default_rng()
 
-    @functools.lru_cache(maxsize=None)
-    def observation_space(self, agent):
+    def observation_space(self, agent):  # PettingZoo wants the same object each call: the dict's
         return self._obs_spaces[agent]
 
-    @functools.lru_cache(maxsize=None)
     def action_space(self, agent):
         return self._act_spaces[agent]
 

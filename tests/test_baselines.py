@@ -136,7 +136,6 @@ def test_goal_mixture_shares(sampler):
     t = sampler.transition_idxs(n)
     g = sampler.goal_idxs(t, 0.2, 0.5, 0.3, geom=True, discount=0.99)
     end = sampler.episode_end[t]
-    start = torch.tensor(toy_dataset().episode_bounds()[0])[t]
     cur = (g == t).float().mean().item()
     in_future = ((g > t) & (g <= end)).float().mean().item()
     # a random goal lands in the same episode's future with probability ~ (end - t) / T; correct for it

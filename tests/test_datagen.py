@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import ogbench.locomaze  # noqa: F401
-from mango_loco import datagen, load_dataset
+from mango_loco import datagen, load_dataset, oracle
 from mango_loco.datagen import Guide, generate, maze_episode
 from mango_loco.oracle import point_controller
 from mangobench.cli import main as mango
@@ -155,7 +155,7 @@ def test_datagen_cli_reports_and_rejects_bad_input(tmp_path, capsys):
 def expert_ckpt(tmp_path_factory):
     """The committed ant expert if there is one, else a random-weights checkpoint in the same format (the
     recording, checksum and layout code paths are the same; only the data's quality differs)."""
-    path = datagen.expert_checkpoint()
+    path = oracle.expert_checkpoint()
     if path.is_file():
         return path
     import torch
