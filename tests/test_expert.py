@@ -112,6 +112,19 @@ def test_training_resumes_step_count_and_optimizer_state(tmp_path):
     with torch.no_grad():
         expected = actor.deterministic(torch.as_tensor(np.r_[x[2:], 1.0, 0.0], dtype=torch.float32)).numpy()
     np.testing.assert_allclose(controller(x, np.array([1.0, 0.0])), expected, atol=1e-5)
+    # `mango expert eval --checkpoint RUN/checkpoint.pt` reads the policy the training checkpoint embeds
+    from_ckpt = load_expert(tmp_path / "checkpoint.pt")
+    np.testing.assert_allclose(from_ckpt(x, np.array([1.0, 0.0])), expected, atol=1e-5)
+
+
+def test_expert_training_evaluates_every_eval_every_steps_whatever_log_every(tmp_path):
+    torch.set_num_threads(1)
+    cfg = SACConfig(total_steps=70, learning_starts=20, batch_size=16, hidden=16, log_every=50, eval_every=30,
+                    eval_episodes=1, checkpoint_every=1000, buffer_size=200)
+    train(cfg, tmp_path, progress=False)
+    rows = [line.split(",") for line in (tmp_path / "log.csv").read_text().splitlines()[1:]]
+    assert [(int(r[0]), r[3] != "") for r in rows] == [(30, True), (50, False), (60, True), (70, True)]
+    assert (tmp_path / "best_policy.pt").is_file()
 
 
 def test_missing_and_corrupt_checkpoints_fail_clearly(tmp_path):

@@ -7,6 +7,8 @@ the same order in ``online-ant-v0`` and in every ogbench maze, since both load t
 
 from __future__ import annotations
 
+import pickle
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +83,9 @@ def load_actor(path) -> tuple[Actor, dict]:
         )
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError if zipfile.is_zipfile(path) else ():  # a whole torch file, but not weights only
+        raise ValueError(f"{path} is not a policy file (a training checkpoint of an older version?); pass the "
+                         "policy.pt or best_policy.pt beside it") from None
     except Exception as exc:  # torch raises many types for truncated/garbage files
         raise ValueError(
             f"ant expert checkpoint {path} is unreadable ({type(exc).__name__}); re-export it with `mango expert train`"

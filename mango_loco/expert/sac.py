@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import pickle
 import random
 import signal
 import time
@@ -228,15 +229,18 @@ class SAC:
 
 
 def _rng_state(np_rng: np.random.Generator) -> dict:
+    # numpy's global state as a tensor, so the checkpoint loads with torch.load(weights_only=True) like any other
+    name, keys, pos, has_gauss, cached = np.random.get_state()
     return {
-        "torch": torch.get_rng_state(), "numpy_global": np.random.get_state(), "python": random.getstate(),
-        "np_rng": np_rng.bit_generator.state,
+        "torch": torch.get_rng_state(), "python": random.getstate(), "np_rng": np_rng.bit_generator.state,
+        "numpy_global": (name, torch.from_numpy(keys.astype(np.int64)), pos, has_gauss, cached),
     }
 
 
 def _set_rng_state(state: dict, np_rng: np.random.Generator) -> None:
     torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy_global"])
+    name, keys, pos, has_gauss, cached = state["numpy_global"]
+    np.random.set_state((name, np.asarray(keys, dtype=np.uint32), pos, has_gauss, cached))
     random.setstate(state["python"])
     np_rng.bit_generator.state = state["np_rng"]
 
@@ -246,7 +250,9 @@ def load_training_checkpoint(path) -> dict:
     if not path.is_file():
         raise FileNotFoundError(f"no training checkpoint at {path}; start a run without --resume")
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)  # holds RNG states (numpy tuples)
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:  # written before the RNG states were tensors: our own file, numpy inside
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:
         raise ValueError(f"training checkpoint {path} is unreadable ({type(exc).__name__}); delete it or pick another --out") from None
     if not isinstance(ckpt, dict) or "sac" not in ckpt or "step" not in ckpt:
@@ -254,119 +260,137 @@ def load_training_checkpoint(path) -> dict:
     return ckpt
 
 
+@dataclass
+class _Progress:
+    """What a run has done so far; saved in its checkpoint."""
+
+    step: int = 0
+    episodes: int = 0
+    best_speed: float = -np.inf
+    wall_before: float = 0.0  # seconds spent by the run's earlier sessions
+
+
+def _start(cfg: SACConfig, out: Path, resume: bool, np_rng: np.random.Generator):
+    """``(cfg, agent, progress)``: a fresh run seeded from ``cfg``, or the run saved in ``out``. A resumed run
+    keeps its learning settings; only the budget and the device may change."""
+    if not resume:
+        random.seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        torch.manual_seed(cfg.seed)
+        (out / "log.csv").unlink(missing_ok=True)
+        return cfg, SAC(cfg), _Progress()
+    ckpt = load_training_checkpoint(out / "checkpoint.pt")
+    cfg = dataclasses.replace(SACConfig(**ckpt["config"]), total_steps=cfg.total_steps, device=cfg.device)
+    agent = SAC(cfg)
+    agent.load_state_dict(ckpt["sac"])
+    _set_rng_state(ckpt["rng"], np_rng)
+    return cfg, agent, _Progress(ckpt["step"], ckpt["episodes"], ckpt["best_speed"], ckpt["wall_s"])
+
+
+def _save(out: Path, cfg: SACConfig, agent: SAC, done: _Progress, np_rng, wall_s: float):
+    """``checkpoint.pt`` (everything to resume) and ``policy.pt`` (the latest policy), atomically."""
+    state = {
+        "sac": agent.state_dict(), "config": dataclasses.asdict(cfg), "step": done.step, "episodes": done.episodes,
+        "best_speed": done.best_speed, "wall_s": wall_s, "rng": _rng_state(np_rng),
+        "policy": policy_payload(agent.actor, cfg.hidden, cfg.layers, done.step, dataclasses.asdict(cfg)),
+    }
+    with atomic_path(out / "checkpoint.pt") as tmp:
+        torch.save(state, tmp)
+    with atomic_path(out / "policy.pt") as tmp:
+        torch.save(state["policy"], tmp)
+
+
+def _evaluate_and_keep_best(out: Path, cfg: SACConfig, agent: SAC, done: _Progress):
+    """The deterministic policy's evaluation figure and falls; a new best becomes ``best_policy.pt``."""
+    policy = NumpyPolicy(agent.actor)
+    speed, falls = evaluate_task(cfg, policy, seed=10_000 + done.step)
+    if speed > done.best_speed:
+        done.best_speed = speed
+        with atomic_path(out / "best_policy.pt") as tmp:
+            torch.save(policy_payload(agent.actor, cfg.hidden, cfg.layers, done.step, dataclasses.asdict(cfg)), tmp)
+    return speed, falls
+
+
+def _log_row(done: _Progress, recent: list, evaluation, stats: dict, updates_per_s: float, wall_s: float) -> dict:
+    speed, falls = evaluation if evaluation is not None else ("", "")
+    return {
+        "step": done.step, "episodes": done.episodes, "train_speed": f"{np.mean(recent):.4f}" if recent else "",
+        "eval_speed": f"{speed:.4f}" if speed != "" else "", "eval_falls": falls,
+        **{k: f"{stats[k]:.5g}" for k in ("q_loss", "actor_loss", "alpha", "entropy") if k in stats},
+        "updates_per_s": f"{updates_per_s:.1f}", "wall_s": f"{wall_s:.1f}",
+    }
+
+
 def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) -> dict:
-    """Train (or continue) the expert; returns a summary dict. Stops at ``cfg.total_steps`` env steps."""
+    """Train (or continue) the expert; returns a summary dict. Stops at ``cfg.total_steps`` env steps.
+
+    A row goes to ``log.csv`` every ``log_every`` steps and at every evaluation (every ``eval_every`` steps)."""
     from tqdm import tqdm
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    ckpt_path, log_path = out / "checkpoint.pt", out / "log.csv"
     np_rng = np.random.default_rng(cfg.seed)
-    if resume:
-        ckpt = load_training_checkpoint(ckpt_path)
-        saved = SACConfig(**ckpt["config"])
-        # A resumed run keeps its learning settings; only the budget and bookkeeping may change.
-        cfg = dataclasses.replace(saved, total_steps=cfg.total_steps, device=cfg.device)
-        step, episodes, best_speed = ckpt["step"], ckpt["episodes"], ckpt["best_speed"]
-        wall_before = ckpt["wall_s"]
-    else:
-        ckpt, step, episodes, best_speed, wall_before = None, 0, 0, -np.inf, 0.0
-        random.seed(cfg.seed)
-        np.random.seed(cfg.seed)
-        torch.manual_seed(cfg.seed)
-        if log_path.exists():
-            log_path.unlink()
-
-    agent = SAC(cfg)
-    if ckpt is not None:
-        agent.load_state_dict(ckpt["sac"])
-        _set_rng_state(ckpt["rng"], np_rng)
+    cfg, agent, done = _start(cfg, out, resume, np_rng)
     buffer = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), agent.obs_dim, ACT_DIM, np_rng)
     # After a resume the buffer is empty: refill it with the current policy before updating again.
-    warmup_until = step + (cfg.learning_starts if resume else 0)
-
+    warmup_until = done.step + (cfg.learning_starts if resume else 0)
     env = make_task_env(cfg)
     obs, _ = env.reset(seed=int(np_rng.integers(2**31)))
-    ep_ret, ep_len, recent = 0.0, 0, []
-    stats, t0, n_updates, t_upd = {}, time.time(), 0, time.time()
-    new_log = not log_path.exists()
-    log_file = open(log_path, "a", newline="")
+    ep_ret, ep_len, recent, stats = 0.0, 0, [], {}
+    t0 = t_updates = time.time()
+    n_updates = 0
+    new_log = not (out / "log.csv").exists()
+    log_file = open(out / "log.csv", "a", newline="")
     writer = csv.DictWriter(log_file, LOG_FIELDS)
     if new_log:
         writer.writeheader()
-
-    def save():
-        state = {
-            "sac": agent.state_dict(), "config": dataclasses.asdict(cfg), "step": step, "episodes": episodes,
-            "best_speed": best_speed, "wall_s": wall_before + time.time() - t0, "rng": _rng_state(np_rng),
-            "policy": policy_payload(agent.actor, cfg.hidden, cfg.layers, step, dataclasses.asdict(cfg)),
-        }
-        with atomic_path(ckpt_path) as tmp:
-            torch.save(state, tmp)
-        with atomic_path(out / "policy.pt") as tmp:
-            torch.save(state["policy"], tmp)
 
     def on_term(signum, frame):  # `kill PID` of a background run: checkpoint, then stop
         raise KeyboardInterrupt
 
     previous_handler = signal.signal(signal.SIGTERM, on_term)
-    bar = tqdm(total=cfg.total_steps, initial=step, desc="expert SAC", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=cfg.total_steps, initial=done.step, desc="expert SAC", disable=not progress, dynamic_ncols=True)
     try:
-        while step < cfg.total_steps:
-            if step < cfg.learning_starts and cfg.random_warmup:
+        while done.step < cfg.total_steps:
+            if done.step < cfg.learning_starts and cfg.random_warmup:
                 action = np_rng.uniform(-1.0, 1.0, ACT_DIM)
             else:
                 action = agent.act(obs)
             next_obs, reward, terminated, truncated, _ = env.step(action)
             # Time-limit truncation is not a terminal state: bootstrap through it.
             buffer.add(obs, action, reward / DT if cfg.task == "direction" else reward, next_obs, float(terminated))
-            obs = next_obs
-            ep_ret += reward
-            ep_len += 1
-            step += 1
+            obs, ep_ret, ep_len = next_obs, ep_ret + reward, ep_len + 1
+            done.step += 1
+            last = done.step == cfg.total_steps
             if terminated or truncated:
-                episodes += 1
+                done.episodes += 1
                 # walking: mean speed along the direction (m/s); dribbling: the episode's shaped return
                 recent = (recent + [ep_ret / (ep_len * DT) if cfg.task == "direction" else ep_ret])[-20:]
                 obs, _ = env.reset(seed=int(np_rng.integers(2**31)))
                 ep_ret, ep_len = 0.0, 0
-
-            if step > cfg.learning_starts and step > warmup_until:
+            if done.step > cfg.learning_starts and done.step > warmup_until:
                 stats = agent.update(buffer.sample(cfg.batch_size, agent.device))
                 n_updates += 1
-
-            if step % cfg.log_every == 0 or step == cfg.total_steps:
-                eval_speed, falls = "", ""
-                if step % cfg.eval_every == 0 or step == cfg.total_steps:
-                    policy = NumpyPolicy(agent.actor)
-                    eval_speed, falls = evaluate_task(cfg, policy, seed=10_000 + step)
-                    if eval_speed > best_speed:
-                        best_speed = eval_speed
-                        with atomic_path(out / "best_policy.pt") as tmp:
-                            torch.save(policy_payload(agent.actor, cfg.hidden, cfg.layers, step, dataclasses.asdict(cfg)), tmp)
+            evaluate = done.step % cfg.eval_every == 0 or last
+            if evaluate or done.step % cfg.log_every == 0:
+                evaluation = _evaluate_and_keep_best(out, cfg, agent, done) if evaluate else None
                 now = time.time()
-                ups = n_updates / max(now - t_upd, 1e-9)
-                n_updates, t_upd = 0, now
-                row = {
-                    "step": step, "episodes": episodes,
-                    "train_speed": f"{np.mean(recent):.4f}" if recent else "",
-                    "eval_speed": f"{eval_speed:.4f}" if eval_speed != "" else "", "eval_falls": falls,
-                    **{k: f"{stats[k]:.5g}" for k in ("q_loss", "actor_loss", "alpha", "entropy") if k in stats},
-                    "updates_per_s": f"{ups:.1f}", "wall_s": f"{wall_before + now - t0:.1f}",
-                }
+                row = _log_row(done, recent, evaluation, stats, n_updates / max(now - t_updates, 1e-9),
+                               done.wall_before + now - t0)
+                n_updates, t_updates = 0, now
                 writer.writerow(row)
                 log_file.flush()
                 bar.set_postfix(speed=row["train_speed"], eval=row["eval_speed"] or "-", ups=row["updates_per_s"])
-            if step % cfg.checkpoint_every == 0 or step == cfg.total_steps:
-                save()
+            if done.step % cfg.checkpoint_every == 0 or last:
+                _save(out, cfg, agent, done, np_rng, done.wall_before + time.time() - t0)
             bar.update(1)
     except KeyboardInterrupt:
-        save()  # keep the progress; `--resume` continues from here
+        _save(out, cfg, agent, done, np_rng, done.wall_before + time.time() - t0)  # `--resume` continues here
         raise
     finally:
         signal.signal(signal.SIGTERM, previous_handler)
         bar.close()
         log_file.close()
         env.close()
-    return {"step": step, "episodes": episodes, "best_speed": best_speed, "wall_s": wall_before + time.time() - t0,
-            "out_dir": str(out)}
+    return {"step": done.step, "episodes": done.episodes, "best_speed": done.best_speed,
+            "wall_s": done.wall_before + time.time() - t0, "out_dir": str(out)}
