@@ -42,7 +42,7 @@ def policy_rate(episode_fn, env, guide, controller, kind: str, steps: int, noise
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--name", default=None)
     p.add_argument("--episodes", type=int, default=4, help="episodes per datagen repeat (+10%% val, at least 0)")
     p.add_argument("--steps", type=int, default=501)

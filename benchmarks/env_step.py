@@ -40,7 +40,7 @@ def time_wrapped(env, actions):
 
 
 def main():
-    p = argparse.ArgumentParser()
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--repeats", type=int, default=5)
     args = p.parse_args()

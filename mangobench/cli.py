@@ -60,6 +60,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"mango {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `mango envs | head`: the reader left; say nothing more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

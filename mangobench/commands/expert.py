@@ -21,6 +21,8 @@ def add_arguments(parser):
     t.add_argument("--learning-starts", type=nonnegative_int, default=None, help="random-action steps before updates (default 5000)")
     t.add_argument("--checkpoint-every", type=positive_int, default=None, help="env steps between checkpoints (default 10000)")
     t.add_argument("--eval-every", type=positive_int, default=None, help="env steps between speed evaluations (default 20000)")
+    t.add_argument("--eval-episodes", type=positive_int, default=None,
+                   help="episodes per evaluation (default 4; dribble: 20)")
     t.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads (default 1)")
     t.add_argument("--task", choices=["direction", "dribble"], default="direction",
                    help="direction: the walking expert; dribble: the soccer dribbler, fine-tuned from --init-actor")
@@ -58,6 +60,7 @@ def _train(args):
         k: v for k, v in {
             "batch_size": args.batch_size, "learning_starts": args.learning_starts,
             "checkpoint_every": args.checkpoint_every, "eval_every": args.eval_every,
+            "eval_episodes": args.eval_episodes,
         }.items() if v is not None
     }
     if args.task == "dribble":
