@@ -135,26 +135,15 @@ class BimanualEnv(ParallelEnv):
         """Run the noise-free expert from ``seed``'s initial state; images when each goal first holds in order."""
         if seed in self._goal_cache:
             return self._goal_cache[seed]
-        from .expert import make_expert
+        from .expert import run_expert_episode
 
-        self._reset_task(seed)
-        expert = make_expert(self, seed=seed)
-        n = len(self.goal_names)
-        snaps = [None] * n
-        k = 0
-        for _ in range(HORIZON):
-            a = expert.act()
-            self.task.step(np.concatenate([a["agent_0"], a["agent_1"]]))
-            holds = self.task.goal_checks(self._memo)
-            while k < n and holds[k]:
-                snaps[k] = self.agent_images()
-                k += 1
-            if k == n:
-                break
-        if k < n:
+        snaps = []
+        first, _, _ = run_expert_episode(self.task, seed, max_steps=HORIZON, settle_steps=None,
+                                         on_reached=lambda k: snaps.append(self.agent_images()))
+        if None in first:
             raise RuntimeError(
-                f"the {self.task_name} expert did not reach goal {self.goal_names[k]!r} from seed {seed}; "
-                "use another seed"
+                f"the {self.task_name} expert did not reach goal {self.goal_names[first.index(None)]!r} from seed "
+                f"{seed}; use another seed"
             )
         images = np.stack(snaps)
         self._goal_cache[seed] = images

@@ -10,39 +10,7 @@ import multiprocessing as mp
 
 import numpy as np
 
-
-def run_expert_episode(task, seed, noise=0.0, jitter=0, frozen=None, max_steps=None):
-    """Run the scripted expert on a raw task from ``seed``.
-
-    Returns ``(first, ever, extra)``: the step at which each goal was first reached in order, whether each
-    goal's predicate held at any step regardless of order, and task measurements (lift-barrier: the
-    highest each bar end got above its rest height).
-    """
-    from .expert import make_expert
-
-    task.task_rng = np.random.default_rng(seed)
-    task.reset()
-    expert = make_expert(task, seed=seed, noise=noise, jitter=jitter, frozen=frozen)
-    n = len(task.goal_names)
-    memo, first, ever, k, done_at = {}, [None] * n, [False] * n, 0, None
-    rise = [0.0, 0.0]
-    rest = [task.end_pos(i)[2] for i in (0, 1)] if hasattr(task, "end_pos") else None
-    for step in range(max_steps or task.horizon):
-        a = expert.act()
-        task.step(np.concatenate([a["agent_0"], a["agent_1"]]))
-        holds = task.goal_checks(memo)
-        ever = [e or bool(h) for e, h in zip(ever, holds)]
-        if rest is not None:
-            rise = [max(r, task.end_pos(i)[2] - rest[i]) for i, r in enumerate(rise)]
-        while k < len(first) and holds[k]:
-            first[k] = step + 1
-            k += 1
-        if done_at is None and expert.done:
-            done_at = step
-        # stop when every goal is reached, or a while after the script ran out (objects settle)
-        if k == len(first) or (done_at is not None and step >= done_at + 20):
-            break
-    return first, ever, {"end_rise": rise} if rest is not None else {}
+from .expert import run_expert_episode
 
 
 _TASK = None

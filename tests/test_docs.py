@@ -14,7 +14,6 @@ import shlex
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -202,13 +201,10 @@ def test_documented_commands_run_shrunk(scratch, monkeypatch, capsys):
             shutil.copytree(argv[-2], argv[-1]) if "-r" in argv else shutil.copy(argv[-2], argv[-1])
             continue
         a = _shrunk(argv)
-        t = time.time()
         code = cli.main(a[1:]) if a[0] == "mango" else run_goals.main(a[2:])
         torch.set_num_threads(threads)  # `--threads 1` is process-wide
         err = capsys.readouterr().err
         assert code == 0, f"{where}: {' '.join(a)}\n{err[-2000:]}"
-        with capsys.disabled():
-            print(f"{time.time() - t:5.1f} s  {' '.join(a)[:110]}")
         ran += 1
     assert ran >= 25
 
