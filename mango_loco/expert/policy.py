@@ -92,6 +92,9 @@ def load_actor(path) -> tuple[Actor, dict]:
         ) from None
     if isinstance(payload, dict) and "policy" in payload:  # full training checkpoint
         payload = payload["policy"]
+    if isinstance(payload, dict) and {"agent", "config", "step"} <= set(payload):
+        raise ValueError(f"{path} is a `mango train` run's checkpoint (a multi-agent policy), not an ant expert; "
+                         "pass a policy.pt of `mango expert train`")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ValueError(f"{path} is not a {FORMAT} checkpoint; re-export it with `mango expert train`")
     actor = Actor(payload["obs_dim"], payload["act_dim"], payload["hidden"], payload["layers"])
