@@ -71,6 +71,35 @@ def test_resume_is_exact_with_periodic_evaluation_on(pm_file, resumed_equals_uni
     assert (tmp_path / "part" / "eval.csv").read_text().splitlines() == part
 
 
+def test_training_killed_by_sigkill_resumes_to_the_uninterrupted_result(pm_file, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    args = ["train", "--dataset", str(pm_file), "--algo", "gcmbc", "--steps", "3000", "--batch-size", "32",
+            "--hidden", "16", "--layers", "1", "--save-every", "10", "--log-every", "10", "--final-eval-episodes", "0",
+            "--no-progress"]
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "mangobench.cli", *args, "--out", str(killed)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (killed / "checkpoint.pt").exists() and proc.poll() is None:
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGKILL)  # no handler runs: whatever is on disk is what a power cut leaves
+    proc.wait()
+    assert not (killed / "results.json").exists(), "the run finished before it could be killed"
+    stopped_at = torch.load(killed / "checkpoint.pt", weights_only=True)["step"]
+    assert main(["train", "--out", str(killed), "--resume", "--no-progress"]) == 0
+    assert main([*args, "--out", str(tmp_path / "full")]) == 0
+    a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
+    b = torch.load(killed / "checkpoint.pt", weights_only=True)
+    assert a["step"] == b["step"] == 3000 and stopped_at < 3000
+    assert all(torch.equal(a["agent"][k], b["agent"][k]) for k in a["agent"])
+    losses = [[r.split(",")[:2] for r in (run / "metrics.csv").read_text().splitlines()] for run in (tmp_path / "full", killed)]
+    assert losses[0] == losses[1]  # every logged step once, with the same loss
+
+
 def test_bf16_run_records_its_precision_and_resumes_exactly(pm_file, tmp_path):
     full = tiny_config(pm_file, "ihiql", steps=6, precision="bf16")
     training.train(full, tmp_path / "full", progress=False)
