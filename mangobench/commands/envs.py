@@ -4,7 +4,8 @@ HELP = "list every task with its agent factorizations and observation/action dim
 
 
 def add_arguments(parser):
-    parser.add_argument("--family", choices=["antmaze", "antsoccer", "pointmaze", "manip"], help="only this family")
+    parser.add_argument("--family", choices=["antmaze", "antsoccer", "pointmaze", "bimanual"],
+                        help="only this family (bimanual: the two-Panda manipulation tasks)")
 
 
 def _loco_rows(family_filter):
@@ -33,22 +34,19 @@ def _loco_rows(family_filter):
     return rows
 
 
-def _manip_rows():
+def _bimanual_rows():
     import mango_manip
+    from mango_manip.dataset_files import AGENT_CONF
 
-    rows = []
-    for name in mango_manip.TASKS:
-        info = getattr(mango_manip, "task_dims", None)
-        rows.append((name, "2x1arm", 2, "64x64x3", 8, info(name)["state_dim"] if info else "-"))
-    return rows
+    return [(name, AGENT_CONF, 2, "64x64x3", 8, mango_manip.task_dims(name)["state_dim"]) for name in mango_manip.TASKS]
 
 
 def run(args):
     rows = []
-    if args.family != "manip":
+    if args.family != "bimanual":
         rows += _loco_rows(args.family)
-    if args.family in (None, "manip"):
-        rows += _manip_rows()
+    if args.family in (None, "bimanual"):
+        rows += _bimanual_rows()
     header = ("task", "agent_conf", "agents", "obs/agent", "act/agent", "global obs")
     widths = [max(len(str(r[i])) for r in rows + [header]) for i in range(len(header))]
     for r in [header] + rows:
