@@ -305,7 +305,8 @@ def add_arguments(p):
     p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--envs", type=positive_int, default=None, help="envs run in lockstep (default 2 manipulation, 25 locomotion)")
     p.add_argument("--video-dir", default=None, help="write mp4s of the first --video-episodes episodes here")
-    p.add_argument("--video-episodes", type=nonnegative_int, default=1, help="episodes recorded (per goal, locomotion); default 1")
+    p.add_argument("--video-episodes", type=nonnegative_int, default=None,
+                   help="episodes recorded with --video-dir (per goal, locomotion); default 1")
     p.add_argument("--out", default=None, help="write the report as JSON here (and a CSV beside it)")
     p.add_argument("--threads", type=nonnegative_int, default=1, help="torch intra-op threads while acting (default 1; 0: torch's default)")
     p.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's, 500 / ogbench's)")
@@ -348,13 +349,17 @@ def resolve_policy(args):
 
 
 def run(args) -> int:
+    if args.video_episodes is not None and not args.video_dir:
+        raise ValueError("--video-episodes needs --video-dir DIR (where the mp4s go)")
+    if args.noise and not args.policy:
+        raise ValueError("--noise is for the scripted --policy; a trained run acts without added noise")
     video_dir = check_writable_dir(args.video_dir) if args.video_dir else None
     if args.out:
         check_writable_file(args.out, "--out")
     policy, task, conf, meta = resolve_policy(args)
     exclude = meta.pop("dataset_seeds", [])
     report = evaluate(policy, task, conf, args.episodes, args.seed, args.envs, video_dir,
-                      args.video_episodes if video_dir else 0, args.max_steps, exclude, args.threads or None,
+                      (1 if args.video_episodes is None else args.video_episodes) if video_dir else 0, args.max_steps, exclude, args.threads or None,
                       not args.no_progress, meta["policy"])
     print("\n".join(report.lines()))
     if args.out:

@@ -74,6 +74,8 @@ def test_bad_input_is_one_line_and_exit_2(tiny_run, tmp_path):
         (["--run", tiny_run, "--video-dir", blocker / "videos"], "not writable"),
         (["--run", tiny_run, "--video-dir", blocker], "is a file"),
         (["--run", tiny_run, "--episodes", 0], "argument --episodes: must be >= 1, got 0"),
+        (["--run", tiny_run, "--video-episodes", 3], "--video-episodes needs --video-dir"),  # not silently dropped
+        (["--run", tiny_run, "--noise", 0.1], "--noise is for the scripted --policy"),
     ]
     for args, needle in cases:
         res = run_goals(*args, "--no-progress")
