@@ -208,7 +208,8 @@ def stats(name_or_path, split: str = "train") -> dict:
     import gymnasium
     import ogbench.locomaze  # noqa: F401
 
-    arrays, attrs = load_arrays(name_or_path, split, keys=("observations", "qpos", "infos/success"))
+    # actions are read too, only to be validated: a file `mango train` refuses must not pass here
+    arrays, attrs = load_arrays(name_or_path, split, keys=("observations", "actions", "qpos", "infos/success"))
     name = attrs["name"]
     ends = arrays["episode_ends"]
     obs = arrays["observations"]

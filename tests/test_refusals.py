@@ -99,6 +99,26 @@ def test_dataset_info_and_train_refuse_the_same_files_alike(pm_file, tmp_path, c
     assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.npz"]
 
 
+def test_a_locomotion_hdf5_is_refused_alike_by_dataset_info_and_train(tmp_path, capsys):
+    from mango_loco.datagen import generate
+
+    bad = tmp_path / "pointmaze-medium-navigate-v0.hdf5"
+    generate("pointmaze-medium-navigate-v0", episodes=2, steps=50, val_episodes=0, out=bad, progress=False)
+    with h5py.File(bad, "r+") as h5:
+        a = h5["actions"][...]
+        a[7, 1] = 50.0
+        h5["actions"][...] = a
+    said = []
+    for argv in (["dataset", "info", str(bad)], ["train", "--dataset", str(bad), "--algo", "gcmbc", "--steps", "1",
+                                                 "--out", str(tmp_path / "run")]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "'actions' leave [-1, 1] (min -1, max 50)" in err, err
+        said.append(err.split(": error: ", 1)[1])
+    assert said[0] == said[1]
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_manipulation_file_is_refused_alike_by_dataset_info_and_train(small_lift_barrier, tmp_path, capsys):
     bad = tmp_path / "copy.hdf5"
     shutil.copy(small_lift_barrier, bad)
