@@ -75,7 +75,7 @@ class GoalReport:
         n = len(next(iter(self.per_goal.values())))
         if self.family == "loco":
             out = [f"{self.task} ({self.agent_conf}) {self.policy}".rstrip()]
-            out += [f"  goal {k}: success {100 * self.rate(k):5.1f}%  ({len(self.per_goal[k])} episode{'s' * (len(self.per_goal[k]) != 1)})"
+            out += [f"  goal {k}: success {100 * self.rate(k):5.1f}%  ({n} episode{'s' * (n != 1)})"
                     for k in sorted(self.per_goal)]
             return out + [f"  mean over goals: {100 * self.mean:5.1f}%"]
         out = [f"{self.task} {self.policy}: {n} episode{'s' * (n != 1)}, the goals given in order".replace("  ", " ")]
@@ -358,9 +358,9 @@ def run(args) -> int:
         check_writable_file(args.out, "--out")
     policy, task, conf, meta = resolve_policy(args)
     exclude = meta.pop("dataset_seeds", [])
-    report = evaluate(policy, task, conf, args.episodes, args.seed, args.envs, video_dir,
-                      (1 if args.video_episodes is None else args.video_episodes) if video_dir else 0, args.max_steps, exclude, args.threads or None,
-                      not args.no_progress, meta["policy"])
+    recorded = (1 if args.video_episodes is None else args.video_episodes) if video_dir else 0
+    report = evaluate(policy, task, conf, args.episodes, args.seed, args.envs, video_dir, recorded, args.max_steps,
+                      exclude, args.threads or None, not args.no_progress, meta["policy"])
     print("\n".join(report.lines()))
     if args.out:
         paths = write_outputs(report, args.out, {**meta, "seed": args.seed, "max_steps": args.max_steps})
