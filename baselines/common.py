@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import math
 import sys
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -229,7 +230,33 @@ def config_from_dict(cls, values: dict):
         f = fields[key]
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
         out[key] = _typed(key, value, default)
-    return cls(**out)
+        for v in out[key] if isinstance(out[key], tuple) else (out[key],):
+            check_setting_range(key, v)
+    cfg = cls(**out)
+    for mixture in ("value", "actor"):  # a goal mixture that is fully given must be a distribution
+        keys = [f"{mixture}_p_{k}" for k in ("curgoal", "trajgoal", "randomgoal")]
+        if all(hasattr(cfg, k) for k in keys) and abs(sum(getattr(cfg, k) for k in keys) - 1.0) > 1e-6:
+            raise ValueError(f"settings {' + '.join(keys)} must sum to 1, got "
+                             f"{' + '.join(str(getattr(cfg, k)) for k in keys)}")
+    return cfg
+
+
+PROBABILITY_SETTINGS = ("p_aug", "expectile", "tau", "discount", "ema_power", "ema_max_decay", "betas")
+ZERO_ALLOWED_SETTINGS = ("lr_warmup_steps", "eval_every", "eval_episodes", "final_eval_episodes", "threads", "seed")
+
+
+def check_setting_range(key: str, value):
+    """Counts are >= 1 (a few may be 0), amounts finite and >= 0, probabilities and rates in [0, 1], lr > 0:
+    the values that would otherwise fail deep inside a network or train silently to nothing."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    if isinstance(value, int) and value < (0 if key in ZERO_ALLOWED_SETTINGS else 1):
+        raise ValueError(f"setting {key} must be >= {0 if key in ZERO_ALLOWED_SETTINGS else 1}, got {value}")
+    if isinstance(value, float):
+        if not math.isfinite(value) or value < 0 or (key == "lr" and value == 0):
+            raise ValueError(f"setting {key} must be a finite number {'> 0' if key == 'lr' else '>= 0'}, got {value}")
+        if (key in PROBABILITY_SETTINGS or "_p_" in key) and value > 1:
+            raise ValueError(f"setting {key} must be in [0, 1], got {value}")
 
 
 def _typed(key, value, default):

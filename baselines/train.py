@@ -26,7 +26,7 @@ from .algos import agent_class
 from .checkpoints import (  # noqa: F401  (the run API)
     CHECKPOINT, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, save_checkpoint,
 )
-from .common import Spec, check_precision, config_from_dict
+from .common import Spec, check_precision, check_setting_range, config_from_dict
 from .encoders import warn_if_bf16_emulated
 from .presets import preset
 from .sampler import GoalSampler
@@ -55,6 +55,9 @@ def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, override
         else:
             raise ValueError(f"unknown setting {k!r}; train settings: {sorted(train)}, {algo} settings: {sorted(agent_fields)}")
     config_from_dict(cls.Config, agent)  # validate now, not after the dataset loads
+    for k, v in train.items():  # --set steps=0 and the like, which argparse's checks do not see
+        if k != "eval_max_steps" or v is not None:
+            check_setting_range(k, v)
     check_precision(train["precision"])
     return {"dataset": str(dataset), "agent_conf": agent_conf, "algo": algo, "task": task, **train, "agent": agent}
 

@@ -175,15 +175,23 @@ def test_numbers_are_range_checked_when_parsed(tmp_path, capsys, argv, needle):
     assert not any(tmp_path.iterdir())  # nothing written
 
 
-@pytest.mark.parametrize("setting,needle", [
-    ("lr=abc", "setting lr must be a number, got 'abc'"),
-    ("layers=2.5", "setting layers must be an integer"),
-    ("const_std=1", "setting const_std must be true or false"),
+@pytest.mark.parametrize("algo,setting,needle", [
+    ("gcmbc", "lr=abc", "setting lr must be a number, got 'abc'"),
+    ("gcmbc", "layers=2.5", "setting layers must be an integer"),
+    ("gcmbc", "const_std=1", "setting const_std must be true or false"),
+    ("gcmbc", "hidden=0", "setting hidden must be >= 1, got 0"),  # was a ZeroDivisionError in the init
+    ("ihiql", "subgoal_steps=0", "setting subgoal_steps must be >= 1, got 0"),  # was accepted
+    ("gcmbc", "lr=-1", "setting lr must be a finite number > 0, got -1.0"),
+    ("gcmbc", "p_aug=1.5", "setting p_aug must be in [0, 1], got 1.5"),
+    ("gcmbc", "batch_size=0", "setting batch_size must be >= 1, got 0"),  # --set reaches the train settings too
+    ("ihiql", "value_p_curgoal=0.5", "must sum to 1, got 0.5 + 0.5 + 0.3"),
+    ("dp", "down_dims=[64,0]", "setting down_dims must be >= 1, got 0"),
 ])
-def test_set_values_of_the_wrong_type_are_refused(pm_file, tmp_path, capsys, setting, needle):
-    assert main(["train", "--dataset", str(pm_file), "--agent-conf", "2x1", "--algo", "gcmbc", "--set", setting,
+def test_set_values_of_the_wrong_type_or_range_are_refused(pm_file, tmp_path, capsys, algo, setting, needle):
+    assert main(["train", "--dataset", str(pm_file), "--agent-conf", "2x1", "--algo", algo, "--set", setting,
                  "--out", str(tmp_path / "run")]) == 2
-    assert needle in capsys.readouterr().err
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "run").exists()
 
 
