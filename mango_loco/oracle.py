@@ -22,17 +22,6 @@ def random_controller(rng: np.random.Generator, action_dim: int):
     return lambda global_obs, direction: rng.uniform(-1.0, 1.0, size=action_dim)
 
 
-def default_ant_controller(env, rng: np.random.Generator):
-    """The committed learned expert (in antsoccer a DribbleController over it and the committed dribbler, if any);
-    random actions if no expert is committed."""
-    from mango_loco.expert import expert_available
-
-    if not expert_available():
-        return random_controller(rng, env.partition.global_action_dim)
-    controller = controller_for(env.family, maze=env.maze)
-    return controller[1] if env.family == "antsoccer" else controller  # the dribbler walks where it needs to
-
-
 def expert_checkpoint(path=None) -> Path:
     from .expert import DEFAULT_CHECKPOINT
 
@@ -71,6 +60,17 @@ def controller_for(family: str, expert=None, maze=None, dribbler=None):
         raise ValueError("antsoccer dribbling needs the maze env: controller_for('antsoccer', maze=env)")
     drib = dribbler_checkpoint(dribbler)
     return walk, DribbleController(maze, walk, None if drib is None else load_dribbler(drib, model=model))
+
+
+def default_ant_controller(env, rng: np.random.Generator):
+    """The committed learned expert (in antsoccer a DribbleController over it and the committed dribbler, if any);
+    random actions if no expert is committed."""
+    from mango_loco.expert import expert_available
+
+    if not expert_available():
+        return random_controller(rng, env.partition.global_action_dim)
+    controller = controller_for(env.family, maze=env.maze)
+    return controller[1] if env.family == "antsoccer" else controller  # the dribbler walks where it needs to
 
 
 class OraclePolicy:
