@@ -25,10 +25,11 @@ import torch
 from mangobench.multiagent_dataset import MultiAgentDataset
 
 
-def _pad_stack(arrays: list[np.ndarray]) -> tuple[np.ndarray, list[int]]:
-    """Stack per-agent (T, d_i) arrays to (A, T, max d), zero-padding agents with fewer dims."""
+def pad_stack(arrays: list[np.ndarray], width: int | None = None) -> tuple[np.ndarray, list[int]]:
+    """Stack per-agent (T, d_i) arrays to (A, T, width) float32 (default width: the widest agent's), zero-padding
+    agents with fewer dims: the agent-stacked layout of every batch and every acting call. Also the d_i."""
     dims = [a.shape[-1] for a in arrays]
-    width = max(dims)
+    width = max(dims) if width is None else width
     out = np.zeros((len(arrays), len(arrays[0]), width), dtype=np.float32)
     for i, a in enumerate(arrays):
         out[i, :, : a.shape[-1]] = a
@@ -69,9 +70,9 @@ class GoalSampler:
             self.local_obs = as_t(np.stack(dataset.local_observations), torch.uint8)  # (A, T, H, W, C)
             self.obs_dims = [int(np.prod(first.shape[1:]))] * self.num_agents
         else:
-            local_obs, self.obs_dims = _pad_stack([o.reshape(len(o), -1) for o in dataset.local_observations])
+            local_obs, self.obs_dims = pad_stack([o.reshape(len(o), -1) for o in dataset.local_observations])
             self.local_obs = as_t(local_obs)  # (A, T, d)
-        local_act, self.action_dims = _pad_stack(dataset.local_actions)
+        local_act, self.action_dims = pad_stack(dataset.local_actions)
         self.local_actions = as_t(local_act)  # (A, T, a)
         if dataset.observations is None and not self.pixels:
             raise ValueError(f"dataset {dataset.name} has no global observations")

@@ -21,12 +21,10 @@ def stack_agents(per_env: list[dict], names, obs_shape: tuple) -> np.ndarray:
     zero-padded to the widest agent (the sampler's layout)."""
     if len(obs_shape) == 3:
         return np.stack([np.stack([np.asarray(d[n], dtype=np.uint8) for d in per_env]) for n in names])
-    x = np.zeros((len(names), len(per_env), obs_shape[0]), dtype=np.float32)
-    for e, d in enumerate(per_env):
-        for i, n in enumerate(names):
-            v = np.asarray(d[n], dtype=np.float32).reshape(-1)
-            x[i, e, : v.shape[0]] = v
-    return x
+    from baselines.sampler import pad_stack
+
+    return pad_stack([np.stack([np.asarray(d[n], dtype=np.float32).reshape(-1) for d in per_env]) for n in names],
+                     width=obs_shape[0])[0]
 
 
 class AgentPolicy:
