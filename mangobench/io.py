@@ -46,9 +46,7 @@ def write_video(path, frames, fps: int = 20) -> Path:
 
 def check_writable_dir(path, flag: str = "--video-dir") -> Path:
     """Create folder ``path`` (with parents) and check that it is writable."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise ValueError(f"{flag} {path} is a file, not a folder; choose a folder")
+    path = check_folder_path(path, flag)  # names a file in the way before mkdir says "Not a directory"
     try:
         path.mkdir(parents=True, exist_ok=True)
         probe = path / f".write-test-{os.getpid()}"

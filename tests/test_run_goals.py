@@ -71,7 +71,7 @@ def test_bad_input_is_one_line_and_exit_2(tiny_run, tmp_path):
         (["--policy", "oracle", "--task", "lift-barrier"], "choose expert or random"),
         (["--policy", "expert"], "--policy needs --task"),
         (["--policy", "random", "--task", "lift-barel"], "unknown task"),
-        (["--run", tiny_run, "--video-dir", blocker / "videos"], "not writable"),
+        (["--run", tiny_run, "--video-dir", blocker / "videos"], "a_file is a file, not a folder"),
         (["--run", tiny_run, "--video-dir", blocker], "is a file"),
         (["--run", tiny_run, "--episodes", 0], "argument --episodes: must be >= 1, got 0"),
         (["--run", tiny_run, "--video-episodes", 3], "--video-episodes needs --video-dir"),  # not silently dropped
