@@ -5,6 +5,16 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before any mujoco import
 import pytest  # noqa: E402
 
 
+@pytest.fixture(autouse=True)
+def _torch_threads_restored():
+    """A training's ``threads`` setting is process-wide: it must not carry over into the next test."""
+    import torch
+
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def small_lift_barrier(tmp_path_factory):
     """A real 10-episode lift-barrier dataset (noisy scripted expert), written by `mango_manip.datagen`."""

@@ -192,8 +192,7 @@ def test_documented_commands_run_shrunk(scratch, monkeypatch, capsys):
     work, data = scratch
     monkeypatch.chdir(work)
     monkeypatch.setenv("MANGOBENCH_DATA", str(data))
-    threads = torch.get_num_threads()
-    ran = 0
+    threads, ran = torch.get_num_threads(), 0
     for where, argv in COMMANDS:
         if _why_not_run(argv) is not None:
             continue
@@ -202,7 +201,7 @@ def test_documented_commands_run_shrunk(scratch, monkeypatch, capsys):
             continue
         a = _shrunk(argv)
         code = cli.main(a[1:]) if a[0] == "mango" else run_goals.main(a[2:])
-        torch.set_num_threads(threads)  # `--threads 1` is process-wide
+        torch.set_num_threads(threads)  # `--threads 1` is process-wide: the next command gets the cores back
         err = capsys.readouterr().err
         assert code == 0, f"{where}: {' '.join(a)}\n{err[-2000:]}"
         ran += 1
