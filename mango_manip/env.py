@@ -135,7 +135,7 @@ class BimanualEnv(ParallelEnv):
         """Run the noise-free expert from ``seed``'s initial state; images when each goal first holds in order."""
         if seed in self._goal_cache:
             return self._goal_cache[seed]
-        from .expert import run_expert_episode
+        from .expert_episode import run_expert_episode
 
         snaps = []
         first, _, _ = run_expert_episode(self.task, seed, max_steps=HORIZON, settle_steps=None,

@@ -10,7 +10,7 @@ import multiprocessing as mp
 
 import numpy as np
 
-from .expert import run_expert_episode
+from .expert_episode import run_expert_episode
 
 
 _TASK = None

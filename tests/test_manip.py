@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import mango_manip
-from mango_manip.expert import run_expert_episode
+from mango_manip.expert_episode import run_expert_episode
 
 
 @pytest.fixture(scope="module")
