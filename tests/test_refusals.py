@@ -79,6 +79,28 @@ def _set_nan(a):
     return a
 
 
+def _refused_alike(bad, tmp_path, capsys, needle):
+    """`mango dataset info` and `mango train` refuse ``bad`` with the same one line (one validator), and
+    nothing is left on disk."""
+    before = sorted(p.name for p in tmp_path.iterdir())
+    said = []
+    for argv in (["dataset", "info", str(bad)], ["train", "--dataset", str(bad), "--algo", "gcmbc", "--steps", "1",
+                                                 "--out", str(tmp_path / "run")]):
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and needle in err and str(bad) in err, err
+        said.append(err.split(": error: ", 1)[1])
+    assert said[0] == said[1]
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def _set_actions(path, key, row, col, value):
+    with h5py.File(path, "r+") as h5:
+        a = h5[key][...]
+        a[row, col] = value
+        h5[key][...] = a
+
+
 @pytest.mark.parametrize("make,needle", [
     (lambda pm, p: _npz(pm, p, actions=lambda a: a * 50), "'actions' leave [-1, 1] (min -50, max 50)"),
     (lambda pm, p: _npz(pm, p, observations=_set_nan), "NaN"),
@@ -88,15 +110,7 @@ def _set_nan(a):
 def test_dataset_info_and_train_refuse_the_same_files_alike(pm_file, tmp_path, capsys, make, needle):
     bad = tmp_path / "copy.npz"
     make(pm_file, bad)
-    said = []
-    for argv in (["dataset", "info", str(bad)], ["train", "--dataset", str(bad), "--algo", "gcmbc", "--steps", "1",
-                                                 "--out", str(tmp_path / "run")]):
-        assert main(argv) == 2, argv
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and needle in err and str(bad) in err, err
-        said.append(err.split(": error: ", 1)[1])
-    assert said[0] == said[1]  # one validator: the same words from both commands
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.npz"]
+    _refused_alike(bad, tmp_path, capsys, needle)
 
 
 def test_a_locomotion_hdf5_is_refused_alike_by_dataset_info_and_train(tmp_path, capsys):
@@ -104,34 +118,12 @@ def test_a_locomotion_hdf5_is_refused_alike_by_dataset_info_and_train(tmp_path, 
 
     bad = tmp_path / "pointmaze-medium-navigate-v0.hdf5"
     generate("pointmaze-medium-navigate-v0", episodes=2, steps=50, val_episodes=0, out=bad, progress=False)
-    with h5py.File(bad, "r+") as h5:
-        a = h5["actions"][...]
-        a[7, 1] = 50.0
-        h5["actions"][...] = a
-    said = []
-    for argv in (["dataset", "info", str(bad)], ["train", "--dataset", str(bad), "--algo", "gcmbc", "--steps", "1",
-                                                 "--out", str(tmp_path / "run")]):
-        assert main(argv) == 2, argv
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and "'actions' leave [-1, 1] (min -1, max 50)" in err, err
-        said.append(err.split(": error: ", 1)[1])
-    assert said[0] == said[1]
-    assert not (tmp_path / "run").exists()
+    _set_actions(bad, "actions", 7, 1, 50.0)  # `dataset info` used to skip the actions
+    _refused_alike(bad, tmp_path, capsys, "'actions' leave [-1, 1] (min -1, max 50)")
 
 
 def test_a_manipulation_file_is_refused_alike_by_dataset_info_and_train(small_lift_barrier, tmp_path, capsys):
     bad = tmp_path / "copy.hdf5"
     shutil.copy(small_lift_barrier, bad)
-    with h5py.File(bad, "r+") as h5:
-        a = h5["actions/agent_1"][...]
-        a[0, 0] = 50.0
-        h5["actions/agent_1"][...] = a
-    said = []
-    for argv in (["dataset", "info", str(bad)], ["train", "--dataset", str(bad), "--algo", "gcmbc", "--steps", "1",
-                                                 "--out", str(tmp_path / "run")]):
-        assert main(argv) == 2, argv
-        err = capsys.readouterr().err.strip()
-        assert len(err.splitlines()) == 1 and "'actions/agent_1' has values outside [-1, 1]" in err, err
-        said.append(err.split(": error: ", 1)[1])
-    assert said[0] == said[1]
-    assert not (tmp_path / "run").exists()
+    _set_actions(bad, "actions/agent_1", 0, 0, 50.0)
+    _refused_alike(bad, tmp_path, capsys, "'actions/agent_1' has values outside [-1, 1]")
