@@ -15,14 +15,14 @@ from collections import deque
 import numpy as np
 import torch
 
+from baselines.sampler import pad_stack
+
 
 def stack_agents(per_env: list[dict], names, obs_shape: tuple) -> np.ndarray:
     """Per-env dicts of per-agent observations -> (A, K, *obs_shape): images as uint8, vectors as float32
     zero-padded to the widest agent (the sampler's layout)."""
     if len(obs_shape) == 3:
         return np.stack([np.stack([np.asarray(d[n], dtype=np.uint8) for d in per_env]) for n in names])
-    from baselines.sampler import pad_stack
-
     return pad_stack([np.stack([np.asarray(d[n], dtype=np.float32).reshape(-1) for d in per_env]) for n in names],
                      width=obs_shape[0])[0]
 

@@ -51,6 +51,7 @@ def _train(args):
     import torch
 
     from mango_loco.expert.sac import SACConfig, train
+    from mangobench.commands import duration
 
     if args.device == "cuda" and not torch.cuda.is_available():
         raise ValueError("--device cuda requested but torch sees no CUDA device; use --device cpu")
@@ -77,7 +78,7 @@ def _train(args):
     cfg = SACConfig(total_steps=args.steps, seed=args.seed, device=args.device, **overrides)
     summary = train(cfg, args.out, resume=args.resume)
     print(
-        f"trained to step {summary['step']} ({summary['episodes']} episodes, {summary['wall_s'] / 60:.1f} min); "
+        f"trained to step {summary['step']} ({summary['episodes']} episodes, {duration(summary['wall_s'])}); "
         f"best eval speed {summary['best_speed']:.3f} m/s; policy: {summary['out_dir']}/best_policy.pt"
     )
     return 0
