@@ -11,6 +11,7 @@ import torch
 
 from baselines import train as training
 from baselines.common import Spec
+from baselines.encoders import bf16_is_native
 from baselines.gcmbc import GCMBC, GCMBCConfig
 from baselines.gcomar import GCOMAR, GCOMARConfig
 from baselines.gcomiga import GCOMIGA, GCOMIGAConfig
@@ -148,9 +149,11 @@ def test_tiny_pixel_gcmbc_learns_to_descend(small_lift_barrier, tmp_path):
     from eval.policies import scripted_policy
     from eval.run_goals import evaluate, evaluate_agent
 
+    # bf16 where it is native (about 2x faster); on an AVX2-only CPU emulated bf16 runs ~10x slower than fp32
+    precision = "bf16" if bf16_is_native() else "fp32"
     cfg = training.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
         "steps": 1500, "batch_size": 32, "hidden": 64, "layers": 2, "encoder_dim": 64, "p_aug": 0.5,
-        "final_eval_episodes": 0, "log_every": 100, "save_every": 600, "precision": "bf16"})
+        "final_eval_episodes": 0, "log_every": 100, "save_every": 600, "precision": precision})
     training.train(cfg, tmp_path / "run", progress=False)
     agent, config, _ = training.load_agent(tmp_path / "run")
     learned = evaluate_agent(agent, config, episodes=8, seed=1, max_steps=50, envs=2)
