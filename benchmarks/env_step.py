@@ -12,10 +12,8 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium
 import numpy as np
 
-import ogbench.locomaze  # noqa: F401
 from mango_loco import make_env, tasks
 
 
@@ -48,7 +46,7 @@ def main():
              ("antsoccer-arena-navigate-v0", "2x4"), ("pointmaze-medium-navigate-v0", "2x1")]
     print(f"{'task':30s} {'conf':5s} {'raw steps/s':>12s} {'multi-agent':>12s} {'ratio':>6s} {'overhead':>9s}")
     for name, conf in cases:
-        raw = gymnasium.make(tasks.ogbench_env_id(name))
+        raw = tasks.make_ogbench(tasks.ogbench_env_id(name))
         ma = make_env(name, conf)
         rng = np.random.default_rng(0)
         global_actions = rng.uniform(-1, 1, (args.steps, ma.partition.global_action_dim))

@@ -244,10 +244,7 @@ def _worker_env(name: str, expert, dribbler=None):
     """One env + controller per process, reused across chunks (building them costs ~1 s)."""
     key = (name, str(expert), str(dribbler))
     if key not in _WORKER_STATE:
-        import gymnasium
-        import ogbench.locomaze  # noqa: F401
-
-        env = gymnasium.make(tasks.ogbench_env_id(name), terminate_at_goal=False).unwrapped
+        env = tasks.make_ogbench(tasks.ogbench_env_id(name), terminate_at_goal=False).unwrapped
         fam = tasks.family(name)
         _WORKER_STATE[key] = (env, Guide(env), controller_for(fam, expert, maze=env, dribbler=dribbler))
     return _WORKER_STATE[key]

@@ -63,10 +63,7 @@ def find_file(name_or_path, split: str = "train") -> Path:
 @functools.lru_cache(maxsize=None)
 def task_model(name: str):
     """The MuJoCo model of a task's ogbench env (joint layout, dims); built once per process."""
-    import gymnasium
-    import ogbench.locomaze  # noqa: F401
-
-    env = gymnasium.make(tasks.ogbench_env_id(name))
+    env = tasks.make_ogbench(tasks.ogbench_env_id(name))
     model = env.unwrapped.model
     maze_map = np.array(env.unwrapped.maze_map)
     env.close()
@@ -205,15 +202,12 @@ def cells_of(maze_xy_to_ij, xy: np.ndarray) -> np.ndarray:
 
 def stats(name_or_path, split: str = "train") -> dict:
     """Figures a user checks a dataset by: sizes, share of free maze cells visited, goal success."""
-    import gymnasium
-    import ogbench.locomaze  # noqa: F401
-
     # actions are read too, only to be validated: a file `mango train` refuses must not pass here
     arrays, attrs = load_arrays(name_or_path, split, keys=("observations", "actions", "qpos", "infos/success"))
     name = attrs["name"]
     ends = arrays["episode_ends"]
     obs = arrays["observations"]
-    env = gymnasium.make(tasks.ogbench_env_id(name))
+    env = tasks.make_ogbench(tasks.ogbench_env_id(name))
     maze = env.unwrapped
     free = {tuple(c) for c in np.argwhere(maze.maze_map == 0)}
     cells = {tuple(c) for c in cells_of(maze.xy_to_ij, obs[:, :2])} & free

@@ -7,7 +7,6 @@ re-expresses rewards in the goal-conditioned convention (0 at the goal, -1 elsew
 
 from __future__ import annotations
 
-import gymnasium
 import numpy as np
 from gymnasium.spaces import Box
 from pettingzoo import ParallelEnv
@@ -24,9 +23,7 @@ class MultiAgentMazeEnv(ParallelEnv):
         tasks.check_conf(name, agent_conf)
         self.agent_conf = agent_conf
 
-        import ogbench.locomaze  # noqa: F401  (registers the ogbench gymnasium ids)
-
-        self._env = gymnasium.make(
+        self._env = tasks.make_ogbench(
             tasks.ogbench_env_id(name), render_mode="rgb_array", width=render_width, height=render_height, **ogbench_kwargs
         )
         self.maze = self._env.unwrapped  # ogbench MazeEnv/BallEnv: oracle subgoals, xy helpers, task infos

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
+
 from mangobench.task_names import split_loco_name
 
 from .partitions import FAMILY_CONFS
@@ -52,3 +55,21 @@ def ogbench_env_id(name: str) -> str:
     """The ogbench gymnasium id behind a dataset name: 'antmaze-medium-navigate-v0' -> 'antmaze-medium-v0'."""
     fam, maze, _ = parse(name)
     return f"{fam}-{maze}-v0"
+
+
+def make_ogbench(env_id: str, **kwargs):
+    """``gymnasium.make`` of an ogbench env id, without the file ogbench leaves behind.
+
+    ogbench's maze and ball envs write their MJCF to a new ``tempfile.mkstemp`` file on every construction
+    and never delete it: a few hundred files in /tmp after one test suite. MuJoCo compiles the model in the
+    constructor and does not read the file again, so it is removed here."""
+    import gymnasium
+    import ogbench.locomaze  # noqa: F401  (registers the ogbench gymnasium ids)
+    import ogbench.online_locomotion  # noqa: F401
+
+    env = gymnasium.make(env_id, **kwargs)
+    path = getattr(env.unwrapped, "fullpath", "")
+    if (path.endswith(".xml") and os.path.dirname(path) == tempfile.gettempdir()
+            and os.path.basename(path).startswith("tmp") and os.path.exists(path)):
+        os.remove(path)
+    return env

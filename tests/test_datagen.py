@@ -6,15 +6,14 @@ import subprocess
 import sys
 import time
 
-import gymnasium
 import h5py
 import numpy as np
 import pytest
 
-import ogbench.locomaze  # noqa: F401
 from mango_loco import datagen, load_dataset, oracle
 from mango_loco.datagen import Guide, generate, maze_episode
 from mango_loco.oracle import point_controller
+from mango_loco.tasks import make_ogbench
 from mangobench.cli import main as mango
 
 POINT = "pointmaze-medium-navigate-v0"
@@ -34,7 +33,7 @@ def assert_same(a, b):
 
 @pytest.fixture(scope="module")
 def point_env():
-    env = gymnasium.make("pointmaze-medium-v0", terminate_at_goal=False).unwrapped
+    env = make_ogbench("pointmaze-medium-v0", terminate_at_goal=False).unwrapped
     return env, Guide(env)
 
 

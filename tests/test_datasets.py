@@ -2,15 +2,14 @@
 
 import shutil
 
-import gymnasium
 import h5py
 import numpy as np
 import pytest
 
-import ogbench.locomaze  # noqa: F401
 from mango_loco import dataset_files, load_dataset
 from mango_loco.datagen import generate
 from mango_loco.partitions import ANT_CONFS, resolve
+from mango_loco.tasks import make_ogbench
 from mangobench.cli import main as mango
 from mangobench.paths import split_path
 from mangobench.h5store import write_h5
@@ -89,7 +88,7 @@ def test_names_resolve_in_mangobench_data_then_ogbench_dir(point_file, tmp_path,
 
 def _ant_rollout(steps=30):
     """Real antmaze states under random actions, in the file format (not a generated dataset)."""
-    env = gymnasium.make("antmaze-medium-v0").unwrapped
+    env = make_ogbench("antmaze-medium-v0").unwrapped
     ob, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     obs, acts, qpos, qvel = [], [], [], []
@@ -209,7 +208,7 @@ def test_npz_missing_key_and_unknown_task_name(tmp_path):
 
 
 def test_cells_of_agrees_with_ogbench_xy_to_ij():
-    env = gymnasium.make("antmaze-large-v0").unwrapped
+    env = make_ogbench("antmaze-large-v0").unwrapped
     xy = np.random.default_rng(0).uniform(-6, 46, size=(500, 2))
     np.testing.assert_array_equal(dataset_files.cells_of(env.xy_to_ij, xy), [env.xy_to_ij(p) for p in xy])
 

@@ -5,16 +5,15 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium
 import numpy as np
 import pytest
 import torch
 
-import ogbench.locomaze  # noqa: F401
 from mango_loco.expert import DEFAULT_CHECKPOINT, ExpertController, load_expert
 from mango_loco.expert.learned_dribbler import load_dribbler
 from mango_loco.expert.policy import Actor, policy_payload
 from mango_loco.expert.sac import SACConfig, load_training_checkpoint, train
+from mango_loco.tasks import make_ogbench
 
 needs_checkpoint = pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="assets/ant_expert.pt not committed")
 
@@ -30,7 +29,7 @@ def _walk(env, controller, start_ij, direction, steps=100):
 
 @needs_checkpoint
 def test_committed_expert_walks_commanded_directions_in_antmaze_medium():
-    env = gymnasium.make("antmaze-medium-v0")
+    env = make_ogbench("antmaze-medium-v0")
     controller = load_expert(model=env.unwrapped.model)
     # Row 6 of the medium maze is free from column 1 to 3: about 10 m of corridor along x.
     east = _walk(env, controller, (6, 1), (1.0, 0.0))
@@ -59,10 +58,10 @@ def test_online_training_ant_is_the_maze_ant():
 
     online = make_direction_env()
     for env_id in ("antmaze-medium-v0", "antsoccer-arena-v0"):
-        maze = gymnasium.make(env_id)
+        maze = make_ogbench(env_id)
         check_same_ant(online.unwrapped.model, maze.unwrapped.model)
         maze.close()
-    bad = gymnasium.make("antmaze-medium-v0")
+    bad = make_ogbench("antmaze-medium-v0")
     bad.unwrapped.model.actuator_gear[0, 0] = 15.0
     with pytest.raises(ValueError, match="maze ant differs"):
         check_same_ant(online.unwrapped.model, bad.unwrapped.model)

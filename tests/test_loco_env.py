@@ -183,3 +183,18 @@ def test_bad_actions(envs):
         env.step({**good, "agent_1": np.array([0, np.nan, 0, 0])})
     with pytest.raises(ValueError, match="task_id"):
         env.reset(seed=0, options={"task_id": 6})
+
+
+def test_building_envs_leaves_no_files_in_the_temp_dir(tmp_path, monkeypatch):
+    """ogbench writes each maze's MJCF to a fresh temporary file; building, stepping and rendering our envs
+    (maze and ball) must leave the temp dir as it was."""
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    for name, conf in (("pointmaze-medium-navigate-v0", "2x1"), ("antsoccer-arena-navigate-v0", "2x4")):
+        env = make_env(name, conf)
+        obs, _ = env.reset(seed=0)
+        env.step({a: env.action_space(a).sample() for a in env.agents})
+        assert env.render().ndim == 3
+        env.close()
+    assert list(tmp_path.iterdir()) == []

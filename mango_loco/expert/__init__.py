@@ -41,8 +41,7 @@ class ExpertController:
 
 def default_layout(obs_dim: int):
     """Expert input/output indices for ogbench's antmaze (29-d) or antsoccer (42-d) obs, resolved from its model."""
-    import gymnasium
-    import ogbench.locomaze  # noqa: F401
+    from mango_loco.tasks import make_ogbench
 
     from .policy import ant_state_index
 
@@ -51,7 +50,7 @@ def default_layout(obs_dim: int):
         raise ValueError(
             f"global obs of dim {obs_dim} is neither antmaze (29) nor antsoccer (42); pass model= to load_expert"
         )
-    env = gymnasium.make(env_id)
+    env = make_ogbench(env_id)
     try:
         return ant_state_index(env.unwrapped.model)
     finally:

@@ -84,10 +84,9 @@ def load_dribbler(path=None, model=None) -> LearnedDribbler:
         raise ValueError(f"{path or DEFAULT_DRIBBLER} is a {payload['obs_dim']}-input policy, not the "
                          f"{DRIBBLE_OBS_DIM}-input dribbler; train one with `mango expert train --task dribble`")
     if model is None:
-        import gymnasium
-        import ogbench.locomaze  # noqa: F401
+        from mango_loco.tasks import make_ogbench
 
-        env = gymnasium.make("antsoccer-arena-v0")
+        env = make_ogbench("antsoccer-arena-v0")
         model = env.unwrapped.model
         env.close()
     info = {k: payload[k] for k in ("steps", "hidden", "layers", "config")}
@@ -100,9 +99,9 @@ def make_dribble_env(episode_steps: int = EPISODE_STEPS):
     """The dribbling task (module docstring) as a gymnasium env whose observation is the dribbler's input and
     whose action is the policy's output order."""
     import gymnasium
-    import ogbench.online_locomotion  # noqa: F401
 
     from mango_loco.navigation import plan_direction
+    from mango_loco.tasks import make_ogbench
 
     class DribbleTask(gymnasium.Wrapper):
         def __init__(self, env):
@@ -147,7 +146,7 @@ def make_dribble_env(episode_steps: int = EPISODE_STEPS):
             return self._obs(), reward, terminated, truncated, info
 
     # ogbench renders once in its constructor (to place its camera), so a render mode is required.
-    env = gymnasium.make("online-antball-v0", render_mode="rgb_array", width=32, height=32,
+    env = make_ogbench("online-antball-v0", render_mode="rgb_array", width=32, height=32,
                          max_episode_steps=episode_steps)
     return DribbleTask(env)
 
