@@ -147,7 +147,7 @@ def make_dribble_env(episode_steps: int = EPISODE_STEPS):
 
     # ogbench renders once in its constructor (to place its camera), so a render mode is required.
     env = make_ogbench("online-antball-v0", render_mode="rgb_array", width=32, height=32,
-                         max_episode_steps=episode_steps)
+                       max_episode_steps=episode_steps)
     return DribbleTask(env)
 
 
