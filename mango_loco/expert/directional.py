@@ -13,11 +13,11 @@ DT = 0.1  # seconds per control step (timestep 0.02 x frame_skip 5, as in the ma
 
 
 def make_direction_env(resample_interval: int = 100):
-    import gymnasium
-    import ogbench.online_locomotion  # noqa: F401  (registers online-ant-v0)
     from ogbench.online_locomotion.wrappers import GymXYWrapper
 
-    return GymXYWrapper(gymnasium.make("online-ant-v0"), resample_interval=resample_interval)
+    from mango_loco.tasks import make_ogbench
+
+    return GymXYWrapper(make_ogbench("online-ant-v0"), resample_interval=resample_interval)
 
 
 def check_same_ant(online_model, maze_model) -> None:
