@@ -151,7 +151,8 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
         check_run_folder(ckpt_path, ckpt)
         saved = ckpt["config"]
         check_dims(ckpt_path, saved)
-        config = {**saved, "steps": config.get("steps", saved["steps"])}  # --steps may extend a run
+        # --steps may extend a run; --threads may change with the machine (bit-exact resume needs the same count)
+        config = {**saved, "steps": config.get("steps", saved["steps"]), "threads": config.get("threads", saved.get("threads", 0))}
         done = run_dir / "results.json"
         if int(ckpt["step"]) >= config["steps"] and done.is_file():  # finished: keep its evaluation, add none
             return {**json.loads(done.read_text()), "already_finished": True}

@@ -205,10 +205,13 @@ def test_resume_refuses_flags_that_disagree_with_the_saved_run(pm_file, tmp_path
         assert main(["train", "--out", str(tmp_path / "run"), "--resume", *argv]) == 2
         assert needle in capsys.readouterr().err, argv
     assert (tmp_path / "run" / "checkpoint.pt").read_bytes() == before
-    # flags equal to the saved run's are fine, and --steps extends it
+    # flags equal to the saved run's are fine, --steps extends it, and --threads (how, not what) may change
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["threads"] == 0
     assert main(["train", "--out", str(tmp_path / "run"), "--resume", "--algo", "gcmbc", "--batch-size", "32",
-                 "--steps", "6", "--no-progress"]) == 0
-    assert torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)["step"] == 6
+                 "--steps", "6", "--threads", "1", "--no-progress"]) == 0
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    assert ckpt["step"] == 6 and ckpt["config"]["threads"] == 1
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["threads"] == 1
 
 
 def test_cli_missing_checkpoint(tmp_path, capsys):

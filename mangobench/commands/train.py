@@ -31,7 +31,8 @@ def add_arguments(parser):
     parser.add_argument("--device", default=None, help="cpu (default) or cuda")
     parser.add_argument("--out", default=None, help="run folder (default runs/<task>-<conf>-<algo>-s<seed>)")
     parser.add_argument("--resume", action="store_true",
-                        help="continue the run in --out from its checkpoint (its saved config; --steps may extend it)")
+                        help="continue the run in --out from its checkpoint (its saved config; --steps may extend it, "
+                             "--threads may change; the same thread count keeps it bit-exact)")
     parser.add_argument("--eval-every", type=nonnegative_int, default=None, help="evaluate every N steps (0: only at the end)")
     parser.add_argument("--eval-episodes", type=positive_int, default=None, help="episodes per goal, periodic evaluations")
     parser.add_argument("--final-eval-episodes", type=nonnegative_int, default=None, help="episodes per goal at the end (default 50)")
@@ -67,7 +68,8 @@ def run(args):
         if not args.out:
             raise ValueError("--resume needs --out DIR (the run folder to continue)")
         check_resume_flags(args, overrides, training.read_checkpoint(args.out))
-        result = training.train({"steps": args.steps} if args.steps else {}, args.out, resume=True,
+        changed = {k: v for k, v in (("steps", args.steps), ("threads", args.threads)) if v is not None}
+        result = training.train(changed, args.out, resume=True,
                                 progress=not args.no_progress, evaluate=evaluate_agent)
         if result.get("already_finished"):
             print(f"{args.out} finished at step {result['step']} already (results in {Path(args.out) / 'results.json'});"
@@ -95,7 +97,7 @@ def check_resume_flags(args, overrides: dict, ckpt: dict):
     saved = ckpt["config"]
     named = {"dataset": args.dataset, "agent_conf": args.agent_conf, "algo": args.algo}
     for key, value in {**named, **overrides}.items():
-        if value is None or key == "steps":
+        if value is None or key in ("steps", "threads"):
             continue
         was = saved.get(key, saved.get("agent", {}).get(key, "<unset>"))
         if key == "dataset" and str(value) in (saved.get("task"), saved.get("dataset")):
