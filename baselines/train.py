@@ -138,6 +138,10 @@ class _CSV:
             w.writerow(row)
 
 
+# --steps may extend a run; --threads may follow the machine (bit-exact resume needs the same count)
+CHANGEABLE_ON_RESUME = ("steps", "threads")
+
+
 def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds=None, evaluate=None) -> dict:
     """Train (or resume) the run in ``run_dir``; returns {"step", "train_wall_s", "final_eval"}.
 
@@ -151,8 +155,7 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
         check_run_folder(ckpt_path, ckpt)
         saved = ckpt["config"]
         check_dims(ckpt_path, saved)
-        # --steps may extend a run; --threads may change with the machine (bit-exact resume needs the same count)
-        config = {**saved, "steps": config.get("steps", saved["steps"]), "threads": config.get("threads", saved.get("threads", 0))}
+        config = {"threads": 0, **saved, **{k: config[k] for k in CHANGEABLE_ON_RESUME if k in config}}
         done = run_dir / "results.json"
         if int(ckpt["step"]) >= config["steps"] and done.is_file():  # finished: keep its evaluation, add none
             return {**json.loads(done.read_text()), "already_finished": True}

@@ -68,7 +68,7 @@ def run(args):
         if not args.out:
             raise ValueError("--resume needs --out DIR (the run folder to continue)")
         check_resume_flags(args, overrides, training.read_checkpoint(args.out))
-        changed = {k: v for k, v in (("steps", args.steps), ("threads", args.threads)) if v is not None}
+        changed = {k: getattr(args, k) for k in training.CHANGEABLE_ON_RESUME if getattr(args, k) is not None}
         result = training.train(changed, args.out, resume=True,
                                 progress=not args.no_progress, evaluate=evaluate_agent)
         if result.get("already_finished"):
@@ -94,10 +94,12 @@ def run(args):
 
 def check_resume_flags(args, overrides: dict, ckpt: dict):
     """``--resume`` continues the saved run: a flag that disagrees with its config is an error, not ignored."""
+    from baselines.train import CHANGEABLE_ON_RESUME
+
     saved = ckpt["config"]
     named = {"dataset": args.dataset, "agent_conf": args.agent_conf, "algo": args.algo}
     for key, value in {**named, **overrides}.items():
-        if value is None or key in ("steps", "threads"):
+        if value is None or key in CHANGEABLE_ON_RESUME:
             continue
         was = saved.get(key, saved.get("agent", {}).get(key, "<unset>"))
         if key == "dataset" and str(value) in (saved.get("task"), saved.get("dataset")):
