@@ -14,6 +14,8 @@ from robosuite.environments.manipulation.two_arm_env import TwoArmEnv
 from robosuite.models.arenas import TableArena
 from robosuite.models.tasks import ManipulationTask
 
+from .control import FastControl
+
 TABLE_TOP_Z = 0.8
 BASE_DISTANCE = 0.75  # each arm's base sits this far from the table centre (DESIGN.md §3)
 TABLE_SIZE = (0.8, 2 * (BASE_DISTANCE - 0.16), 0.05)  # robosuite puts the Panda base 0.16 m behind the edge
@@ -82,6 +84,13 @@ class TwoPandaTable(TwoArmEnv):
         )
         defaults.update(kwargs)
         super().__init__(**defaults)
+
+    def control_step(self, action):
+        """One control step, bit-identical to robosuite's ``step`` but without its observables (control.py)."""
+        fast = getattr(self, "_fast_control", None)
+        if fast is None or fast.data is not self.sim.data._data:  # a hard reset builds a new simulator
+            self._fast_control = fast = FastControl(self)
+        fast.step(action)
 
     # robosuite hooks -------------------------------------------------------------------------
     def reward(self, action=None):

@@ -210,7 +210,7 @@ class BimanualEnv(ParallelEnv):
     def step(self, actions):
         if not self.agents:
             raise ValueError("step() called on a finished episode; call reset() first")
-        self.task.step(self.task_action(actions))
+        self.task.control_step(self.task_action(actions))
         self.steps += 1
         holds = self.task.goal_checks(self._memo)
         k = self.active_goal

@@ -30,7 +30,7 @@ def run_expert_episode(task, seed, noise=0.0, jitter=0, frozen=None, max_steps=N
     rest = [task.end_pos(i)[2] for i in (0, 1)] if hasattr(task, "end_pos") else None
     for step in range(max_steps or task.horizon):
         a = expert.act()
-        task.step(np.concatenate([a["agent_0"], a["agent_1"]]))
+        task.control_step(np.concatenate([a["agent_0"], a["agent_1"]]))
         holds = task.goal_checks(memo)
         ever = [e or bool(h) for e, h in zip(ever, holds)]
         if rest is not None:
