@@ -93,6 +93,11 @@ class TwoPandaTable(TwoArmEnv):
         fast.step(action)
 
     # robosuite hooks -------------------------------------------------------------------------
+    def edit_model_xml(self, xml_str):
+        # keep the XML the simulator is compiled from: the agent cameras' light twin is built from it
+        self.sim_xml = super().edit_model_xml(xml_str)
+        return self.sim_xml
+
     def reward(self, action=None):
         return 0.0  # datasets are reward-free; success comes from the goal predicates
 

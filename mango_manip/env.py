@@ -13,6 +13,7 @@ from gymnasium.spaces import Box, Dict
 from pettingzoo import ParallelEnv
 
 from .arena import AGENT_CAMERAS, GLOBAL_CAMERA, HORIZON
+from .light_meshes import light_model
 
 AGENTS = ("agent_0", "agent_1")
 PROPRIO_DIM = 23  # joint qpos 7, joint qvel 7, finger qpos 2, gripper-site position 3, quaternion (wxyz) 4
@@ -36,7 +37,7 @@ class BimanualEnv(ParallelEnv):
     metadata = {"name": "mango_manip", "render_modes": ["rgb_array"], "is_parallelizable": True}
 
     def __init__(self, name, image_size=64, render_size=(256, 256), proprio=False, effects=False, goals=True,
-                 max_episode_steps=HORIZON):
+                 max_episode_steps=HORIZON, light=True):
         if not 1 <= max_episode_steps <= HORIZON:
             raise ValueError(f"max_episode_steps must be in 1..{HORIZON}, got {max_episode_steps}")
         # the simulator keeps the full horizon: goal images come from the expert's whole run even when an
@@ -46,6 +47,7 @@ class BimanualEnv(ParallelEnv):
         self.goal_names = tuple(self.task.goal_names)
         self.image_size, self.render_size, self.proprio, self.effects = image_size, tuple(render_size), proprio, effects
         self.compute_goals = goals  # False skips the expert snapshot rollout on reset (dataset generation)
+        self.light = light  # agent cameras draw the light meshes (light_meshes.py); False: the full ones
         self.max_episode_steps = max_episode_steps
         self.render_mode = "rgb_array"
         self.possible_agents = list(AGENTS)
@@ -108,7 +110,8 @@ class BimanualEnv(ParallelEnv):
         from .render import Camera
 
         if self._agent_cam is None:
-            self._agent_cam = Camera(self.model, self.image_size, self.image_size, effects=self.effects)
+            model = light_model(self.task.sim_xml, self.model) if self.light else self.model
+            self._agent_cam = Camera(model, self.image_size, self.image_size, effects=self.effects)
         return np.stack([self._agent_cam.render(self.data, cam) for cam in AGENT_CAMERAS])
 
     def render(self):

@@ -112,6 +112,8 @@ class Camera:
 
     def close(self):
         if self._ctx is not None:
+            # GL object names are per context: free ours in our own context, not in whichever is current
+            self._ctx.make_current()
             self._con.free()
             self._ctx.free()
             self._ctx = None
