@@ -1,15 +1,18 @@
-"""Bimanual env speed in one run: raw mj_step, robosuite step without rendering, the ParallelEnv step with
-both agent cameras, and the agent-view render rate per camera (with and without shadows/multisampling).
+"""Bimanual env speed in one run: the agent-view render rate (full and light meshes), raw mj_step, robosuite's
+own step and ours (control.py) without rendering, the ParallelEnv step with both agent cameras, and the
+evaluator's rate with the committed pixel IHIQL agents for K = 1 (in process) and K = 2 (two workers).
 
-    python benchmarks/manip_step.py [--name lift-barrier] [--steps 200] [--repeats 3]
+    python benchmarks/manip_step.py [--name lift-barrier] [--steps 200] [--repeats 3] [--eval-episodes 4]
 
 Rates are interleaved per repeat so machine noise hits them alike; the best repeat is reported (the 2-core
-box is shared, and the best is the closest to what the code costs).
+box is shared, and the best is the closest to what the code costs). Evaluation rates are env steps per
+second of wall time, goal-image rollouts and worker start-up included.
 """
 
 import argparse
 import json
 import os
+import platform
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -19,7 +22,33 @@ import numpy as np
 
 import mango_manip
 from mango_manip.arena import AGENT_CAMERAS
+from mango_manip.light_meshes import light_model
 from mango_manip.render import Camera, backend
+
+DEMO = "assets/manip/lift-barrier-ihiql.pt"
+
+
+def cpu_name():
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def eval_rate(name, envs, workers, episodes, max_steps):
+    from baselines.checkpoints import load_agent
+    from eval.policies import policy_for
+    from eval.run_goals import evaluate
+
+    agent, config, _ = load_agent(DEMO)
+    policy = policy_for(agent, config["agents"], config["action_dims"])
+    t = time.perf_counter()
+    evaluate(policy, name, episodes=episodes, envs=envs, workers=workers, max_steps=max_steps, progress=False)
+    wall = time.perf_counter() - t
+    return episodes * max_steps / wall, wall  # an upper bound on steps: episodes that finish early count whole
 
 
 def main(argv=None):
@@ -27,6 +56,8 @@ def main(argv=None):
     p.add_argument("--name", default="lift-barrier", choices=mango_manip.TASKS)
     p.add_argument("--steps", type=int, default=200)
     p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--eval-episodes", type=int, default=4, help="episodes of each evaluation rate (0: skip them)")
+    p.add_argument("--eval-max-steps", type=int, default=100)
     a = p.parse_args(argv)
 
     env = mango_manip.make_env(a.name, goals=False)
@@ -35,24 +66,23 @@ def main(argv=None):
     rng = np.random.default_rng(0)
     actions = [{ag: np.r_[rng.uniform(-0.3, 0.3, 7), rng.choice([-1.0, 1.0])].astype(np.float32)
                 for ag in env.possible_agents} for _ in range(a.steps)]
-    effects_cam = Camera(model, 64, 64, effects=True)
-    plain_cam = Camera(model, 64, 64, effects=False)
-    rates = {k: [] for k in ("mj_step", "env_step_no_render", "env_step_two_cameras", "camera_fps", "camera_fps_effects")}
+    cameras = {"camera_fps_full": Camera(model, 64, 64), "camera_fps_light": Camera(light_model(env.task.sim_xml, model), 64, 64)}
+    steps = {"robosuite_step_no_render": lambda act: env.task.step(env.task_action(act)),
+             "env_step_no_render": lambda act: env.task.control_step(env.task_action(act))}
+    rates = {k: [] for k in ("mj_step", *steps, "env_step_two_cameras", *cameras)}
     substeps = int(round(1.0 / (env.task.control_freq * model.opt.timestep)))
     for _ in range(a.repeats):
         env.reset(seed=0, options={"goals": False})
-        state = env.state()
         t = time.perf_counter()
         for _ in range(a.steps * substeps):
             mujoco.mj_step(model, data)
         rates["mj_step"].append(a.steps * substeps / (time.perf_counter() - t))
-        env.set_state(state)
-
-        env.reset(seed=0, options={"goals": False})
-        t = time.perf_counter()
-        for act in actions:
-            env.task.step(env.task_action(act))
-        rates["env_step_no_render"].append(a.steps / (time.perf_counter() - t))
+        for key, step in steps.items():
+            env.reset(seed=0, options={"goals": False})
+            t = time.perf_counter()
+            for act in actions:
+                step(act)
+            rates[key].append(a.steps / (time.perf_counter() - t))
 
         env.reset(seed=0, options={"goals": False})
         t = time.perf_counter()
@@ -62,25 +92,32 @@ def main(argv=None):
                 env.reset(seed=0, options={"goals": False})
         rates["env_step_two_cameras"].append(a.steps / (time.perf_counter() - t))
 
-        for key, cam in (("camera_fps", plain_cam), ("camera_fps_effects", effects_cam)):
+        for key, cam in cameras.items():
             n = max(20, a.steps // 2)
             t = time.perf_counter()
             for k in range(n):
                 cam.render(data, AGENT_CAMERAS[k % 2])
             rates[key].append(n / (time.perf_counter() - t))
     best = {k: round(max(v), 1) for k, v in rates.items()}
-    out = {"task": a.name, "backend": backend(), "steps": a.steps, "repeats": a.repeats,
-           "substeps_per_control_step": substeps, "best": best,
-           "all": {k: [round(x, 1) for x in v] for k, v in rates.items()},
-           "load_avg_1min": round(os.getloadavg()[0], 2)}
+    if a.eval_episodes:
+        for key, envs, workers in (("eval_steps_k1", 1, 0), ("eval_steps_k2", 2, 2)):
+            rate, wall = eval_rate(a.name, envs, workers, a.eval_episodes, a.eval_max_steps)
+            best[key] = round(rate, 1)
+    out = {"task": a.name, "cpu": cpu_name(), "cores": os.cpu_count(), "backend": backend(), "steps": a.steps,
+           "repeats": a.repeats, "substeps_per_control_step": substeps, "best": best,
+           "all": {k: [round(x, 1) for x in v] for k, v in rates.items()}, "load_avg_1min": round(os.getloadavg()[0], 2)}
     print(json.dumps(out, indent=1))
-    print(f"{a.name} [{backend()}]: mj_step {best['mj_step']:.0f}/s ({best['mj_step'] / substeps:.0f} control steps/s "
-          f"of physics), env step {best['env_step_no_render']:.0f}/s without rendering, "
-          f"{best['env_step_two_cameras']:.1f}/s with both agent cameras; one 64x64 agent view "
-          f"{best['camera_fps']:.0f} frames/s ({best['camera_fps_effects']:.0f} with shadows+4x MSAA)")
+    print(f"{a.name} [{backend()}, {out['cpu']}]:")
+    print(f"  one 64x64 agent view: {best['camera_fps_full']:.0f} frames/s full meshes, {best['camera_fps_light']:.0f} light")
+    print(f"  mj_step {best['mj_step']:.0f}/s ({best['mj_step'] / substeps:.0f} control steps/s of physics); env step "
+          f"without rendering: robosuite's {best['robosuite_step_no_render']:.0f}/s, ours {best['env_step_no_render']:.0f}/s; "
+          f"with both agent cameras {best['env_step_two_cameras']:.1f}/s")
+    if a.eval_episodes:
+        print(f"  evaluation ({a.eval_episodes} episodes x {a.eval_max_steps} steps, pixel IHIQL): "
+              f"K=1 {best['eval_steps_k1']:.1f} env steps/s, K=2 (2 workers) {best['eval_steps_k2']:.1f}")
     env.close()
-    effects_cam.close()
-    plain_cam.close()
+    for cam in cameras.values():
+        cam.close()
 
 
 if __name__ == "__main__":

@@ -3,9 +3,14 @@
 A policy has ``reset(slot, env, seed)`` (a new episode starts in env ``slot``) and
 ``act(slots, observations, goals) -> actions`` (lists over the live slots of dicts keyed by agent name).
 ``AgentPolicy`` stacks the live envs into one batch for a trained agent's single forward pass;
-``ChunkedPolicy`` does the same for action-chunking agents (DP), keeping each slot's observation history
-and action queue; ``ScriptedPolicy`` runs one scripted controller (maze oracle, manipulation expert,
-random) per slot. ``policy_for`` picks the adapter an agent needs.
+``ChunkedPolicy`` keeps each slot's observation history and action queue for action-chunking agents (DP);
+``ScriptedPolicy`` makes one scripted controller (maze oracle, manipulation expert, random) per episode,
+beside its env (it reads the simulator), so it is built in the env's worker process. ``policy_for`` picks
+the adapter an agent needs.
+
+Outcomes never depend on how many envs run at once: a forward pass is made over a batch of a fixed size
+(padded with copies of its last row), because torch's CPU kernels round a batch of 1 differently from a
+batch of 2; DP plans one slot per call, with noise from a generator seeded by the slot's episode and step.
 """
 
 from __future__ import annotations
@@ -25,6 +30,24 @@ def stack_agents(per_env: list[dict], names, obs_shape: tuple) -> np.ndarray:
         return np.stack([np.stack([np.asarray(d[n], dtype=np.uint8) for d in per_env]) for n in names])
     return pad_stack([np.stack([np.asarray(d[n], dtype=np.float32).reshape(-1) for d in per_env]) for n in names],
                      width=obs_shape[0])[0]
+
+
+FIXED_BATCH = {"images": 2, "vectors": 32}  # rows per forward pass (more envs: several passes)
+
+
+def fixed_batches(fn, *tensors):
+    """``fn`` over the K axis (dim 1) of ``tensors`` in chunks of a fixed size, the last padded with copies
+    of its last row; the outputs (K on dim 1) are joined and cut back to K."""
+    k = tensors[0].shape[1]
+    size = FIXED_BATCH["images" if tensors[0].dim() >= 5 else "vectors"]
+    outs = []
+    for start in range(0, k, size):
+        chunk = [t[:, start:start + size] for t in tensors]
+        pad = size - chunk[0].shape[1]
+        if pad:
+            chunk = [torch.cat([c, c[:, -1:].expand(-1, pad, *c.shape[2:])], 1) for c in chunk]
+        outs.append(fn(*chunk)[:, : size - pad])
+    return torch.cat(outs, 1)
 
 
 class AgentPolicy:
@@ -51,45 +74,51 @@ class AgentPolicy:
 
     def act(self, slots, observations, goals) -> list[dict]:
         with torch.no_grad():
-            a = self.agent.act(self._tensor(observations), self._tensor(goals), self.temperature, self.generator)
+            a = fixed_batches(lambda o, g: self.agent.act(o, g, self.temperature, self.generator),
+                              self._tensor(observations), self._tensor(goals))
         return self._per_env(a)
 
 
 class ChunkedPolicy(AgentPolicy):
     """An agent that plans action chunks (``predict_action(history, goals)``, Diffusion Policy): per slot the
     last ``n_obs_steps`` observations (the first one repeated at an episode's start, as in training) and the
-    queue of planned actions. Slots whose queue is empty, or whose goal just changed (so the next actions
-    chase the new goal), plan together in one batched call."""
+    queue of planned actions. A slot plans when its queue is empty or its goal just changed (so the next
+    actions chase the new goal), with noise from a generator seeded by its episode seed and step."""
 
     def __init__(self, agent, agent_names, action_dims, seed: int = 0):
         super().__init__(agent, agent_names, action_dims, seed=seed)
+        self.seed = seed
         self.n_obs_steps = agent.cfg.n_obs_steps
-        self.history, self.queue, self.goal = {}, {}, {}
+        self.history, self.queue, self.goal, self.episode, self.steps = {}, {}, {}, {}, {}
 
     def reset(self, slot, env, seed):
         self.history[slot] = deque(maxlen=self.n_obs_steps)
         self.queue[slot] = deque()
         self.goal[slot] = None
+        self.episode[slot], self.steps[slot] = seed, 0
+
+    def _plan(self, slot, goal):
+        history = stack_agents(list(self.history[slot]), self.names, self.obs_shape)[:, None]  # (A, 1, T, ...)
+        self.generator.manual_seed(int(np.random.SeedSequence([self.seed, self.episode[slot], self.steps[slot]])
+                                       .generate_state(1)[0]))
+        with torch.no_grad():  # one slot per call: a batch of 1 whatever K is, so no padding is needed
+            chunk = self.agent.predict_action(torch.from_numpy(history).to(self.device), self._tensor([goal]),
+                                              self.generator)
+        self.queue[slot] = deque(self._per_env(chunk[:, 0]))  # (A, n_action_steps, a): one dict per step
 
     def act(self, slots, observations, goals) -> list[dict]:
-        plan = []
+        out = []
         for slot, obs, goal in zip(slots, observations, goals):
             history = self.history[slot]
             history.append(obs)
             while len(history) < self.n_obs_steps:
                 history.appendleft(history[0])
             if not self.queue[slot] or not _same_goal(goal, self.goal[slot]):
-                plan.append((slot, goal))
                 self.goal[slot] = goal
-        if plan:
-            # (A, K, n_obs_steps, *obs_shape): the history of each planning slot, oldest frame first
-            history = np.stack([stack_agents(list(self.history[s]), self.names, self.obs_shape) for s, _ in plan], 1)
-            with torch.no_grad():
-                chunks = self.agent.predict_action(torch.from_numpy(history).to(self.device),
-                                                   self._tensor([g for _, g in plan]), self.generator)
-            for (slot, _), chunk in zip(plan, chunks.unbind(1)):  # chunk (A, n_action_steps, a): one dict per step
-                self.queue[slot] = deque(self._per_env(chunk))
-        return [self.queue[s].popleft() for s in slots]
+                self._plan(slot, goal)
+            self.steps[slot] += 1
+            out.append(self.queue[slot].popleft())
+        return out
 
 
 def _same_goal(a: dict, b: dict | None) -> bool:
@@ -103,18 +132,25 @@ def policy_for(agent, agent_names, action_dims, seed: int = 0) -> AgentPolicy:
 
 
 class ScriptedPolicy:
-    """One controller per env slot, made by ``factory(env, seed)`` at each episode's start; a controller has
-    ``act(observations, goals) -> dict``."""
+    """A scripted controller per episode, made beside its env by ``controller(env, seed)``; a controller has
+    ``act(observations, goals) -> dict``. Picklable, so a worker process can make its own controllers."""
 
-    def __init__(self, factory, name: str):
-        self.factory, self.name = factory, name
-        self.controllers = {}
+    runs_beside_env = True
 
-    def reset(self, slot, env, seed):
-        self.controllers[slot] = self.factory(env, seed)
+    def __init__(self, kind: str, family: str, noise: float = 0.0):
+        self.kind, self.family, self.noise = kind, family, noise
+        self.name = "oracle" if kind == "oracle" else kind
 
-    def act(self, slots, observations, goals) -> list[dict]:
-        return [self.controllers[s].act(o, g) for s, o, g in zip(slots, observations, goals)]
+    def controller(self, env, seed):
+        if self.kind == "random":
+            from mango_loco.oracle import RandomPolicy  # uniform over each agent's action space, any ParallelEnv
+
+            return RandomPolicy(env, seed=seed)
+        if self.family == "manip":
+            return _Expert(env, seed, self.noise)
+        from mango_loco.oracle import OraclePolicy
+
+        return OraclePolicy(env, noise=self.noise, seed=seed)
 
 
 class _Expert:
@@ -131,17 +167,13 @@ def scripted_policy(kind: str, family: str, noise: float = 0.0) -> ScriptedPolic
     """``expert`` (manipulation: the scripted expert), ``oracle`` (locomotion: the maze oracle + ant expert)
     or ``random`` (uniform actions), for envs of ``family`` ("loco" or "manip")."""
     if kind == "random":
-        from mango_loco.oracle import RandomPolicy  # uniform over each agent's action space, any ParallelEnv
-
-        return ScriptedPolicy(lambda env, seed: RandomPolicy(env, seed=seed), "random")
+        return ScriptedPolicy("random", family)
     if noise < 0:
         raise ValueError(f"--noise must be >= 0, got {noise}")
     if kind == "expert" and family == "manip":
-        return ScriptedPolicy(lambda env, seed: _Expert(env, seed, noise), "expert")
+        return ScriptedPolicy("expert", family, noise)
     if kind in ("oracle", "expert") and family == "loco":
-        from mango_loco.oracle import OraclePolicy
-
-        return ScriptedPolicy(lambda env, seed: OraclePolicy(env, noise=noise, seed=seed), "oracle")
+        return ScriptedPolicy("oracle", family, noise)
     choices = "expert or random" if family == "manip" else "oracle or random"
     raise ValueError(f"unknown policy {kind!r} for a {'manipulation' if family == 'manip' else 'locomotion'} task; "
                      f"choose {choices}")

@@ -2,7 +2,7 @@
 
     python eval/run_goals.py --run DIR | --checkpoint PATH | --policy expert|oracle|random --task NAME
         [--agent-conf C] [--episodes N] [--seed S] [--envs K] [--video-dir DIR] [--video-episodes V]
-        [--out FILE] [--threads T] [--max-steps T] [--device D]
+        [--workers W] [--out FILE] [--threads T] [--max-steps T] [--device D]
 
 Goals are numbered 1..5 in both families.
   * Locomotion: OGBench's five goals, each from a fresh reset (episode ``ep`` of goal ``k`` uses seed
@@ -11,7 +11,8 @@ Goals are numbered 1..5 in both families.
     ``--episodes`` episodes; per goal the fraction of episodes that reached it, the mean number of goals
     reached, and whole-task success (goal 5). Episode seeds come from their own stream, never one of the
     dataset's episode seeds.
-K envs run in lockstep with one batched policy call per step. ``mango eval`` is this command, and the
+K envs run in lockstep with one batched policy call per step, in W worker processes (one per core by
+default; eval/env_pool.py); an episode's outcome does not depend on K or W. ``mango eval`` is this command, and the
 trainer's periodic evaluation calls ``evaluate_agent``. Bad input exits with code 2 and one line.
 """
 
@@ -24,10 +25,12 @@ import json
 import os
 import sys
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
+from eval.env_pool import family_of, make_pool
 from mangobench.io import check_writable_dir, check_writable_file
 
 EVAL_SPLIT_ID = 2  # manipulation datagen's streams: train 0, val 1; evaluation draws from stream 2
@@ -87,60 +90,46 @@ class GoalReport:
 # ------------------------------------------------------------------------------------------ running
 
 
-def family_of(task: str) -> str:
-    import mango_manip
-
-    return "manip" if task in mango_manip.TASKS else "loco"
-
-
-def make_envs(task: str, agent_conf: str | None, count: int, max_steps: int | None = None):
-    kwargs = {"max_episode_steps": max_steps} if max_steps else {}
-    if family_of(task) == "manip":
-        import mango_manip
-
-        return [mango_manip.make_env(task, **kwargs) for _ in range(count)]
-    from mango_loco import make_env
-
-    return [make_env(task, agent_conf, **kwargs) for _ in range(count)]
-
-
-def run_episodes(envs, policy, resets, record: int = 0, frame=None, bar=None):
-    """Run one episode per ``(seed, options)`` in ``resets``, ``len(envs)`` at a time in lockstep.
+def run_episodes(pool, policy, resets, record: int = 0, frame=None, bar=None):
+    """Run one episode per ``(seed, options)`` in ``resets`` on the pool's K envs in lockstep.
 
     Returns (outcomes, videos): per episode ``(max success over its steps, its last infos)``; the frames
-    (``frame(env, obs, infos)``) of the first ``record`` episodes."""
+    (``frame(env, obs, infos)``, made beside the env) of the first ``record`` episodes."""
     outcomes, videos = [None] * len(resets), [[] for _ in range(min(record, len(resets)))]
-    state = {}  # slot -> [episode, obs, goals, success, infos]
+    scripted = policy if getattr(policy, "runs_beside_env", False) else None
+    state = {}  # slot -> [episode, obs, goals, success]
     pending = iter(range(len(resets)))
 
     def start(slot):
         ep = next(pending, None)
         if ep is None:
             return
-        env = envs[slot]
         seed, options = resets[ep]
-        obs, infos = env.reset(seed=seed, options=options)
-        policy.reset(slot, env, seed)
-        state[slot] = [ep, obs, {a: infos[a]["goal"] for a in env.agents}, 0.0, infos]
-        if ep < record:
-            videos[ep].append(frame(env, obs, infos))
+        obs, infos, _, image = pool.reset(slot, seed, options, scripted, frame if ep < record else None)
+        if scripted is None:
+            policy.reset(slot, None, seed)
+        state[slot] = [ep, obs, {a: infos[a]["goal"] for a in infos}, 0.0]
+        if image is not None:
+            videos[ep].append(image)
 
-    for slot in range(len(envs)):
+    for slot in range(pool.size):
         start(slot)
     while state:
         slots = sorted(state)
-        actions = policy.act(slots, [state[s][1] for s in slots], [state[s][2] for s in slots])
-        for slot, act in zip(slots, actions):
-            env, st = envs[slot], state[slot]
-            obs, _, _, _, infos = env.step(act)
+        if scripted is None:
+            actions = policy.act(slots, [state[s][1] for s in slots], [state[s][2] for s in slots])
+        else:
+            actions = [None] * len(slots)
+        for slot, (obs, infos, done, image) in zip(slots, pool.step(slots, actions)):
+            st = state[slot]
             first = next(iter(infos.values()))
-            st[1], st[3], st[4] = obs, max(st[3], float(first["success"])), infos
+            st[1], st[3] = obs, max(st[3], float(first["success"]))
             if "goal" in first:  # manipulation: the goal image moves on with the active goal
                 st[2] = {a: infos[a]["goal"] for a in infos}
-            if st[0] < record:
-                videos[st[0]].append(frame(env, obs, infos))
-            if not env.agents:
-                outcomes[st[0]] = (st[3], st[4])
+            if image is not None:
+                videos[st[0]].append(image)
+            if done:
+                outcomes[st[0]] = (st[3], infos)
                 del state[slot]
                 if bar is not None:
                     bar.update(1)
@@ -159,29 +148,25 @@ def eval_seeds(episodes: int, seed: int, exclude=()) -> list[int]:
     return out
 
 
-def evaluate_manip(envs, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None):
+def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None):
     """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
     from eval.video import manip_frame
 
-    env = envs[0]
+    info = pool.info
     seeds = eval_seeds(episodes, seed, exclude_seeds)
-    outcomes, videos = run_episodes(envs, policy, [(s, {"goal": 0}) for s in seeds], video_episodes, manip_frame, bar)
-    report = GoalReport(env.task_name, "2x1arm", "manip", list(env.goal_names), seeds=seeds)
-    for k in range(len(env.goal_names)):
+    outcomes, videos = run_episodes(pool, policy, [(s, {"goal": 0}) for s in seeds], video_episodes, manip_frame, bar)
+    report = GoalReport(info.task_name, "2x1arm", "manip", list(info.goal_names), seeds=seeds)
+    for k in range(len(info.goal_names)):
         report.per_goal[k + 1] = [float(infos["agent_0"]["reached"][k]) for _, infos in outcomes]
     return report, videos
 
 
-def evaluate_loco_goal(envs, policy, goal: int, episodes: int, seed: int, video_episodes=0, bar=None):
+def evaluate_loco_goal(pool, policy, goal: int, episodes: int, seed: int, video_episodes=0, bar=None):
     """One OGBench goal of a locomotion task, each episode from a fresh reset: (successes, videos)."""
-    from eval.video import loco_frame
+    from eval.video import loco_goal_frame
 
     resets = [(seed + 1000 * goal + ep, {"task_id": goal}) for ep in range(episodes)]
-
-    def frame(env, obs, infos):
-        return loco_frame(env, goal, next(iter(infos.values()))["success"])
-
-    outcomes, videos = run_episodes(envs, policy, resets, video_episodes, frame, bar)
+    outcomes, videos = run_episodes(pool, policy, resets, video_episodes, partial(loco_goal_frame, goal), bar)
     return [success for success, _ in outcomes], videos
 
 
@@ -203,10 +188,12 @@ def torch_threads(n: int | None):
 
 def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 50, seed: int = 0, envs: int | None = None,
              video_dir=None, video_episodes: int = 0, max_steps: int | None = None, exclude_seeds=(), threads: int | None = 1,
-             progress: bool = True, policy_name: str = "", goal_ids=None, videos: dict | None = None) -> GoalReport:
+             progress: bool = True, policy_name: str = "", goal_ids=None, videos: dict | None = None,
+             workers: int | None = None) -> GoalReport:
     """Evaluate ``policy`` (see ``eval.policies``) on ``task``'s goals; records the first ``video_episodes``
     episodes (of every goal, for locomotion) as mp4s under ``video_dir`` and/or as frames into ``videos``.
-    ``goal_ids`` picks locomotion goals (default all five); manipulation episodes always give all in order."""
+    ``goal_ids`` picks locomotion goals (default all five); manipulation episodes always give all in order.
+    The ``envs`` envs run in ``workers`` processes (default one per core; 0: in this process)."""
     from tqdm import tqdm
 
     if episodes < 1:
@@ -217,14 +204,15 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
         raise ValueError(f"--envs must be >= 1, got {envs}")
     if goal_ids is not None and family == "manip":
         raise ValueError(f"--goals is for locomotion tasks; {task}'s episodes give all five goals in order")
-    env_list = make_envs(task, agent_conf, count, max_steps)
+    if workers is not None and workers < 0:
+        raise ValueError(f"--workers must be >= 0, got {workers}")
+    pool = make_pool(task, agent_conf, count, workers, max_steps)
     goals = None
     if family == "loco":
-        all_ids = list(range(1, env_list[0].num_tasks + 1))
+        all_ids = list(range(1, pool.info.num_tasks + 1))
         goals = all_ids if goal_ids is None else list(goal_ids)
         if not goals or any(k not in all_ids for k in goals):
-            for env in env_list:
-                env.close()
+            pool.close()
             raise ValueError(f"goal ids must be among {all_ids} for {task}, got {goals}")
     total = episodes * (len(goals) if goals else 1)
     bar = tqdm(total=total, desc=f"eval {task}", unit="episode", disable=not progress, leave=False)
@@ -232,18 +220,17 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
     try:
         with torch_threads(threads):
             if family == "manip":
-                report, clips = evaluate_manip(env_list, policy, episodes, seed, exclude_seeds, video_episodes, bar)
+                report, clips = evaluate_manip(pool, policy, episodes, seed, exclude_seeds, video_episodes, bar)
                 videos.update({f"{task}_ep{i}": c for i, c in enumerate(clips)})
             else:
-                env = env_list[0]
-                report = GoalReport(env.task_name, env.agent_conf, "loco", [f"goal{k}" for k in goals])
+                info = pool.info
+                report = GoalReport(info.task_name, info.agent_conf, "loco", [f"goal{k}" for k in goals])
                 for k in goals:
-                    report.per_goal[k], clips = evaluate_loco_goal(env_list, policy, k, episodes, seed, video_episodes, bar)
+                    report.per_goal[k], clips = evaluate_loco_goal(pool, policy, k, episodes, seed, video_episodes, bar)
                     videos.update({f"{task}_goal{k}_ep{i}": c for i, c in enumerate(clips)})
     finally:
         bar.close()
-        for env in env_list:
-            env.close()
+        pool.close()
     report.policy = policy_name or getattr(policy, "name", "")
     if video_dir is not None:
         from mangobench.io import write_video
@@ -304,6 +291,8 @@ def add_arguments(p):
     p.add_argument("--episodes", type=positive_int, default=50, help="episodes (manipulation) or episodes per goal (locomotion)")
     p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--envs", type=positive_int, default=None, help="envs run in lockstep (default 2 manipulation, 25 locomotion)")
+    p.add_argument("--workers", type=nonnegative_int, default=None,
+                   help="processes the envs run in (default one per core, at most --envs; 0: this process)")
     p.add_argument("--video-dir", default=None, help="write mp4s of the first --video-episodes episodes here")
     p.add_argument("--video-episodes", type=nonnegative_int, default=None,
                    help="episodes recorded with --video-dir (per goal, locomotion); default 1")
@@ -360,7 +349,7 @@ def run(args) -> int:
     exclude = meta.pop("dataset_seeds", [])
     recorded = (1 if args.video_episodes is None else args.video_episodes) if video_dir else 0
     report = evaluate(policy, task, conf, args.episodes, args.seed, args.envs, video_dir, recorded, args.max_steps,
-                      exclude, args.threads or None, not args.no_progress, meta["policy"])
+                      exclude, args.threads or None, not args.no_progress, meta["policy"], workers=args.workers)
     print("\n".join(report.lines()))
     if args.out:
         paths = write_outputs(report, args.out, {**meta, "seed": args.seed, "max_steps": args.max_steps})

@@ -48,6 +48,11 @@ def manip_frame(env, obs, infos) -> np.ndarray:
     return with_caption(np.concatenate([big, grid], axis=1), text + "      views | goals")
 
 
+def loco_goal_frame(goal: int, env, obs, infos) -> np.ndarray:
+    """A locomotion frame as the evaluator records it (``partial(loco_goal_frame, goal)``)."""
+    return loco_frame(env, goal, next(iter(infos.values()))["success"])
+
+
 def loco_frame(env, goal: int, success: float) -> np.ndarray:
     state = "reached" if success else "not reached"
     return with_caption(env.render(), f"goal {goal}/{env.num_tasks} {state}")

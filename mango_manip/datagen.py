@@ -147,11 +147,12 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
     Expert attempts run as resumable part files in ``OUT.parts-<config digest>``, more attempts are planned
     until every split has enough successful episodes, and each split is then merged into its file."""
     from .dataset_files import FORMAT, expert_sha256
+    from .light_meshes import digest
 
     val_episodes = max(1, episodes // 10) if val_episodes is None else int(val_episodes)
     out = _check_request(name, episodes, workers, val_episodes, noise, out)
     config = {"format": FORMAT, "name": name, "seed": seed, "noise": noise, "jitter": jitter, "keep_failed": keep_failed,
-              "chunk": chunk_attempts, "expert_sha256": expert_sha256()}
+              "chunk": chunk_attempts, "expert_sha256": expert_sha256(), "light_meshes": digest()}
     digest = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:10]
     parts_dir = out.with_name(f"{out.name}.parts-{digest}")
     want = {"train": episodes, "val": val_episodes}

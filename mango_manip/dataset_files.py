@@ -1,4 +1,7 @@
-"""Manipulation dataset files (``format = "mangobench-manip-v1"``): layout, validated loading, merging.
+"""Manipulation dataset files (``format = "mangobench-manip-v2"``): layout, validated loading, merging.
+
+v2 images come from the agent cameras' light meshes (``light_meshes.py``); v1 files, drawn with the full
+meshes, are refused with the command that regenerates them, so the two are never mixed in training.
 
 Flat arrays in time order, episodes back to back; row ``t`` holds what each agent saw before step ``t``
 and the action it took there; ``terminals[t] == 1`` at each episode's last row. Keys (T rows, E episodes):
@@ -28,7 +31,8 @@ import numpy as np
 from mangobench.h5store import check_episode_ends, check_finite, check_shape, fail, open_h5, read_h5, require_keys
 from mangobench.io import atomic_path
 
-FORMAT = "mangobench-manip-v1"
+FORMAT = "mangobench-manip-v2"
+FORMAT_PREFIX = "mangobench-manip-"
 AGENTS = ("agent_0", "agent_1")
 IMAGE_CHUNK_ROWS = 64
 
@@ -100,7 +104,11 @@ def read_episodes(path):
 
 def validate(path, arrays, attrs, name=None, nq=None, nv=None, image_size=64):
     """Every check a manipulation file must pass; returns the episode ends. Errors name the file and the problem."""
-    if attrs.get("format") != FORMAT:
+    fmt = str(attrs.get("format"))
+    if fmt.startswith(FORMAT_PREFIX) and fmt != FORMAT:
+        fail(path, f"is a {fmt} file, whose images were drawn with the old full-mesh agent cameras; regenerate it "
+                   f"with `mango datagen {attrs.get('name', 'TASK')}` (this release writes {FORMAT})")
+    if fmt != FORMAT:
         fail(path, f"format attribute is {attrs.get('format')!r}, expected {FORMAT!r}; not a manipulation dataset")
     if name is not None and attrs.get("name") != name:
         fail(path, f"holds task {attrs.get('name')!r}, expected {name!r}")
@@ -179,7 +187,7 @@ def is_manip_file(path) -> bool:
     if path.suffix not in (".hdf5", ".h5") or not path.is_file():
         return False
     _, attrs = read_h5(path, attrs_only=True)
-    return attrs.get("format") == FORMAT
+    return str(attrs.get("format")).startswith(FORMAT_PREFIX)  # older versions too: load() names the fix
 
 
 def load_multiagent(name_or_path, split: str = "train"):

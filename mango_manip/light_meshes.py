@@ -11,6 +11,7 @@ keeps the full meshes.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from functools import lru_cache
 from pathlib import Path
@@ -45,6 +46,11 @@ def manifest() -> dict:
             f"{robosuite.__version__} is installed; install robosuite=={data['robosuite']} or regenerate them: {REGENERATE}"
         )
     return data
+
+
+def digest() -> str:
+    """Identifies the shipped light meshes (datasets record it: their images depend on them)."""
+    return hashlib.sha256(MANIFEST.read_bytes()).hexdigest()[:16]
 
 
 def light_xml(xml: str) -> str:

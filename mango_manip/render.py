@@ -41,6 +41,10 @@ def backend() -> str:
     """The GL backend in use: ``$MUJOCO_GL`` if it is egl/osmesa, else egl, falling back to osmesa."""
     global _chosen
     if _chosen is None:
+        # Mesa's llvmpipe hands each frame to rasterizer threads; a 64x64 frame is one tile, and drawing it in
+        # the calling thread took 4.0 ms where the threads took 7-9 ms (same pixels). Read when the first
+        # display is initialized, i.e. before the first context below.
+        os.environ.setdefault("LP_NUM_THREADS", "0")
         requested = os.environ.get("MUJOCO_GL", "egl").lower()
         order = [requested] + [b for b in _BACKENDS if b != requested] if requested in _BACKENDS else list(_BACKENDS)
         errors = []

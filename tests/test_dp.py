@@ -155,14 +155,26 @@ def test_chunked_policy_plans_every_n_action_steps_and_on_a_new_goal():
     assert planner.calls[-1][0][0, 0, :, 0].tolist() == [9, 9]
 
 
-def test_lockstep_slots_plan_in_one_call():
-    planner = _CountingPlanner()
-    policy = policy_for(planner, ["agent_0", "agent_1"], [1, 1])
+def test_a_slot_plans_the_same_chunk_alone_or_beside_another_slot():
+    """DP's plans do not depend on how many envs run in lockstep: each slot plans alone, with noise seeded by
+    its episode seed and step."""
+    class NoisyPlanner(_CountingPlanner):
+        def predict_action(self, obs, goals, generator=None):
+            self.calls.append((obs, goals))
+            return torch.randn((2, obs.shape[1], 3, 1), generator=generator)
+
     obs = {"agent_0": np.zeros(1), "agent_1": np.ones(1)}
-    for slot in (0, 1):
-        policy.reset(slot, None, slot)
-    out = policy.act([0, 1], [obs, obs], [obs, obs])
-    assert len(planner.calls) == 1 and planner.calls[0][0].shape == (2, 2, 2, 1) and len(out) == 2
+    alone = policy_for(NoisyPlanner(), ["agent_0", "agent_1"], [1, 1])
+    alone.reset(0, None, 123)
+    want = [alone.act([0], [obs], [obs])[0]["agent_0"] for _ in range(4)]
+    planner = NoisyPlanner()
+    both = policy_for(planner, ["agent_0", "agent_1"], [1, 1])
+    both.reset(0, None, 77)
+    both.reset(1, None, 123)
+    outs = [both.act([0, 1], [obs, obs], [obs, obs]) for _ in range(4)]
+    assert all(np.array_equal(a, out[1]["agent_0"]) for a, out in zip(want, outs))
+    assert len(planner.calls) == 4 and all(h.shape[1] == 1 for h, _ in planner.calls)  # 2 slots x 2 chunks
+    assert not np.array_equal(outs[0][0]["agent_0"], outs[0][1]["agent_0"])  # another episode, other noise
 
 
 def tiny_run(pm_file, steps=6, **kw):

@@ -1,0 +1,208 @@
+"""The evaluator's envs: K envs of one task, in this process or spread over worker processes.
+
+The policy stays in the parent and acts for every live env in one batched call; the envs step in their
+workers meanwhile, the way gymnasium's ``AsyncVectorEnv`` works, except that one worker may hold several
+envs (locomotion runs 25 cheap envs on 2 cores). Workers are spawned, not forked: the parent holds torch
+and GL state that must not be copied into children. Scripted policies read the simulator (the manipulation
+expert, the maze oracle), so they run beside their env, in its worker. An episode's outcome depends only on
+its seed and the policy, never on K or on the worker that ran it.
+
+A pool has ``info`` (task facts the evaluator reads), ``reset(slot, seed, options, scripted, frame)``,
+``step(slots, actions)`` (``actions`` None for the slots a scripted policy drives) and ``close()``; a reset
+or step returns per slot ``(obs, infos, done, frame)``, ``frame`` being ``frame(env, obs, infos)`` for a
+recorded episode and None otherwise.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+import traceback
+from dataclasses import dataclass
+
+# A process that sleeps in a blocking read between lockstep steps came back to its next step at half speed
+# on the shared 2-core VM (an env step took 23 ms in a worker where it takes 12 ms in a loop), and the
+# parent's forward pass likewise; polling, yielding the core to anyone runnable, keeps them warm. Past
+# this many seconds a wait blocks.
+SPIN_S = 0.2
+
+
+def _wait(conn):
+    end = time.perf_counter() + SPIN_S
+    while not conn.poll():
+        if time.perf_counter() > end:
+            conn.poll(None)
+            break
+        os.sched_yield()
+    return conn.recv()
+
+
+def family_of(task: str) -> str:
+    import mango_manip
+
+    return "manip" if task in mango_manip.TASKS else "loco"
+
+
+def make_envs(task: str, agent_conf: str | None, count: int, max_steps: int | None = None):
+    kwargs = {"max_episode_steps": max_steps} if max_steps else {}
+    if family_of(task) == "manip":
+        import mango_manip
+
+        return [mango_manip.make_env(task, **kwargs) for _ in range(count)]
+    from mango_loco import make_env
+
+    return [make_env(task, agent_conf, **kwargs) for _ in range(count)]
+
+
+@dataclass
+class EnvInfo:
+    task_name: str
+    agent_conf: str
+    goal_names: tuple
+    num_tasks: int
+
+
+def env_info(env) -> EnvInfo:
+    return EnvInfo(env.task_name, getattr(env, "agent_conf", "2x1arm"), tuple(getattr(env, "goal_names", ())),
+                   int(getattr(env, "num_tasks", len(getattr(env, "goal_names", ())))))
+
+
+class _Slot:
+    """One env with what drives it this episode: its scripted controller and its frame function, if any."""
+
+    def __init__(self, env):
+        self.env, self.controller, self.frame, self.obs, self.goals = env, None, None, None, None
+
+    def _result(self, obs, infos):
+        self.obs = obs
+        first = next(iter(infos.values()))
+        if "goal" in first:
+            self.goals = {a: infos[a]["goal"] for a in infos}
+        frame = self.frame(self.env, obs, infos) if self.frame is not None else None
+        return obs, infos, not self.env.agents, frame
+
+    def reset(self, seed, options, scripted, frame):
+        self.frame = frame
+        obs, infos = self.env.reset(seed=seed, options=options)
+        self.goals = {a: infos[a]["goal"] for a in self.env.agents}
+        self.controller = scripted.controller(self.env, seed) if scripted is not None else None
+        return self._result(obs, infos)
+
+    def step(self, action):
+        if action is None:
+            action = self.controller.act(self.obs, self.goals)
+        obs, _, _, _, infos = self.env.step(action)
+        return self._result(obs, infos)
+
+
+class LocalEnvs:
+    """All K envs in this process."""
+
+    def __init__(self, task, agent_conf, count, max_steps=None):
+        self._slots = [_Slot(env) for env in make_envs(task, agent_conf, count, max_steps)]
+        self.size = count
+        self.info = env_info(self._slots[0].env)
+
+    def reset(self, slot, seed, options, scripted=None, frame=None):
+        return self._slots[slot].reset(seed, options, scripted, frame)
+
+    def step(self, slots, actions):
+        return [self._slots[s].step(a) for s, a in zip(slots, actions)]
+
+    def close(self):
+        for slot in self._slots:
+            slot.env.close()
+
+
+def _serve(conn, task, agent_conf, count, max_steps):
+    try:
+        slots = LocalEnvs(task, agent_conf, count, max_steps)
+        conn.send(("ok", slots.info))
+    except BaseException as exc:  # the parent re-raises it with the worker's traceback
+        conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
+        return
+    while True:
+        command, payload = _wait(conn)
+        if command == "close":
+            slots.close()
+            conn.send(("ok", None))
+            return
+        try:
+            if command == "reset":
+                out = slots.reset(*payload)
+            else:
+                out = slots.step(*payload)
+            conn.send(("ok", out))
+        except BaseException as exc:
+            conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
+
+
+class WorkerEnvs:
+    """K envs spread over ``workers`` spawned processes (env ``slot`` lives in worker ``slot % workers``)."""
+
+    def __init__(self, task, agent_conf, count, workers, max_steps=None):
+        ctx = mp.get_context("spawn")
+        os.environ.setdefault("MUJOCO_GL", "egl")  # spawned children copy the environment at start
+        self.workers, self.size = min(workers, count), count
+        self._conns, self._procs = [], []
+        for w in range(self.workers):
+            parent, child = ctx.Pipe()
+            local = len(range(w, count, self.workers))
+            proc = ctx.Process(target=_serve, args=(child, task, agent_conf, local, max_steps), daemon=True)
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        infos = [self._receive(w) for w in range(self.workers)]
+        self.info = infos[0]
+
+    def _receive(self, w):
+        try:
+            status, payload = _wait(self._conns[w])
+        except EOFError:
+            raise RuntimeError(f"evaluation worker {w} died (exit code {self._procs[w].exitcode})") from None
+        if status == "error":
+            raise RuntimeError(f"evaluation worker {w} failed: {payload}")
+        return payload
+
+    def _where(self, slot):
+        return slot % self.workers, slot // self.workers
+
+    def reset(self, slot, seed, options, scripted=None, frame=None):
+        w, local = self._where(slot)
+        self._conns[w].send(("reset", (local, seed, options, scripted, frame)))
+        return self._receive(w)
+
+    def step(self, slots, actions):
+        by_worker = {}
+        for slot, action in zip(slots, actions):
+            w, local = self._where(slot)
+            by_worker.setdefault(w, ([], []))
+            by_worker[w][0].append(local)
+            by_worker[w][1].append(action)
+        for w, payload in by_worker.items():  # every worker steps its envs at once ...
+            self._conns[w].send(("step", payload))
+        results = {w: iter(self._receive(w)) for w in by_worker}  # ... and is then collected
+        return [next(results[self._where(s)[0]]) for s in slots]
+
+    def close(self):
+        for w, conn in enumerate(self._conns):
+            try:
+                conn.send(("close", None))
+                self._receive(w)
+            except (OSError, RuntimeError, EOFError):
+                pass
+            conn.close()
+        for proc in self._procs:
+            proc.join(timeout=10)
+            if proc.is_alive():
+                proc.kill()
+
+
+def make_pool(task, agent_conf, count, workers=None, max_steps=None):
+    """K envs in ``workers`` processes (default: one per core, at most K); 0 or 1: in this process."""
+    workers = min(count, os.cpu_count() or 1) if workers is None else workers
+    if workers <= 1:  # one worker would only add a pipe between the policy and its env
+        return LocalEnvs(task, agent_conf, count, max_steps)
+    return WorkerEnvs(task, agent_conf, count, workers, max_steps)

@@ -1,0 +1,47 @@
+"""The evaluator's envs in worker processes (eval/env_pool.py): the same outcomes, seed by seed, for any K."""
+
+import numpy as np
+import pytest
+
+from eval.env_pool import LocalEnvs, WorkerEnvs, make_pool
+from eval.policies import scripted_policy
+from eval.run_goals import evaluate
+
+
+def test_make_pool_puts_envs_in_workers_by_default_and_in_process_on_request():
+    pool = make_pool("pointmaze-medium-navigate-v0", "2x1", 3, workers=2)
+    try:
+        assert isinstance(pool, WorkerEnvs) and pool.workers == 2 and pool.size == 3
+        assert pool.info.task_name == "pointmaze-medium-navigate-v0" and pool.info.num_tasks == 5
+        obs, infos, done, frame = pool.reset(2, 5, {"task_id": 1})
+        assert set(obs) == {"agent_0", "agent_1"} and not done and frame is None
+    finally:
+        pool.close()
+    local = make_pool("pointmaze-medium-navigate-v0", "2x1", 2, workers=0)
+    assert isinstance(local, LocalEnvs)
+    local.close()
+
+
+def test_locomotion_outcomes_do_not_depend_on_envs_or_workers():
+    # a noisy oracle on short episodes reaches some goals and misses others: outcomes that could differ
+    policy = scripted_policy("oracle", "loco", noise=0.8)
+    runs = [evaluate(policy, "pointmaze-medium-navigate-v0", "2x1", episodes=6, seed=3, envs=envs, workers=workers,
+                     max_steps=250, goal_ids=[1, 2], progress=False) for envs, workers in ((1, 0), (4, 2), (6, 2))]
+    first = runs[0].per_goal
+    assert 0 < np.mean([v for g in first.values() for v in g]) < 1
+    for r in runs[1:]:
+        assert r.per_goal == first
+
+
+@pytest.mark.slow
+def test_manipulation_outcomes_of_a_trained_agent_do_not_depend_on_envs_or_workers():
+    from baselines.checkpoints import load_agent
+    from eval.policies import policy_for
+
+    agent, config, _ = load_agent("assets/manip/lift-barrier-ihiql.pt")
+    runs = []
+    for envs, workers in ((1, 0), (2, 2)):
+        policy = policy_for(agent, config["agents"], config["action_dims"])
+        runs.append(evaluate(policy, "lift-barrier", episodes=3, seed=5, envs=envs, workers=workers, max_steps=60,
+                             progress=False))
+    assert runs[0].per_goal == runs[1].per_goal and runs[0].seeds == runs[1].seeds
