@@ -6,8 +6,9 @@ Per agent i (all agents computed at once on the stacked axis):
                  As in OGBench/HIQL the expectile weight uses the target net's advantage
                  (r + gamma m min_e Vbar_e(o') - mean_e Vbar_e(o)) and each head regresses its own target.
   eq. 7  high    J = E[ exp(alpha_h (V(o^{t+k}, g) - V(o^t, g))) log pi^h(z^{t+k} | o^t, g) ],
-                 z^{t+k} = phi_i(o^t, o^{t+k}) (no gradient into phi from the actors).
-  eq. 8  low     J = E[ exp(alpha_l (V(o^{t+1}, o^{t+k}) - V(o^t, o^{t+k}))) log pi^l(a^t | o^t, z^{t+k}) ].
+                 z^{t+k} = phi_i(o^t, o^{t+k}) (no gradient into phi from the high actor).
+  eq. 8  low     J = E[ exp(alpha_l (V(o^{t+1}, o^{t+k}) - V(o^t, o^{t+k}))) log pi^l(a^t | o^t, z^{t+k}) ];
+                 with ``low_actor_rep_grad`` (pixels, as OGBench) its gradient also trains phi and phi's encoder.
 Acting: z = normalize(pi^h mean), a = clip(pi^l mean) at temperature 0.
 Encoders (OGBench HIQL): V reads a state encoder s^V(o) beside phi(o, g), and phi reads the early-fused
 o ‖ g; pi^l reads its own s^l(o) beside phi(o, o^{t+k}); pi^h reads the early-fused o ‖ g. Within a step
@@ -41,6 +42,9 @@ class IHIQLConfig(EncoderConfig):
     rep_dim: int = 10
     const_std: bool = True
     actor_layer_norm: bool = False  # OGBench actors have none; value and goal-rep MLPs do
+    # the low actor's loss also trains phi(o, o^{t+k}) and its encoder: OGBench's low_actor_rep_grad, which its
+    # HIQL runs set for every pixel task (the manipulation presets turn it on) and leave off for state
+    low_actor_rep_grad: bool = False
     # goal mixtures (OGBench HIQL)
     value_p_curgoal: float = 0.2
     value_p_trajgoal: float = 0.5
@@ -110,6 +114,8 @@ class IHIQL(Agent):
                                            batch["rewards"], batch["masks"], state=obs_state)
         adv_low, adv_high, low_rep, high_target = self.advantages(
             self.value, obs, next_obs, batch["low_goals"], batch["high_goals"], batch["high_targets"], obs_state.detach())
+        if self.cfg.low_actor_rep_grad:  # the same phi(o, o^{t+k}), now with the low actor's gradient
+            low_rep = self.value.goal_rep(obs, batch["low_goals"])
         actor_loss, actor_info = self.actor_loss(batch, low_rep, high_target, adv_low, adv_high)
         info.update(actor_info)
         return value_loss + actor_loss, info

@@ -53,6 +53,8 @@ def preset(task: str, algo: str) -> dict:
         alpha = 10.0 if (family == "antmaze" and dtype == "explore") else 3.0
         agent.update(expectile=0.7, tau=0.005, subgoal_steps=10 if manip else 25, rep_dim=10,
                      low_alpha=alpha, high_alpha=alpha)
+        if manip and algo == "ihiql":  # OGBench's pixel HIQL recipe; HIQL-CTDE's local phi gets it already
+            agent["low_actor_rep_grad"] = True
     elif algo == "gcomiga":
         agent.update(alpha=10.0, mix_hidden=128, tau=0.005)
     elif algo == "gcomar":  # Table 6 per dataset type; manipulation and pointmaze take the navigate values

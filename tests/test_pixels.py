@@ -162,3 +162,35 @@ def test_tiny_pixel_gcmbc_learns_to_descend(small_lift_barrier, tmp_path):
     print("\n".join(learned.lines() + random.lines()))
     assert random.rate(1) == 0.0
     assert learned.rate(1) > random.rate(1), learned.lines()
+
+
+def test_low_actor_rep_grad_decides_whether_the_low_actor_trains_phi_and_its_encoder():
+    s = GoalSampler(coded_images(), seed=0)
+    torch.manual_seed(0)
+    on = IHIQL(Spec.from_sampler(s), IHIQLConfig(**PIXELS, subgoal_steps=10, p_aug=0.0, low_actor_rep_grad=True))
+    off = IHIQL(Spec.from_sampler(s), IHIQLConfig(**PIXELS, subgoal_steps=10, p_aug=0.0))
+    off.load_state_dict(on.state_dict())
+    b = on.sample(s, 16)
+
+    def phi_grads(agent, loss):
+        agent.zero_grad()
+        loss(agent).backward()
+        return {n: p.grad.clone() if p.grad is not None else torch.zeros_like(p)
+                for n, p in agent.value.goal_rep.named_parameters()}
+
+    whole = lambda ag: ag.losses(b)[0]  # noqa: E731
+    value_only = lambda ag: ag.value_loss(ag.value, ag.target_value, b["obs"], b["next_obs"],  # noqa: E731
+                                          b["value_goals"], b["rewards"], b["masks"])[0]
+    # off: phi learns from the value loss alone, whatever the actors do
+    for name, g in phi_grads(off, whole).items():
+        torch.testing.assert_close(g, phi_grads(off, value_only)[name], msg=name)
+    # on: the low actor's loss adds its own gradient, down into phi's image encoder
+    added = {n: g - phi_grads(on, value_only)[n] for n, g in phi_grads(on, whole).items()}
+    encoder = [n for n in added if n.startswith("encoder.")]
+    assert encoder and all(float(added[n].abs().max()) > 1e-8 for n in encoder if n.endswith("weight")), encoder
+
+
+def test_the_pixel_ihiql_preset_turns_low_actor_rep_grad_on_and_state_presets_leave_it_off():
+    assert training.resolve_config("lift-barrier", "2x1arm", "ihiql", "lift-barrier")["agent"]["low_actor_rep_grad"]
+    state = training.resolve_config("pointmaze-medium-navigate-v0", "2x1", "ihiql", "pointmaze-medium-navigate-v0")
+    assert not state["agent"].get("low_actor_rep_grad", False)
