@@ -98,6 +98,8 @@ def _corrupt(src, dst, fn):
     ("nan_action", "NaN"),
     ("bad_ends", "episode_ends"),
     ("bad_format", "format attribute is 'something-else'"),
+    ("old_format", "is a mangobench-manip-v1 file, whose images were drawn with the old full-mesh agent cameras; "
+                   "regenerate it with `mango datagen lift-barrier`"),
     ("image_dtype", "has dtype float32, expected uint8"),
 ])
 def test_corrupted_files_name_the_problem(generated, tmp_path, case, match):
@@ -118,6 +120,9 @@ def test_corrupted_files_name_the_problem(generated, tmp_path, case, match):
 
     def bad_format(h5):
         h5.attrs["format"] = "something-else"
+
+    def old_format(h5):
+        h5.attrs["format"] = "mangobench-manip-v1"
 
     def image_dtype(h5):
         img = h5["images/agent_1"][...]
