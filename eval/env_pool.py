@@ -115,12 +115,23 @@ class LocalEnvs:
             slot.env.close()
 
 
+def _describe(exc):
+    return type(exc).__name__, str(exc), traceback.format_exc()
+
+
+def _reraise(w, kind, message, tb):
+    # bad input (an unknown option, a bad seed) stays the one-line error the user would get in-process
+    if kind in ("ValueError", "FileNotFoundError"):
+        raise {"ValueError": ValueError, "FileNotFoundError": FileNotFoundError}[kind](message)
+    raise RuntimeError(f"evaluation worker {w} failed: {kind}: {message}\n{tb}")
+
+
 def _serve(conn, task, agent_conf, count, max_steps):
     try:
         slots = LocalEnvs(task, agent_conf, count, max_steps)
         conn.send(("ok", slots.info))
-    except BaseException as exc:  # the parent re-raises it with the worker's traceback
-        conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
+    except BaseException as exc:  # the parent re-raises it
+        conn.send(("error", _describe(exc)))
         return
     while True:
         command, payload = _wait(conn)
@@ -135,7 +146,7 @@ def _serve(conn, task, agent_conf, count, max_steps):
                 out = slots.step(*payload)
             conn.send(("ok", out))
         except BaseException as exc:
-            conn.send(("error", f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}"))
+            conn.send(("error", _describe(exc)))
 
 
 class WorkerEnvs:
@@ -163,7 +174,7 @@ class WorkerEnvs:
         except EOFError:
             raise RuntimeError(f"evaluation worker {w} died (exit code {self._procs[w].exitcode})") from None
         if status == "error":
-            raise RuntimeError(f"evaluation worker {w} failed: {payload}")
+            _reraise(w, *payload)
         return payload
 
     def _where(self, slot):

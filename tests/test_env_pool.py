@@ -45,3 +45,16 @@ def test_manipulation_outcomes_of_a_trained_agent_do_not_depend_on_envs_or_worke
         runs.append(evaluate(policy, "lift-barrier", episodes=3, seed=5, envs=envs, workers=workers, max_steps=60,
                              progress=False))
     assert runs[0].per_goal == runs[1].per_goal and runs[0].seeds == runs[1].seeds
+
+
+def test_bad_input_raised_in_a_worker_stays_a_one_line_value_error():
+    pool = make_pool("pointmaze-medium-navigate-v0", "2x1", 2, workers=2)
+    try:
+        with pytest.raises(ValueError, match="(?i)seed") as err:
+            pool.reset(1, -3, {"task_id": 1})
+        assert "\n" not in str(err.value)
+        assert pool.reset(1, 3, {"task_id": 1})[0]  # the worker is still serving
+    finally:
+        pool.close()
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        make_pool("lift-barrier", None, 2, workers=2, max_steps=600)
