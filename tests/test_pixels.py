@@ -144,7 +144,9 @@ def test_missing_manipulation_dataset_names_the_command(tmp_path, monkeypatch):
 def test_tiny_pixel_gcmbc_learns_to_descend(small_lift_barrier, tmp_path):
     """GCMBC from the agents' own cameras, trained for a few minutes on 10 real expert episodes, brings both
     grippers to the descend pose (goal 1) from evaluation seeds it never saw, where a random policy never
-    does. (A small test budget: 1 of 8 episodes here. The 150-episode CPU run reaches 92% of 50 episodes,
+    does. Measured at this budget on the test's data and evaluation seeds (Intel Xeon, one thread), training
+    seeds 0 / 1 / 2: 2 / 6 / 6 of 16 episodes, random 0 of 16: the smallest margin is 2 episodes, and the
+    bar below (at least 1) leaves one of slack. (The 150-episode CPU run reaches 92% of 50 episodes,
     docs/manipulation.md "Learning from pixels".)"""
     from eval.policies import scripted_policy
     from eval.run_goals import evaluate, evaluate_agent
@@ -156,8 +158,8 @@ def test_tiny_pixel_gcmbc_learns_to_descend(small_lift_barrier, tmp_path):
         "final_eval_episodes": 0, "log_every": 100, "save_every": 600, "precision": precision})
     training.train(cfg, tmp_path / "run", progress=False)
     agent, config, _ = training.load_agent(tmp_path / "run")
-    learned = evaluate_agent(agent, config, episodes=8, seed=1, max_steps=50, envs=2)
-    random = evaluate(scripted_policy("random", "manip"), "lift-barrier", episodes=8, seed=1, max_steps=50, envs=2,
+    learned = evaluate_agent(agent, config, episodes=16, seed=1, max_steps=50, envs=2)
+    random = evaluate(scripted_policy("random", "manip"), "lift-barrier", episodes=16, seed=1, max_steps=50, envs=2,
                       progress=False)
     print("\n".join(learned.lines() + random.lines()))
     assert random.rate(1) == 0.0
