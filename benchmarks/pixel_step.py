@@ -29,10 +29,14 @@ from baselines.train import resolve_config
 from mangobench.multiagent_dataset import MultiAgentDataset
 
 
-# OGBench's own JAX pixel agents (impala_small, one agent, batch 256), measured on this project's 2-core CPU
-# (issue 10): seconds per step. The authors ran one such process per agent.
-OGBENCH_S_PER_STEP = {"ihiql": 8.25, "icrl": 6.88, "gcmbc": 1.26}
-OGBENCH_S_PER_STEP_B64 = {"ihiql": 1.93, "gcmbc": 0.31}
+# OGBench's own JAX pixel agents (impala_small, one agent): seconds per step, hard-coded from earlier sittings
+# on other 2-core machines, NOT measured in this run; each ratio printed below names the CPU it came from.
+# The authors ran one such process per agent.
+OGBENCH_REFERENCES = {
+    "an AVX512-BF16 Intel CPU (issue 10)": {256: {"ihiql": 8.25, "icrl": 6.88, "gcmbc": 1.26},
+                                           64: {"ihiql": 1.93, "gcmbc": 0.31}},
+    "an AVX2 AMD EPYC (issue 24)": {256: {"ihiql": 13.6, "gcmbc": 2.54}},
+}
 
 
 DP_BATCH = 64  # DP's preset batch (Diffusion Policy's image default)
@@ -142,16 +146,18 @@ def run(args, device, sync):
     print("--- summary ---")
     for precision in precisions:
         for batch in batches:
-            refs = OGBENCH_S_PER_STEP if batch == 256 else OGBENCH_S_PER_STEP_B64 if batch == 64 else {}
             for algo in ALGOS:
                 k = (algo, batch, precision)
                 if k not in times:
                     continue
                 t = statistics.median(times[k])
                 line = f"{algo} batch {batch} {precision}: {t:.2f} s/step"
-                if algo in refs or (algo == "hiql_ctde" and "ihiql" in refs):
-                    ref = 2 * refs["ihiql" if algo == "hiql_ctde" else algo]
-                    line += f"; two OGBench {'HIQL' if 'hiql' in algo else algo.upper()} agents {ref:.2f} s -> {ref / t:.2f}x"
+                name = "ihiql" if algo == "hiql_ctde" else algo
+                for cpu, by_batch in OGBENCH_REFERENCES.items():
+                    if name in by_batch.get(batch, {}):
+                        ref = 2 * by_batch[batch][name]
+                        line += (f"; two OGBench {'HIQL' if 'hiql' in algo else algo.upper()} agents on {cpu} "
+                                 f"{ref:.2f} s -> {ref / t:.2f}x")
                 print(line)
         print(f"preset budgets ({precision}; each method at its preset batch; DP: {DP_BATCH})")
         dp_key = ("dp", DP_BATCH, precision)
