@@ -165,7 +165,11 @@ class WorkerEnvs:
             child.close()
             self._conns.append(parent)
             self._procs.append(proc)
-        infos = [self._receive(w) for w in range(self.workers)]
+        try:
+            infos = [self._receive(w) for w in range(self.workers)]
+        except BaseException:
+            self.close()  # a worker that failed to build its envs takes the others down with it
+            raise
         self.info = infos[0]
 
     def _receive(self, w):
@@ -202,7 +206,7 @@ class WorkerEnvs:
             try:
                 conn.send(("close", None))
                 self._receive(w)
-            except (OSError, RuntimeError, EOFError):
+            except Exception:  # a worker that already failed or died: closing it must not raise
                 pass
             conn.close()
         for proc in self._procs:
