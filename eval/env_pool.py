@@ -85,7 +85,6 @@ class _Slot:
     def reset(self, seed, options, scripted, frame):
         self.frame = frame
         obs, infos = self.env.reset(seed=seed, options=options)
-        self.goals = {a: infos[a]["goal"] for a in self.env.agents}
         self.controller = scripted.controller(self.env, seed) if scripted is not None else None
         return self._result(obs, infos)
 

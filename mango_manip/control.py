@@ -66,7 +66,8 @@ class FastControl:
             if substep == 0:
                 self._set_goals(arms, action)
                 grip_ctrl = [self._gripper_command(arm) for arm in arms]
-            mujoco.mj_fullM(model, self._mass, data.qM)
+            else:  # the first substep acts on the controllers' cached mass matrices (below)
+                mujoco.mj_fullM(model, self._mass, data.qM)
             for arm, grip in zip(arms, grip_ctrl):
                 c = arm.arm
                 if substep == 0:
