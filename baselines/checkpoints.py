@@ -10,6 +10,8 @@ float16. Both load through ``load_agent``; anything else gets a one-line error n
 
 from __future__ import annotations
 
+import dataclasses
+
 import pickle
 import zipfile
 from pathlib import Path
@@ -80,9 +82,21 @@ def check_run_folder(path, ckpt: dict):
                              f"folder's config.json says {folder.get(key)!r}; put the checkpoint back in its own run folder")
 
 
+# settings added after runs had been saved, with the value that rebuilds those runs' networks; a run made since
+# records every setting of its config (train.resolve_config), so only older runs lack a key
+LEGACY_SETTINGS = {"encoder_layer_norm": True}
+
+
+def agent_config(cls, values: dict):
+    """``cls``'s config from a run's recorded settings."""
+    fields = {f.name for f in dataclasses.fields(cls.Config)}
+    legacy = {k: v for k, v in LEGACY_SETTINGS.items() if k in fields and k not in values}
+    return config_from_dict(cls.Config, {**legacy, **values})
+
+
 def build_agent(config: dict, device="cpu"):
     cls = agent_class(config["algo"])
-    return cls(Spec(**config["spec"]), config_from_dict(cls.Config, config["agent"])).to(device)
+    return cls(Spec(**config["spec"]), agent_config(cls, config["agent"])).to(device)
 
 
 def load_agent(run_or_file, device="cpu"):

@@ -14,6 +14,7 @@ import torch
 from torch import nn
 
 from .encoders import make_encoder
+from .networks import gaussian_log_prob
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,9 @@ class EncoderConfig:
     encoder: str = "mlp"  # "mlp": state vectors as they are; "impala_small": the IMPALA CNN for 64x64 images
     encoder_dim: int = 512  # width of the image encoder's dense output layer
     p_aug: float = 0.0  # probability that a batch gets random crops (pad 4; pixels only, Table 6: 0.5)
+    # a LayerNorm on the image encoder's output features: not in OGBench's impala_small; on in runs saved before
+    # the setting existed (checkpoints.LEGACY_SETTINGS), whose networks have it
+    encoder_layer_norm: bool = False
 
 
 @dataclass
@@ -75,7 +79,7 @@ def goal_transitions(s, batch_size: int, cfg) -> dict:
 
 def make_obs_encoder(cfg: EncoderConfig, stack: int, shape: tuple):
     """A fresh encoder of the config's kind for ``stack`` copies of inputs of ``shape``."""
-    return make_encoder(cfg.encoder, stack, shape, cfg.encoder_dim)
+    return make_encoder(cfg.encoder, stack, shape, cfg.encoder_dim, cfg.encoder_layer_norm)
 
 
 def expectile_loss(adv: torch.Tensor, diff: torch.Tensor, expectile: float) -> torch.Tensor:
@@ -84,22 +88,39 @@ def expectile_loss(adv: torch.Tensor, diff: torch.Tensor, expectile: float) -> t
     return weight * diff.square()
 
 
-def awr_weights(adv: torch.Tensor, alpha: float, max_weight: float = 100.0) -> torch.Tensor:
+AWR_MAX_WEIGHT = 100.0
+
+
+def awr_weights(adv: torch.Tensor, alpha: float, max_weight: float = AWR_MAX_WEIGHT) -> torch.Tensor:
     """exp(alpha * A), capped at 100 as in OGBench so one large advantage cannot dominate a batch."""
     return torch.exp(alpha * adv).clamp(max=max_weight)
+
+
+@torch.no_grad()
+def awr_diagnostics(weights: torch.Tensor, prefix: str, max_weight: float = AWR_MAX_WEIGHT) -> dict:
+    """How much of a batch an AWR loss learns from, averaged over the stacked agents (weights (S, B)):
+    the effective sample size (sum w)^2 / (B sum w^2), 1 for equal weights and 1/B for one dominant weight,
+    and the fraction of weights at the cap."""
+    ess = weights.sum(-1).square() / (weights.shape[-1] * weights.square().sum(-1))
+    return {f"{prefix}/ess": ess.mean(), f"{prefix}/at_cap": (weights >= max_weight).float().mean()}
 
 
 def hierarchical_actor_losses(low_actor, high_actor, low_input, high_input, high_target, actions,
                               adv_low, adv_high, low_alpha, high_alpha):
     """AWR losses of HIQL's low-level (eq. 8) and high-level (eq. 7) policies, summed over agents.
 
-    ``low_input`` = [s^l(o), phi(o, o^{t+k})] and ``high_input`` = the high actor's encoding of (o, g)."""
-    low_logp = low_actor.log_prob(low_input, actions)  # (A, B)
-    low_loss = -(awr_weights(adv_low, low_alpha) * low_logp).mean(-1).sum()
-    high_logp = high_actor.log_prob(high_input, high_target)
-    high_loss = -(awr_weights(adv_high, high_alpha) * high_logp).mean(-1).sum()
+    ``low_input`` = [s^l(o), phi(o, o^{t+k})] and ``high_input`` = the high actor's encoding of (o, g).
+    Besides the losses it reports each level's AWR diagnostics and the high actor's squared error to its
+    target z (summed over the rep dims, averaged over the batch): whether the subgoals it proposes are the
+    ones the data reaches."""
+    low_w, high_w = awr_weights(adv_low, low_alpha), awr_weights(adv_high, high_alpha)
+    low_loss = -(low_w * low_actor.log_prob(low_input, actions)).mean(-1).sum()  # log_prob: (A, B)
+    high_mean, high_log_std = high_actor(high_input)
+    high_loss = -(high_w * gaussian_log_prob(high_mean, high_log_std, high_target)).mean(-1).sum()
     info = {"low_actor/loss": low_loss.detach(), "high_actor/loss": high_loss.detach(),
-            "low_actor/adv": adv_low.mean(), "high_actor/adv": adv_high.mean()}
+            "low_actor/adv": adv_low.mean(), "high_actor/adv": adv_high.mean(),
+            "high_actor/mse": (high_mean.detach().float() - high_target).square().sum(-1).mean(),
+            **awr_diagnostics(low_w, "low_actor"), **awr_diagnostics(high_w, "high_actor")}
     return low_loss + high_loss, info
 
 

@@ -10,6 +10,7 @@ serves both and ``encoder=mlp`` reproduces the state-vector networks exactly.
 
 from __future__ import annotations
 
+import math
 import sys
 
 import torch
@@ -24,20 +25,36 @@ def fused_shape(shape: tuple) -> tuple:
     return tuple(shape[:-1]) + (2 * shape[-1],)
 
 
+def _xavier_conv_(conv: nn.Conv2d) -> nn.Conv2d:
+    """Xavier-uniform weights and zero biases, as flax's ``xavier_uniform`` convs in OGBench's IMPALA stacks.
+
+    The fans are one group's (one agent's): torch's ``xavier_uniform_`` would count every group's output
+    channels in fan_out and give stacked encoders a smaller init than a single one."""
+    out_per_group, in_per_group, kh, kw = conv.weight.shape
+    fan_in, fan_out = in_per_group * kh * kw, out_per_group // conv.groups * kh * kw
+    limit = math.sqrt(6.0 / (fan_in + fan_out))
+    with torch.no_grad():
+        conv.weight.uniform_(-limit, limit)
+        conv.bias.zero_()
+    return conv
+
+
 class _GroupedResBlock(nn.Module):
     def __init__(self, groups, channels):
         super().__init__()
         c = groups * channels
-        self.conv0 = nn.Conv2d(c, c, 3, padding=1, groups=groups)
-        self.conv1 = nn.Conv2d(c, c, 3, padding=1, groups=groups)
+        self.conv0 = _xavier_conv_(nn.Conv2d(c, c, 3, padding=1, groups=groups))
+        self.conv1 = _xavier_conv_(nn.Conv2d(c, c, 3, padding=1, groups=groups))
 
     def forward(self, x):
         return x + self.conv1(F.relu(self.conv0(F.relu(x))))
 
 
 class ImpalaEncoder(nn.Module):
-    """IMPALA CNN per agent: per stage conv 3x3 -> max-pool 3x3/2 -> residual blocks; then ReLU, a dense layer,
-    GELU and LayerNorm (OGBench's ``impala_small``: stages 16/32/32, one block each, 512 units).
+    """IMPALA CNN per agent: per stage conv 3x3 -> max-pool 3x3/2 -> residual blocks; then ReLU, a dense layer
+    and GELU (OGBench's ``impala_small``: stages 16/32/32, one block each, 512 units, Xavier-uniform convs with
+    zero biases, no LayerNorm). ``layer_norm=True`` adds a LayerNorm on the output features: the encoder of
+    runs made before 2026-12-18 (``encoder_layer_norm``), which OGBench's ``impala_small`` does not have.
 
     Input (S, B, H, W, C) uint8 (or float in [0, 255]); output (S, B, out_dim). The S stacked copies are the
     groups of grouped convolutions: independent parameters, one kernel call. The input is laid out
@@ -45,7 +62,7 @@ class ImpalaEncoder(nn.Module):
     """
 
     def __init__(self, stack: int, shape: tuple = (64, 64, 3), out_dim: int = 512, stage_channels=(16, 32, 32),
-                 blocks: int = 1, layer_norm: bool = True):
+                 blocks: int = 1, layer_norm: bool = False):
         super().__init__()
         if len(shape) != 3:
             raise ValueError(f"encoder 'impala_small' reads (H, W, C) images, got observations of shape {tuple(shape)}; "
@@ -54,7 +71,8 @@ class ImpalaEncoder(nn.Module):
         self.stack = stack
         layers = []
         for ch in stage_channels:
-            layers += [nn.Conv2d(stack * c, stack * ch, 3, padding=1, groups=stack), nn.MaxPool2d(3, 2, padding=1)]
+            layers += [_xavier_conv_(nn.Conv2d(stack * c, stack * ch, 3, padding=1, groups=stack)),
+                       nn.MaxPool2d(3, 2, padding=1)]
             layers += [_GroupedResBlock(stack, ch) for _ in range(blocks)]
             c, h, w = ch, (h + 1) // 2, (w + 1) // 2
         self.convs = nn.Sequential(*layers).to(memory_format=torch.channels_last)
@@ -76,11 +94,14 @@ class ImpalaEncoder(nn.Module):
 ENCODERS = {"mlp": VectorInput, "impala_small": ImpalaEncoder}
 
 
-def make_encoder(name: str, stack: int, shape: tuple, out_dim: int = 512) -> nn.Module:
-    """Encoder ``name`` for ``stack`` copies of inputs of ``shape``; it has an ``out_dim`` attribute."""
+def make_encoder(name: str, stack: int, shape: tuple, out_dim: int = 512, layer_norm: bool = False) -> nn.Module:
+    """Encoder ``name`` for ``stack`` copies of inputs of ``shape``; it has an ``out_dim`` attribute.
+    ``layer_norm``: a LayerNorm on an image encoder's output features (state vectors pass through as they are)."""
     if name not in ENCODERS:
         raise ValueError(f"unknown encoder {name!r}; choose one of {', '.join(ENCODERS)}")
-    return ENCODERS[name](stack, tuple(shape), out_dim=out_dim)
+    if name == "mlp":
+        return VectorInput(stack, tuple(shape), out_dim=out_dim)
+    return ENCODERS[name](stack, tuple(shape), out_dim=out_dim, layer_norm=layer_norm)
 
 
 class GCEncoder(nn.Module):

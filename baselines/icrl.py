@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch.func import functional_call
 
-from .common import Agent, EncoderConfig, awr_weights, hidden, make_obs_encoder
+from .common import Agent, EncoderConfig, awr_diagnostics, awr_weights, hidden, make_obs_encoder
 from .encoders import GCEncoder, fused_shape
 from .networks import BilinearCritic, GaussianActor, gaussian_log_prob
 
@@ -101,7 +101,8 @@ class ICRL(Agent):
                 v = self.value(obs, goals, state=value_state)[:, 0]
                 w = awr_weights(q - v, c.alpha)
             loss = -(w * log_prob).mean(-1)
-            return loss.sum(), {"actor/loss": loss.mean().detach(), "actor/adv": (q - v).mean()}
+            return loss.sum(), {"actor/loss": loss.mean().detach(), "actor/adv": (q - v).mean(),
+                                **awr_diagnostics(w, "actor")}
         frozen = {k: p.detach() for k, p in self.critic.named_parameters()}
         q = functional_call(self.critic, frozen, (obs, goals, mean.clamp(-1.0, 1.0), critic_state)).min(1).values
         q_loss = -q.mean(-1) / (q.abs().mean(-1).detach() + 1e-6)

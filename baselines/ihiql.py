@@ -90,7 +90,8 @@ class IHIQL(Agent):
             q = rewards + c.discount * masks * next_vt  # (S, E, B): each head's own target
         v, _ = value(obs, goals) if state is None else value(obs, goals, state=state)
         loss = expectile_loss(adv.unsqueeze(1), q - v, c.expectile).mean(-1).sum(1)  # (S,)
-        return loss.sum(), {"value/loss": loss.mean().detach(), "value/v_mean": v.mean().detach()}
+        return loss.sum(), {"value/loss": loss.mean().detach(), "value/v_mean": v.mean().detach(),
+                            "value/v_min": v.min().detach()}
 
     @torch.no_grad()
     def advantages(self, value, obs, next_obs, low_goals, high_goals, high_targets, obs_state, with_z=True):

@@ -24,7 +24,7 @@ from mangobench.io import atomic_path
 
 from .algos import agent_class
 from .checkpoints import (  # noqa: F401  (the run API)
-    CHECKPOINT, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, save_checkpoint,
+    CHECKPOINT, agent_config, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, save_checkpoint,
 )
 from .common import Spec, check_precision, check_setting_range, config_from_dict
 from .encoders import warn_if_bf16_emulated
@@ -54,7 +54,8 @@ def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, override
             agent[k] = v
         else:
             raise ValueError(f"unknown setting {k!r}; train settings: {sorted(train)}, {algo} settings: {sorted(agent_fields)}")
-    config_from_dict(cls.Config, agent)  # validate now, not after the dataset loads
+    # validated now, not after the dataset loads; every setting is recorded, so later defaults cannot change the run
+    agent = dataclasses.asdict(config_from_dict(cls.Config, agent))
     for k, v in train.items():  # --set steps=0 and the like, which argparse's checks do not see
         if k != "eval_max_steps" or v is not None:
             check_setting_range(k, v)
@@ -70,7 +71,7 @@ def build(config: dict, ds):
     torch.manual_seed(config["seed"])
     sampler = GoalSampler(ds, device=device, seed=config["seed"])
     cls = agent_class(config["algo"])
-    agent = cls(Spec.from_sampler(sampler), config_from_dict(cls.Config, config["agent"])).to(device)
+    agent = cls(Spec.from_sampler(sampler), agent_config(cls, config["agent"])).to(device)
     agent.precision = check_precision(config.get("precision", "fp32"))  # runs from before the option: fp32
     if agent.precision == "bf16":
         warn_if_bf16_emulated(device)

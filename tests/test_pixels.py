@@ -1,6 +1,7 @@
 """Pixel agents on the bimanual tasks: uint8 image batches, shared random crops, per-agent encoders,
 decentralized pixel policies, and a checkpoint through the trainer on a real (small) lift-barrier dataset."""
 
+import math
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -10,14 +11,15 @@ import pytest
 import torch
 
 from baselines import train as training
-from baselines.common import Spec
-from baselines.encoders import bf16_is_native
+from baselines.common import Spec, awr_diagnostics
+from baselines.encoders import ImpalaEncoder, bf16_is_native
 from baselines.gcmbc import GCMBC, GCMBCConfig
 from baselines.gcomar import GCOMAR, GCOMARConfig
 from baselines.gcomiga import GCOMIGA, GCOMIGAConfig
 from baselines.hiql_ctde import HIQLCTDE, HIQLCTDEConfig
 from baselines.icrl import ICRL, ICRLConfig
 from baselines.ihiql import IHIQL, IHIQLConfig
+from baselines.networks import StackedLayerNorm
 from baselines.sampler import GoalSampler
 from mangobench.loading import load_dataset
 from mangobench.multiagent_dataset import MultiAgentDataset
@@ -196,3 +198,63 @@ def test_the_pixel_ihiql_preset_turns_low_actor_rep_grad_on_and_state_presets_le
     assert training.resolve_config("lift-barrier", "2x1arm", "ihiql", "lift-barrier")["agent"]["low_actor_rep_grad"]
     state = training.resolve_config("pointmaze-medium-navigate-v0", "2x1", "ihiql", "pointmaze-medium-navigate-v0")
     assert not state["agent"].get("low_actor_rep_grad", False)
+
+
+def test_impala_small_is_ogbench_s_xavier_convs_zero_biases_and_no_feature_layer_norm():
+    torch.manual_seed(0)
+    enc = ImpalaEncoder(3, (64, 64, 6), out_dim=64)
+    assert not any(isinstance(m, StackedLayerNorm) for m in enc.modules())
+    convs = [m for m in enc.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert len(convs) == 9  # 3 stages x (stem + 2 in the residual block)
+    for conv in convs:
+        assert torch.count_nonzero(conv.bias) == 0
+        out_per_agent, in_per_agent = conv.out_channels // 3, conv.in_channels // 3
+        limit = math.sqrt(6.0 / (9 * (in_per_agent + out_per_agent)))  # one agent's fans
+        w = conv.weight.detach()
+        # uniform on [-limit, limit]: its bound and its standard deviation limit / sqrt(3)
+        assert float(w.abs().max()) <= limit and float(w.abs().max()) > 0.95 * limit
+        assert abs(float(w.std()) / (limit / math.sqrt(3)) - 1) < 0.1, (conv, float(w.std()), limit)
+    with_norm = ImpalaEncoder(3, (64, 64, 6), out_dim=64, layer_norm=True)
+    assert sum(isinstance(m, StackedLayerNorm) for m in with_norm.modules()) == 1
+
+
+def test_runs_saved_before_encoder_layer_norm_rebuild_with_it_and_new_runs_record_it(tmp_path):
+    from baselines.checkpoints import agent_config
+
+    new = training.resolve_config("lift-barrier", "2x1arm", "gcmbc", "lift-barrier")["agent"]
+    assert new["encoder_layer_norm"] is False and new["encoder"] == "impala_small"
+    legacy = {k: v for k, v in new.items() if k != "encoder_layer_norm"}  # a config.json from 2026-12-17
+    assert agent_config(GCMBC, legacy).encoder_layer_norm is True
+    assert agent_config(GCMBC, new).encoder_layer_norm is False
+    s = GoalSampler(coded_images(), seed=0)
+    agent = GCMBC(Spec.from_sampler(s), agent_config(GCMBC, {**PIXELS, "hidden": 8, "layers": 1}))
+    assert any(isinstance(m, StackedLayerNorm) for m in agent.modules())  # the committed demo agent's shape
+
+
+def test_awr_diagnostics_against_hand_values():
+    equal = torch.full((2, 8), 3.0)
+    d = awr_diagnostics(equal, "x")
+    assert torch.allclose(d["x/ess"], torch.tensor(1.0)) and float(d["x/at_cap"]) == 0.0
+    dominant = torch.full((1, 100), 1e-6)
+    dominant[0, 7] = 100.0  # at the cap
+    d = awr_diagnostics(dominant, "x")
+    assert abs(float(d["x/ess"]) - 1 / 100) < 1e-4 and abs(float(d["x/at_cap"]) - 1 / 100) < 1e-9
+    # by hand: w = (1, 1, 2, 4): (8)^2 / (4 * 22)
+    d = awr_diagnostics(torch.tensor([[1.0, 1.0, 2.0, 4.0]]), "x")
+    assert abs(float(d["x/ess"]) - 64 / 88) < 1e-6
+
+
+def test_hierarchical_actor_losses_report_the_high_actor_mse_and_each_level_s_ess():
+    s = GoalSampler(coded_images(), seed=0)
+    torch.manual_seed(0)
+    agent = IHIQL(Spec.from_sampler(s), IHIQLConfig(**PIXELS, subgoal_steps=10, p_aug=0.0))
+    b = agent.sample(s, 16)
+    _, info = agent.losses(b)
+    for key in ("low_actor/ess", "high_actor/ess", "low_actor/at_cap", "high_actor/at_cap", "value/v_min"):
+        assert key in info and torch.isfinite(info[key]), key
+    # the MSE by hand: the high actor's mean against phi(o, high target), the target the loss regresses
+    with torch.no_grad():
+        mean, _ = agent.high_actor(agent.high_encoder(b["obs"], b["high_goals"]))
+        z = agent.value.goal_rep(b["obs"], b["high_targets"])
+    assert torch.allclose(info["high_actor/mse"], (mean - z).square().sum(-1).mean(), atol=1e-5)
+    assert 0 < float(info["low_actor/ess"]) <= 1 and float(info["value/v_min"]) <= float(info["value/v_mean"])
