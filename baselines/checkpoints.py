@@ -22,18 +22,35 @@ from mangobench.io import atomic_path
 
 from .algos import agent_class
 from .common import Spec, config_from_dict
+from .runtime import check_device
 
 CHECKPOINT = "checkpoint.pt"
 EXPORT_FORMAT = "mangobench-agent-v1"
 
 
 def save_checkpoint(path, step, agent, sampler, config, train_wall_s: float = 0.0):
+    """Everything a resumed run needs to continue bit-exactly: weights, optimizer, and the state of every
+    generator a step draws from (the sampler's, the agent's, torch's CPU one and, where CUDA is in use, each
+    GPU's default one)."""
     state = {
         "step": step, "config": config, "agent": agent.state_dict(), "optimizer": agent.optimizer.state_dict(),
         "sampler": sampler.state_dict(), "torch_rng": torch.get_rng_state(), "train_wall_s": float(train_wall_s),
+        "agent_rng": agent.rng.get_state() if agent.rng is not None else None,
+        # only where this process uses CUDA: reading the states would start CUDA in a CPU run on a GPU machine
+        "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() and torch.cuda.is_initialized() else None,
     }
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
+
+
+def restore_generators(ckpt: dict, agent):
+    """The generator states ``save_checkpoint`` wrote, back in place (checkpoints from before a field: as seeded)."""
+    torch.set_rng_state(ckpt["torch_rng"])
+    if ckpt.get("agent_rng") is not None and agent.rng is not None:
+        agent.rng.set_state(ckpt["agent_rng"].cpu())
+    if ckpt.get("cuda_rng") is not None and torch.cuda.is_available():
+        states = list(ckpt["cuda_rng"])[: torch.cuda.device_count()]
+        torch.cuda.set_rng_state_all([t.cpu() for t in states])
 
 
 def checkpoint_path(run_or_file) -> Path:
@@ -101,9 +118,7 @@ def build_agent(config: dict, device="cpu"):
 
 def load_agent(run_or_file, device="cpu"):
     """(agent in eval mode, config, step) from a run folder, its checkpoint.pt, or an export."""
-    device = torch.device(device)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda requested but torch sees no CUDA device; use --device cpu")
+    device = check_device(device)
     path = checkpoint_path(run_or_file)
     ckpt = read_checkpoint(path, device)
     check_run_folder(path, ckpt)
@@ -122,6 +137,10 @@ def load_agent(run_or_file, device="cpu"):
             for k, v in list(state.items()):
                 if k.startswith(kept + "."):
                     state.setdefault(dropped + k[len(kept):], v)
+        left_out = tuple(m + "." for m in agent.training_only)
+        for k, v in full.items():  # what the export left out keeps the freshly built agent's initialization
+            if k.startswith(left_out):
+                state.setdefault(k, v)
     load_weights(agent, state, path, config)
     return agent.eval(), config, int(ckpt["step"])
 
@@ -147,10 +166,10 @@ def load_weights(agent, state: dict, path, config: dict):
 
 
 def export_checkpoint(run_or_file, out, dtype=torch.float16) -> Path:
-    """Write the acting networks of a checkpoint (no targets, no optimizer) in ``dtype``, for committing."""
+    """Write the acting networks of a checkpoint (no targets, values or critics, no optimizer) in ``dtype``."""
     ckpt = read_checkpoint(run_or_file)
     agent, _, step = load_agent(run_or_file)
-    targets = tuple(t + "." for _, t in agent.export_pairs)
+    targets = tuple(t + "." for _, t in agent.export_pairs) + tuple(m + "." for m in agent.training_only)
     weights = {k: v.to(dtype) if v.is_floating_point() else v for k, v in ckpt["agent"].items() if not k.startswith(targets)}
     with atomic_path(out) as tmp:
         torch.save({"format": EXPORT_FORMAT, "step": step, "config": ckpt["config"], "agent": weights}, tmp)

@@ -3,10 +3,8 @@ where torch supports it), target-network updates and the loss primitives the equ
 
 from __future__ import annotations
 
-import ctypes
 import dataclasses
 import math
-import sys
 from contextlib import nullcontext
 from dataclasses import dataclass
 
@@ -124,33 +122,6 @@ def hierarchical_actor_losses(low_actor, high_actor, low_input, high_input, high
     return low_loss + high_loss, info
 
 
-_ALLOCATOR_TUNED = None
-
-
-def keep_freed_memory() -> bool:
-    """Make glibc's malloc keep freed memory in the process instead of returning it to the kernel.
-
-    A CPU training step allocates and frees many 16-64 MB activations ((S, 4B, 512) float32). glibc serves
-    each one above its mmap threshold (at most 32 MB) with a fresh ``mmap`` and trims freed heap tops, so
-    every step touches fresh pages: ~10^5-10^6 minor page faults per step, the kernel zeroing each page,
-    which made LayerNorm/GELU/affine passes on those tensors 3-6x slower than on warm memory. Here large
-    blocks come from the heap (``M_MMAP_MAX = 0``) and freed memory stays there (``M_TRIM_THRESHOLD``
-    near 2 GB), so after the first steps the same pages are reused. Process-wide and idempotent; the
-    resident size stays at the step's peak. A no-op (False) where glibc's ``mallopt`` is unavailable."""
-    global _ALLOCATOR_TUNED
-    if _ALLOCATOR_TUNED is None:
-        _ALLOCATOR_TUNED = False
-        if sys.platform.startswith("linux"):
-            try:
-                mallopt = ctypes.CDLL("libc.so.6").mallopt
-                mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-                m_trim_threshold, m_mmap_max = -1, -4
-                _ALLOCATOR_TUNED = bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, 2**31 - 1))
-            except (OSError, AttributeError):
-                pass
-    return _ALLOCATOR_TUNED
-
-
 PRECISIONS = ("fp32", "bf16")
 
 
@@ -179,6 +150,11 @@ class Agent(nn.Module):
     Config: type = None
     target_pairs: tuple[tuple[str, str], ...] = ()  # (online module, target module) names, Polyak-averaged
     precision: str = "fp32"
+    rng: torch.Generator | None = None  # the training step's own draws (DP's noise, GCOMAR's CQL samples)
+
+    # modules acting never reads (values, critics, their targets): an export leaves them out, and an exported
+    # agent keeps their initialization; it acts like the run, but cannot continue its training
+    training_only: tuple[str, ...] = ()
 
     @property
     def export_pairs(self) -> tuple[tuple[str, str], ...]:
@@ -192,11 +168,17 @@ class Agent(nn.Module):
 
     def configure_optimizer(self):
         params = [p for p in self.parameters() if p.requires_grad]
-        fused = params[0].device.type in ("cpu", "cuda")
-        if params[0].device.type == "cpu":
-            keep_freed_memory()  # training on CPU: no page faults on the step's large activations
+        fused = params[0].device.type in ("cpu", "cuda")  # fused Adam for the parameters' own device type
         self.optimizer = self.make_optimizer(params, fused)
         return self.optimizer
+
+    def seed_rng(self, seed: int) -> torch.Generator:
+        """The generator every random draw of a training step takes, on the agent's device. A checkpoint holds
+        its state, so a resumed run continues the same draws on a GPU too, where torch's CPU RNG state (the
+        checkpoint's ``torch_rng``) says nothing about CUDA's default generator."""
+        self.rng = torch.Generator(device=next(self.parameters()).device)
+        self.rng.manual_seed(seed)
+        return self.rng
 
     def make_optimizer(self, params, fused: bool):
         return torch.optim.Adam(params, lr=self.cfg.lr, fused=fused)

@@ -261,8 +261,8 @@ class DP(Agent):
     def losses(self, batch):
         x0 = self.normalize(batch["actions"])
         s, b = x0.shape[:2]
-        noise = torch.randn_like(x0)
-        k = torch.randint(0, self.cfg.num_train_timesteps, (s, b), device=x0.device)
+        noise = torch.randn(x0.shape, generator=self.rng, device=x0.device, dtype=x0.dtype)
+        k = torch.randint(0, self.cfg.num_train_timesteps, (s, b), generator=self.rng, device=x0.device)
         noisy = self.noise_scheduler.add_noise(x0.flatten(0, 1), noise.flatten(0, 1), k.flatten()).view_as(x0)
         cond = self.model.condition(batch["obs"], batch.get("goals"))
         eps = self.model.unet(noisy, k, cond).float()

@@ -11,7 +11,6 @@ serves both and ``encoder=mlp`` reproduces the state-vector networks exactly.
 from __future__ import annotations
 
 import math
-import sys
 
 import torch
 import torch.nn.functional as F
@@ -124,23 +123,3 @@ class GCEncoder(nn.Module):
         if self.concat is not None:
             feats.append(self.concat(fuse(obs, goals)))
         return feats[0] if len(feats) == 1 else torch.cat(feats, -1)
-
-
-def bf16_is_native(device: torch.device | str = "cpu") -> bool:
-    """Whether bfloat16 matmuls and convolutions run natively here (GPU, or a CPU with AVX512-BF16 / AMX)."""
-    device = torch.device(device)
-    if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
-    try:
-        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):
-        return False
-
-
-def warn_if_bf16_emulated(device="cpu") -> bool:
-    """Print a one-line warning (and return True) where bfloat16 would be emulated."""
-    if bf16_is_native(device):
-        return False
-    print("warning: --precision bf16: this CPU has no native bfloat16 (AVX512-BF16 or AMX), so matmuls and "
-          "convolutions are emulated and slower than fp32; use --precision fp32", file=sys.stderr)
-    return True

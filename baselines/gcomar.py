@@ -109,6 +109,7 @@ def rectify(q_fn, mu, iters, samples, elites, sigma, generator=None):
 class GCOMAR(Agent):
     Config = GCOMARConfig
     target_pairs = (("critic", "target_critic"),)
+    training_only = ("critic", "target_critic")
 
     def __init__(self, spec, cfg: GCOMARConfig):
         if not 0.0 <= cfg.beta <= 1.0:
@@ -139,8 +140,9 @@ class GCOMAR(Agent):
             next_mu = self.policy(batch["next_obs"], goals)
             next_q = self.target_critic(batch["next_obs"], goals, next_mu).min(1).values  # (S, B)
             target = batch["rewards"] + c.discount * batch["masks"] * next_q
-            uniform = torch.rand((s, c.cql_samples, b, a), device=actions.device) * 2.0 - 1.0
-            noisy = (mu.detach().unsqueeze(1) + c.cql_sigma * torch.randn((s, c.cql_samples, b, a), device=actions.device))
+            draws = {"generator": self.rng, "device": actions.device}
+            uniform = torch.rand((s, c.cql_samples, b, a), **draws) * 2.0 - 1.0
+            noisy = mu.detach().unsqueeze(1) + c.cql_sigma * torch.randn((s, c.cql_samples, b, a), **draws)
             sampled = torch.cat([uniform, noisy.clamp(-1.0, 1.0)], 1)  # (S, 2K, B, a)
         q = self.critic(obs, goals, actions, feats=feats)  # (S, E, B)
         td = (q - target.unsqueeze(1)).square().mean(-1).sum(1)  # (S,)
@@ -159,7 +161,7 @@ class GCOMAR(Agent):
             return self.critic.q1(batch["obs"], batch["goals"], actions, feats=frozen)
 
         with torch.no_grad():
-            a_hat, _ = rectify(q1, mu.detach(), c.rect_iters, c.rect_samples, c.rect_elites, c.rect_sigma)
+            a_hat, _ = rectify(q1, mu.detach(), c.rect_iters, c.rect_samples, c.rect_elites, c.rect_sigma, self.rng)
         self.critic.requires_grad_(False)  # the Q term's gradient reaches only the policy
         try:
             q_pi = q1(mu)

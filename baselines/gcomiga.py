@@ -98,6 +98,7 @@ def implicit_value_loss(v, target_q, w, alpha, max_exponent):
 class GCOMIGA(Agent):
     Config = GCOMIGAConfig
     target_pairs = (("q", "target_q"), ("mixer", "target_mixer"))
+    training_only = ("q", "target_q", "v", "mixer", "target_mixer")
 
     def __init__(self, spec, cfg: GCOMIGAConfig):
         super().__init__(spec, cfg)

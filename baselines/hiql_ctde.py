@@ -40,6 +40,7 @@ GLOBAL_KEYS = ("g_obs", "g_next_obs", "g_value_goals", "g_low_goals", "g_high_go
 class HIQLCTDE(Agent):
     Config = HIQLCTDEConfig
     target_pairs = (("value", "target_value"),)
+    training_only = ("value", "target_value")
     value_loss = IHIQL.value_loss  # eq. 9 is eq. 6 on a stack of one global value
     advantages = IHIQL.advantages
     actor_loss = IHIQL.actor_loss  # eqs. 7-8 on the shared advantages

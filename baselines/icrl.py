@@ -60,6 +60,7 @@ def contrastive_loss(logits: torch.Tensor) -> torch.Tensor:
 
 class ICRL(Agent):
     Config = ICRLConfig
+    training_only = ("critic", "value")
 
     def __init__(self, spec, cfg: ICRLConfig):
         if cfg.actor_loss not in ("ddpgbc", "awr"):

@@ -57,6 +57,7 @@ class IHIQLConfig(EncoderConfig):
 class IHIQL(Agent):
     Config = IHIQLConfig
     target_pairs = (("value", "target_value"),)
+    training_only = ("value", "target_value")
 
     def __init__(self, spec, cfg: IHIQLConfig):
         super().__init__(spec, cfg)

@@ -24,18 +24,22 @@ from mangobench.io import atomic_path
 
 from .algos import agent_class
 from .checkpoints import (  # noqa: F401  (the run API)
-    CHECKPOINT, agent_config, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, save_checkpoint,
+    CHECKPOINT, agent_config, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, restore_generators,
+    save_checkpoint,
 )
 from .common import Spec, check_precision, check_setting_range, config_from_dict
-from .encoders import warn_if_bf16_emulated
 from .presets import preset
+from .runtime import prepare_process, warn_if_bf16_emulated
 from .sampler import GoalSampler
 
 TRAIN_DEFAULTS = {
     "seed": 0, "device": "cpu", "log_every": 1000, "eval_every": 0, "eval_episodes": 5,
     "final_eval_episodes": 50, "save_every": 10000, "threads": 0, "precision": "fp32",
     "eval_max_steps": None,  # episode length of the periodic and final evaluations (None: the task's)
+    "deterministic": False,  # deterministic GPU kernels (runtime.use_deterministic_algorithms)
 }
+
+AGENT_RNG_STREAM = 0x5EED_A6E7  # the agent's generator draws a stream apart from the sampler's (same seed)
 
 
 def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, overrides: dict | None = None) -> dict:
@@ -65,13 +69,12 @@ def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, override
 
 def build(config: dict, ds):
     """(agent with optimizer, sampler) for a resolved config; the seed fixes initialization and sampling."""
-    device = torch.device(config["device"])
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda requested but torch sees no CUDA device; use --device cpu")
+    device = prepare_process(config["device"], config.get("deterministic", False))
     torch.manual_seed(config["seed"])
     sampler = GoalSampler(ds, device=device, seed=config["seed"])
     cls = agent_class(config["algo"])
     agent = cls(Spec.from_sampler(sampler), agent_config(cls, config["agent"])).to(device)
+    agent.seed_rng(config["seed"] ^ AGENT_RNG_STREAM)
     agent.precision = check_precision(config.get("precision", "fp32"))  # runs from before the option: fp32
     if agent.precision == "bf16":
         warn_if_bf16_emulated(device)
@@ -183,7 +186,7 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
         load_weights(agent, ckpt["agent"], ckpt_path, saved)
         agent.optimizer.load_state_dict(ckpt["optimizer"])
         sampler.load_state_dict(ckpt["sampler"])
-        torch.set_rng_state(ckpt["torch_rng"])
+        restore_generators(ckpt, agent)
         step = int(ckpt["step"])
     run_dir.mkdir(parents=True, exist_ok=True)
     with atomic_path(run_dir / "config.json") as tmp:

@@ -21,7 +21,7 @@ import time
 import numpy as np
 import torch
 
-from baselines import encoders
+from baselines import encoders, runtime
 from baselines.algos import ALGOS, agent_class
 from baselines.common import Spec, config_from_dict
 from baselines.sampler import GoalSampler
@@ -39,7 +39,7 @@ OGBENCH_REFERENCES = {
 }
 
 
-DP_BATCH = 64  # DP's preset batch (Diffusion Policy's image default)
+DP_BATCH = 64  # DP's preset batch (Diffusion Policy's image default); --dp-batch changes it
 
 
 def budget_steps(algo: str, task: str) -> int:
@@ -56,9 +56,12 @@ def synthetic_pixels(steps=4000, episode=100, seed=0):
     return MultiAgentDataset("synthetic-pixels", "2x1arm", ["agent_0", "agent_1"], None, images, actions, term)
 
 
-def build(algo, sampler, precision, device):
+def build(algo, sampler, precision, device, tiny=False):
+    from train_step import tiny_settings
+
     cls = agent_class(algo)
-    agent_cfg = resolve_config("synthetic", "2x1arm", algo, "lift-barrier")["agent"]  # Table 6 manipulation
+    over = {**tiny_settings(algo), "encoder_dim": 16} if tiny else {}
+    agent_cfg = resolve_config("synthetic", "2x1arm", algo, "lift-barrier", over)["agent"]  # Table 6 manipulation
     agent = cls(Spec.from_sampler(sampler), config_from_dict(cls.Config, agent_cfg)).to(device)
     agent.precision = precision
     agent.configure_optimizer()
@@ -106,19 +109,21 @@ def floor_seconds(calls, precision, device, sync, rounds=2):
 
 def run(args, device, sync):
     precisions = [p.strip() for p in args.precision.split(",") if p.strip()]
-    if "bf16" in precisions and not encoders.bf16_is_native(device):
+    if "bf16" in precisions and not runtime.bf16_is_native(device):
         print("warning: no native bfloat16 on this CPU (AVX512-BF16/AMX); bf16 figures are emulated")
     batches = [int(b) for b in args.pixel_batches.split(",")]
-    sampler = GoalSampler(synthetic_pixels(), device=device, seed=0)
+    dp_batch = args.dp_batch
+    algos = [a.strip() for a in args.algos.split(",") if a.strip()] if args.algos else list(ALGOS)
+    sampler = GoalSampler(synthetic_pixels(400 if args.tiny else 4000), device=device, seed=0)
     print(f"pixel steps: two agents, 64x64x3 uint8 images, device {device}, threads {torch.get_num_threads()}, "
           f"steps {args.steps} x {args.repeats} rounds (medians)")
     variants = {}
     for precision in precisions:
         for batch in batches:
-            for algo in ALGOS:
-                if algo == "dp" and batch != DP_BATCH:
+            for algo in algos:
+                if algo == "dp" and batch != dp_batch:
                     continue
-                agent = build(algo, sampler, precision, device)
+                agent = build(algo, sampler, precision, device, args.tiny)
                 calls = record_encoder_calls(agent, sampler, batch)  # also the warm-up step
                 variants[(algo, batch, precision)] = (agent, calls)
     times = {k: [] for k in variants}
@@ -146,7 +151,7 @@ def run(args, device, sync):
     print("--- summary ---")
     for precision in precisions:
         for batch in batches:
-            for algo in ALGOS:
+            for algo in algos:
                 k = (algo, batch, precision)
                 if k not in times:
                     continue
@@ -159,10 +164,10 @@ def run(args, device, sync):
                         line += (f"; two OGBench {'HIQL' if 'hiql' in algo else algo.upper()} agents on {cpu} "
                                  f"{ref:.2f} s -> {ref / t:.2f}x")
                 print(line)
-        print(f"preset budgets ({precision}; each method at its preset batch; DP: {DP_BATCH})")
-        dp_key = ("dp", DP_BATCH, precision)
-        for algo in ALGOS:
-            k = (algo, DP_BATCH if algo == "dp" else 256, precision)
+        print(f"preset budgets ({precision}; each method at its preset batch; DP: {dp_batch})")
+        dp_key = ("dp", dp_batch, precision)
+        for algo in algos:
+            k = (algo, dp_batch if algo == "dp" else 256, precision)
             if k not in times:
                 continue
             t = statistics.median(times[k])

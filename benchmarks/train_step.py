@@ -32,8 +32,8 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from baselines import common
-from baselines.common import Spec
+from baselines import runtime
+from baselines.common import Spec, check_precision
 from baselines.ihiql import IHIQL, IHIQLConfig
 from baselines.sampler import GoalSampler
 from mangobench.multiagent_dataset import MultiAgentDataset
@@ -143,9 +143,14 @@ def parse_args():
     p.add_argument("--pixel-batches", default="256,64", help="with --pixels: comma list of batch sizes")
     p.add_argument("--algos", default=None,
                    help="instead: comma list of algorithms (e.g. ihiql,gcomiga,gcomar) timed at Table 6's locomotion "
-                        "config (2x4, batch 1024, 3 x 512), interleaved, with ratios to the first")
+                        "config (2x4, batch 1024, 3 x 512), interleaved, with ratios to the first; with --pixels: "
+                        "the algorithms timed (default all)")
+    p.add_argument("--dp-batch", type=int, default=64, help="with --pixels: DP's batch (its preset: 64)")
+    p.add_argument("--tiny", action="store_true",
+                   help="shrink every network and batch: a smoke run of the benchmark itself (gpu_check.sh --tiny "
+                        "on a CPU); its figures measure nothing")
     p.add_argument("--glibc-default-malloc", action="store_true",
-                   help="do not apply baselines.common.keep_freed_memory (for A/B runs in separate processes)")
+                   help="do not apply baselines.runtime.keep_freed_memory (for A/B runs in separate processes)")
     return p.parse_args()
 
 
@@ -157,10 +162,8 @@ def setup(args):
         CLOCK = time.process_time
     if args.threads:
         torch.set_num_threads(args.threads)
-    if args.glibc_default_malloc:
-        common._ALLOCATOR_TUNED = False  # configure_optimizer then leaves malloc alone
-    elif DEVICE.type == "cpu":
-        common.keep_freed_memory()
+    if not args.glibc_default_malloc and DEVICE.type == "cpu":
+        runtime.keep_freed_memory()
     torch.manual_seed(0)
 
 
@@ -232,29 +235,42 @@ def print_summary(variants, rounds, precisions, peak):
         print(f"bf16 vs fp32, 2x4 Table 6 config: {ratio(key + ('fp32',), key + ('bf16',)):.2f}x faster")
 
 
-def compare_algos(algos, precisions, steps, repeats):
+TINY_MLP = {"hidden": 16, "layers": 1}  # --tiny
+TINY_UNET = {"down_dims": [8, 16], "step_embed_dim": 8, "n_groups": 4, "horizon": 4, "n_action_steps": 2}
+TINY_BATCH = 16
+
+
+def tiny_settings(algo: str) -> dict:
+    """--tiny's agent settings: the smallest networks each algorithm builds."""
+    return TINY_UNET if algo == "dp" else TINY_MLP
+
+
+def compare_algos(algos, precisions, steps, repeats, tiny=False):
     """Steps/s of each algorithm at Table 6's locomotion config on the 2x4 ant's sizes, in one run."""
     from baselines.algos import agent_class
     from baselines.common import config_from_dict
     from baselines.train import resolve_config
 
     sampler = GoalSampler(synthetic_dataset(*CONFS["2x4"]), device=DEVICE, seed=0)
+    batch = TINY_BATCH if tiny else 1024
     variants = {}
     for precision in precisions:
         for algo in algos:
             cls = agent_class(algo)
-            agent_cfg = resolve_config("synthetic", "2x4", algo, "antmaze-medium-navigate-v0")["agent"]
+            over = tiny_settings(algo) if tiny else {}
+            agent_cfg = resolve_config("synthetic", "2x4", algo, "antmaze-medium-navigate-v0", over)["agent"]
             agent = cls(Spec.from_sampler(sampler), config_from_dict(cls.Config, agent_cfg)).to(DEVICE)
             agent.precision = precision
             agent.configure_optimizer()
             variants[(algo, precision)] = (agent, sampler, None)
     rounds = {k: [] for k in variants}
     for agent, s, _ in variants.values():
-        timed(agent, s, 1024, 1)
+        timed(agent, s, batch, 1)
     for _ in range(repeats):
         for k, (agent, s, _) in variants.items():
-            rounds[k].append(timed(agent, s, 1024, steps))
-    print(f"Table 6 locomotion config (2x4 ant sizes, batch 1024, 3 x 512), device {DEVICE}, threads "
+            rounds[k].append(timed(agent, s, batch, steps))
+    size = f"--tiny: batch {batch}, 1 x 16" if tiny else "batch 1024, 3 x 512"
+    print(f"Table 6 locomotion config (2x4 ant sizes, {size}), device {DEVICE}, threads "
           f"{torch.get_num_threads()}, {steps} steps x {repeats} rounds (medians)")
     for precision in precisions:
         ref = statistics.median(rounds[(algos[0], precision)])
@@ -265,16 +281,17 @@ def compare_algos(algos, precisions, steps, repeats):
 
 def main():
     args = parse_args()
-    precisions = [common.check_precision(x.strip()) for x in args.precision.split(",") if x.strip()]
+    precisions = [check_precision(x.strip()) for x in args.precision.split(",") if x.strip()]
     setup(args)
     if args.pixels:
         import pixel_step
 
         return pixel_step.run(args, DEVICE, sync)
     if args.algos:
-        return compare_algos([a.strip() for a in args.algos.split(",") if a.strip()], precisions, args.steps, args.repeats)
+        return compare_algos([a.strip() for a in args.algos.split(",") if a.strip()], precisions, args.steps, args.repeats,
+                             args.tiny)
     print(f"device {DEVICE}, torch {torch.__version__}, threads {torch.get_num_threads()}, "
-          f"malloc keeps freed memory: {bool(common._ALLOCATOR_TUNED)}, steps {args.steps} x {args.repeats} rounds, "
+          f"malloc keeps freed memory: {bool(runtime._ALLOCATOR_TUNED)}, steps {args.steps} x {args.repeats} rounds, "
           f"clock: {'process CPU time' if args.cpu_time else 'wall'}")
     peak0 = matmul_peak()
     print(f"reference bmm (2x1024x512 @ 512x512) now: {peak0:.0f} GFLOP/s", flush=True)

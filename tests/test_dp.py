@@ -29,14 +29,26 @@ def test_noised_chunk_with_its_true_noise_denoises_to_the_chunk():
     agent = vector_dp()
     x0 = torch.rand(4, 8, 2) * 2 - 1
     noise = torch.randn_like(x0)
+    noised = lambda t: agent.noise_scheduler.add_noise(x0, noise, torch.full((4,), int(t)))  # noqa: E731
     for t in (0, 1, 37, 99):
-        ts = torch.full((4,), t)
-        noisy = agent.noise_scheduler.add_noise(x0, noise, ts)
-        back = agent.noise_scheduler.step(noise, t, noisy).pred_original_sample
+        back = agent.noise_scheduler.step(noise, t, noised(t)).pred_original_sample
         assert torch.allclose(back, x0, atol=1e-3), t  # float32 error grows as sqrt(abar_t) -> 0
-        if t in agent.sampling_scheduler.timesteps:
-            assert torch.allclose(agent.sampling_scheduler.step(noise, t, noisy).pred_original_sample, x0, atol=1e-3)
-    assert not torch.allclose(agent.noise_scheduler.add_noise(x0, noise, torch.full((4,), 50)), x0, atol=0.1)
+    assert not torch.allclose(noised(50), x0, atol=0.1)
+    # DDIM, as predict_action samples: 10 of the 100 training steps, 90 down to 0. Given the true noise, each
+    # of its steps recovers the chunk and moves the noised chunk exactly to the next (less noised) level ...
+    ddim = agent.sampling_scheduler
+    steps = [int(t) for t in ddim.timesteps]
+    assert steps == list(range(90, -1, -10))
+    for t, prev in zip(steps, steps[1:] + [None]):
+        out = ddim.step(noise, t, noised(t))
+        assert torch.allclose(out.pred_original_sample, x0, atol=1e-4), t
+        assert torch.allclose(out.prev_sample, x0 if prev is None else noised(prev), atol=1e-4), t
+        assert not torch.allclose(out.prev_sample, noised(t), atol=1e-3), t  # it did move
+    # ... so the whole chain from the most noised level ends at the chunk
+    x = noised(steps[0])
+    for t in steps:
+        x = ddim.step(noise, t, x).prev_sample
+    assert torch.allclose(x, x0, atol=1e-4)
 
 
 @pytest.mark.parametrize("horizon,levels", [(8, 3), (16, 3), (32, 3), (12, 2)])
@@ -241,6 +253,6 @@ def test_dp_presets_train_on_as_many_samples_as_table6():
         assert p["train"] == {"steps": 4 * steps, "batch_size": 64}
         assert p["agent"] == {"encoder": "impala_small", "encoder_dim": 512, "p_aug": 0.5}
     cfg = training.resolve_config("lift-barrier", "2x1arm", "dp", "lift-barrier")
-    assert cfg["agent"].get("lr") is None  # DP keeps its own 1e-4, not the GC baselines' 3e-4
+    assert cfg["agent"]["lr"] == 1e-4  # DP keeps its own 1e-4, not the GC baselines' 3e-4
     with pytest.raises(ValueError, match="unknown setting 'hidden'"):
         training.resolve_config("lift-barrier", "2x1arm", "dp", "lift-barrier", {"hidden": 64})

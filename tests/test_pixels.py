@@ -12,7 +12,8 @@ import torch
 
 from baselines import train as training
 from baselines.common import Spec, awr_diagnostics
-from baselines.encoders import ImpalaEncoder, bf16_is_native
+from baselines.encoders import ImpalaEncoder
+from baselines.runtime import bf16_is_native
 from baselines.gcmbc import GCMBC, GCMBCConfig
 from baselines.gcomar import GCOMAR, GCOMARConfig
 from baselines.gcomiga import GCOMIGA, GCOMIGAConfig
@@ -91,6 +92,44 @@ def test_random_crop_probability_and_one_offset_per_sample():
 PIXEL_ALGOS = [(GCMBC, GCMBCConfig(**PIXELS)), (ICRL, ICRLConfig(**PIXELS, latent_dim=8, actor_loss="awr")),
                (IHIQL, IHIQLConfig(**PIXELS)), (HIQLCTDE, HIQLCTDEConfig(**PIXELS)),
                (GCOMIGA, GCOMIGAConfig(**PIXELS, mix_hidden=8)), (GCOMAR, GCOMARConfig(**PIXELS, rect_samples=4, rect_elites=2))]
+
+
+def _dp_pixels():
+    from baselines.dp import DP, DPConfig
+
+    return DP, DPConfig(down_dims=(16, 32), step_embed_dim=16, n_groups=4, horizon=8, n_action_steps=4,
+                        encoder="impala_small", encoder_dim=8)
+
+
+@pytest.mark.parametrize("algo", [c.__name__ for c, _ in PIXEL_ALGOS] + ["DP"])
+def test_every_image_in_a_batch_is_cropped_at_its_sample_s_one_offset(algo):
+    """Every image of a batch (found by its shape and dtype, not by the algorithm's own key list: a key left
+    out of that list would stay uncropped) is the coded image moved by one offset per sample, the same for
+    every key, agent and history frame; the actions and the time stamps in the pixels are untouched."""
+    cls, cfg = _dp_pixels() if algo == "DP" else next((c, f) for c, f in PIXEL_ALGOS if c.__name__ == algo)
+    import dataclasses
+
+    s = GoalSampler(coded_images(), seed=3)
+    agent = cls(Spec.from_sampler(s), dataclasses.replace(cfg, p_aug=1.0))
+    b = agent.sample(s, 16)
+    images = {k: v for k, v in b.items() if v.dtype == torch.uint8 and tuple(v.shape[-3:-1]) == (64, 64)}
+    assert "obs" in images and len(images) == sum(v.ndim >= 5 for v in b.values()), sorted(b)
+    ref = b["obs"]
+    ref = ref[:, :, 0] if ref.ndim == 6 else ref  # DP: (A, B, history, H, W, C)
+    dy = ref[0, :, 4, 4, 0].long() // 4 - 4  # (B,): the row shift seen at pixel (4, 4) of agent 0's observation
+    dx = ref[0, :, 4, 4, 1].long() // 4 - 4
+    assert bool((dy != 0).any() or (dx != 0).any()) and len(set(zip(dy.tolist(), dx.tolist()))) > 4
+    grid = torch.arange(64)
+    rows = ((grid[None, :] + dy[:, None]).clamp(0, 63) * 4)[:, :, None].expand(-1, -1, 64).to(torch.uint8)  # (B, H, W)
+    cols = ((grid[None, :] + dx[:, None]).clamp(0, 63) * 4)[:, None, :].expand(-1, 64, -1).to(torch.uint8)
+    for k, v in images.items():
+        v = v if v.ndim == 6 else v[:, :, None]  # (S, B, frames, H, W, C)
+        for c in range(0, v.shape[-1], 3):  # a global image stacks the agents' images on the channels
+            for f in range(v.shape[2]):
+                assert torch.equal(v[:, :, f, :, :, c], rows.expand(v.shape[0], -1, -1, -1)), (k, c, f)
+                assert torch.equal(v[:, :, f, :, :, c + 1], cols.expand(v.shape[0], -1, -1, -1)), (k, c, f)
+            t = v[:, :, :, :, :, c + 2].long()  # time stamp (+ agent): constant over each image
+            assert torch.equal(t, t[..., :1, :1].expand_as(t)), k
 
 
 @pytest.mark.parametrize("cls,cfg", PIXEL_ALGOS, ids=lambda x: getattr(x, "__name__", ""))

@@ -140,8 +140,8 @@ def test_presets_follow_table6():
 
 @pytest.mark.parametrize("argv,needle", [
     (["--algo", "sac"], "unknown algo 'sac'"),
-    (["--dataset", "no-such-dataset-v0"], "no-such-dataset-v0"),
-    (["--agent-conf", "2x4"], "'2x4'"),
+    (["--dataset", "no-such-dataset-v0"], "unknown dataset 'no-such-dataset-v0': not a file, nor a task"),
+    (["--agent-conf", "2x4"], "holds agent_conf '2x1', not '2x4'; pass --agent-conf 2x1"),
     (["--set", "bogus=1"], "unknown setting 'bogus'"),
 ])
 def test_cli_bad_input_is_one_clear_line(pm_file, tmp_path, capsys, argv, needle):

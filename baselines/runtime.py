@@ -1,0 +1,85 @@
+"""How a training process runs on its machine, applied once by the trainer (``train.build``): the device
+check, glibc's allocator on CPU, bfloat16's availability and ``--deterministic``."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+
+import torch
+
+
+def check_device(device) -> torch.device:
+    """``device`` as a torch device, refused in one line where torch cannot use it."""
+    device = torch.device(device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda requested but torch sees no CUDA device; use --device cpu")
+    return device
+
+
+def prepare_process(device, deterministic: bool = False):
+    """The process-wide settings a training run on ``device`` wants, before its first step."""
+    device = check_device(device)
+    if device.type == "cpu":
+        keep_freed_memory()  # no page faults on the step's large activations
+    if deterministic:
+        use_deterministic_algorithms()
+    return device
+
+
+def use_deterministic_algorithms():
+    """``--deterministic``: cuDNN picks deterministic kernels (no autotuning) and torch refuses, with a warning,
+    the ops that have no deterministic form; cuBLAS gets the fixed workspace that makes its GEMMs repeatable
+    (read when CUDA starts, so it is set before the first CUDA call). CPU runs are deterministic already."""
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    torch.backends.cudnn.deterministic = True
+    torch.backends.cudnn.benchmark = False
+    torch.use_deterministic_algorithms(True, warn_only=True)
+
+
+_ALLOCATOR_TUNED = None
+
+
+def keep_freed_memory() -> bool:
+    """Make glibc's malloc keep freed memory in the process instead of returning it to the kernel.
+
+    A CPU training step allocates and frees many 16-64 MB activations ((S, 4B, 512) float32). glibc serves
+    each one above its mmap threshold (at most 32 MB) with a fresh ``mmap`` and trims freed heap tops, so
+    every step touches fresh pages: ~10^5-10^6 minor page faults per step, the kernel zeroing each page,
+    which made LayerNorm/GELU/affine passes on those tensors 3-6x slower than on warm memory. Here large
+    blocks come from the heap (``M_MMAP_MAX = 0``) and freed memory stays there (``M_TRIM_THRESHOLD``
+    near 2 GB), so after the first steps the same pages are reused. Process-wide and idempotent; the
+    resident size stays at the step's peak. A no-op (False) where glibc's ``mallopt`` is unavailable."""
+    global _ALLOCATOR_TUNED
+    if _ALLOCATOR_TUNED is None:
+        _ALLOCATOR_TUNED = False
+        if sys.platform.startswith("linux"):
+            try:
+                mallopt = ctypes.CDLL("libc.so.6").mallopt
+                mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+                m_trim_threshold, m_mmap_max = -1, -4
+                _ALLOCATOR_TUNED = bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, 2**31 - 1))
+            except (OSError, AttributeError):
+                pass
+    return _ALLOCATOR_TUNED
+
+
+def bf16_is_native(device: torch.device | str = "cpu") -> bool:
+    """Whether bfloat16 matmuls and convolutions run natively here (GPU, or a CPU with AVX512-BF16 / AMX)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+def warn_if_bf16_emulated(device="cpu") -> bool:
+    """Print a one-line warning (and return True) where bfloat16 would be emulated."""
+    if bf16_is_native(device):
+        return False
+    print("warning: --precision bf16: this CPU has no native bfloat16 (AVX512-BF16 or AMX), so matmuls and "
+          "convolutions are emulated and slower than fp32; use --precision fp32", file=sys.stderr)
+    return True

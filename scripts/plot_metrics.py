@@ -1,0 +1,86 @@
+"""Training diagnostics of run folders side by side: one panel per metrics.csv column, one line per run.
+
+    python scripts/plot_metrics.py runs/lb/ihiql-s0 runs/lb/ihiql-norecipe-s0 --out ess.png
+    python scripts/plot_metrics.py RUN... --keys low_actor/ess,high_actor/mse --labels recipe,without
+
+The default keys are the AWR diagnostics (docs/baselines.md, run folders): each actor's effective sample size
+and fraction of weights at the cap, the high actor's squared error to its target z, and the value's mean and
+minimum. A key a run did not log is left out of that run's panel.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+DEFAULT_KEYS = ("low_actor/ess", "high_actor/ess", "low_actor/at_cap", "high_actor/at_cap", "high_actor/mse",
+                "value/v_mean", "value/v_min")
+
+
+def read_metrics(run: Path) -> dict[str, list[tuple[int, float]]]:
+    path = run / "metrics.csv"
+    if not path.is_file():
+        raise ValueError(f"{run}: no metrics.csv; pass a `mango train --out` folder")
+    curves: dict[str, list[tuple[int, float]]] = {}
+    with open(path) as f:
+        for row in csv.DictReader(f):
+            for key, value in row.items():
+                if key != "step" and value not in ("", None):
+                    curves.setdefault(key, []).append((int(row["step"]), float(value)))
+    return curves
+
+
+def plot(runs, labels, keys, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = [read_metrics(r) for r in runs]
+    logged = [k for k in keys if any(k in d for d in data)]
+    if not logged:
+        raise ValueError(f"none of the runs logged any of {', '.join(keys)}; choose --keys among their metrics.csv columns")
+    keys = logged
+    cols = min(3, len(keys))
+    rows = -(-len(keys) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
+    for ax, key in zip(axes.flat, keys):
+        for curves, label in zip(data, labels):
+            if key in curves:
+                steps, values = zip(*curves[key])
+                ax.plot(steps, values, label=label, lw=1.2)
+        ax.set_title(key, fontsize=10)
+        ax.set_xlabel("step")
+        ax.grid(alpha=0.3)
+    for ax in list(axes.flat)[len(keys):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=8)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", type=Path, help="run folders (mango train --out)")
+    p.add_argument("--keys", default=",".join(DEFAULT_KEYS), help="comma list of metrics.csv columns")
+    p.add_argument("--labels", default=None, help="comma list, one per run (default: the folder names)")
+    p.add_argument("--out", type=Path, default=Path("metrics.png"))
+    args = p.parse_args(argv)
+    labels = args.labels.split(",") if args.labels else [r.name for r in args.runs]
+    if len(labels) != len(args.runs):
+        p.error(f"--labels gives {len(labels)} names for {len(args.runs)} runs")
+    try:
+        print(plot(args.runs, labels, [k.strip() for k in args.keys.split(",") if k.strip()], args.out))
+    except ValueError as exc:
+        print(f"plot_metrics.py: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
