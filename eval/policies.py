@@ -167,12 +167,14 @@ def scripted_policy(kind: str, family: str, noise: float = 0.0) -> ScriptedPolic
     """``expert`` (manipulation: the scripted expert), ``oracle`` (locomotion: the maze oracle + ant expert)
     or ``random`` (uniform actions), for envs of ``family`` ("loco" or "manip")."""
     if kind == "random":
+        if noise:  # uniform actions have nothing to add noise to; dropping it would be silent
+            raise ValueError(f"--noise {noise} is the oracle's / expert's action noise; --policy random takes none")
         return ScriptedPolicy("random", family)
     if noise < 0:
         raise ValueError(f"--noise must be >= 0, got {noise}")
     if kind == "expert" and family == "manip":
         return ScriptedPolicy("expert", family, noise)
-    if kind in ("oracle", "expert") and family == "loco":
+    if kind == "oracle" and family == "loco":  # not "expert": a report must name the policy that ran
         return ScriptedPolicy("oracle", family, noise)
     choices = "expert or random" if family == "manip" else "oracle or random"
     raise ValueError(f"unknown policy {kind!r} for a {'manipulation' if family == 'manip' else 'locomotion'} task; "

@@ -2,7 +2,7 @@
 
     python eval/run_goals.py --run DIR | --checkpoint PATH | --policy expert|oracle|random --task NAME
         [--agent-conf C] [--episodes N] [--seed S] [--envs K] [--video-dir DIR] [--video-episodes V]
-        [--workers W] [--out FILE] [--threads T] [--max-steps T] [--device D]
+        [--workers W] [--out FILE.json] [--threads T] [--max-steps T] [--device D]
 
 Goals are numbered 1..5 in both families.
   * Locomotion: OGBench's five goals, each from a fresh reset (episode ``ep`` of goal ``k`` uses seed
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from eval.env_pool import family_of, make_pool
-from mangobench.io import check_writable_dir, check_writable_file
+from mangobench.io import check_folder_path, check_writable_file
 
 EVAL_SPLIT_ID = 2  # manipulation datagen's streams: train 0, val 1; evaluation draws from stream 2
 
@@ -260,8 +260,7 @@ def write_outputs(report: GoalReport, out, meta: dict) -> list[Path]:
     """``out`` (.json) and its .csv sibling (one row per goal), atomically."""
     from mangobench.io import atomic_path
 
-    out = Path(out)
-    json_path = out if out.suffix == ".json" else out.with_suffix(".json")
+    json_path = Path(out)
     csv_path = json_path.with_suffix(".csv")
     with atomic_path(json_path) as tmp:
         tmp.write_text(json.dumps({**meta, **report.summary(), "seeds": report.seeds}, indent=2))
@@ -296,7 +295,8 @@ def add_arguments(p):
     p.add_argument("--video-dir", default=None, help="write mp4s of the first --video-episodes episodes here")
     p.add_argument("--video-episodes", type=nonnegative_int, default=None,
                    help="episodes recorded with --video-dir (per goal, locomotion); default 1")
-    p.add_argument("--out", default=None, help="write the report as JSON here (and a CSV beside it)")
+    p.add_argument("--out", default=None,
+                   help="write the report as JSON to this .json file, and as CSV beside it (the same name, .csv)")
     p.add_argument("--threads", type=nonnegative_int, default=1, help="torch intra-op threads while acting (default 1; 0: torch's default)")
     p.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's, 500 / ogbench's)")
     p.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the locomotion oracle")
@@ -320,6 +320,9 @@ def resolve_policy(args):
                 raise ValueError(f"unknown task {task!r}; see `mango envs` for the list")
             conf = default_conf(task, conf)
             check_conf(task, conf)
+            if args.policy == "expert":  # the locomotion scripted policy is the oracle: say so, not run it as "expert"
+                raise ValueError(f"--policy expert is the manipulation expert; for {task} use --policy oracle "
+                                 "(the maze oracle) or random")
         elif conf not in (None, "2x1arm"):
             raise ValueError("--agent-conf is not used by manipulation tasks (one arm per agent); leave it out")
         return scripted_policy(args.policy, family, args.noise), task, conf, {"policy": args.policy}
@@ -342,9 +345,13 @@ def run(args) -> int:
         raise ValueError("--video-episodes needs --video-dir DIR (where the mp4s go)")
     if args.noise and not args.policy:
         raise ValueError("--noise is for the scripted --policy; a trained run acts without added noise")
-    video_dir = check_writable_dir(args.video_dir) if args.video_dir else None
+    # checked, not made: the folder appears with the first video, so a refusal below leaves nothing behind
+    video_dir = check_folder_path(args.video_dir, "--video-dir") if args.video_dir else None
     if args.out:
+        if Path(args.out).suffix != ".json":
+            raise ValueError(f"--out {args.out}: the report's name must end in .json (its CSV goes beside it, as .csv)")
         check_writable_file(args.out, "--out")
+        check_writable_file(Path(args.out).with_suffix(".csv"), "--out's CSV")
     policy, task, conf, meta = resolve_policy(args)
     exclude = meta.pop("dataset_seeds", [])
     recorded = (1 if args.video_episodes is None else args.video_episodes) if video_dir else 0
@@ -354,7 +361,7 @@ def run(args) -> int:
     if args.out:
         paths = write_outputs(report, args.out, {**meta, "seed": args.seed, "max_steps": args.max_steps})
         print("wrote " + ", ".join(str(p) for p in paths))
-    if video_dir is not None:
+    if video_dir is not None and recorded:
         print(f"videos in {video_dir}/")
     return 0
 

@@ -83,12 +83,18 @@ def controller_info(family: str, expert=None, dribbler=None) -> dict:
         raise FileNotFoundError(
             f"{path}: no ant expert checkpoint; train one with `mango expert train` or pass --expert PATH"
         )
+    from .expert import load_expert
+    from .expert.policy import load_actor
+
+    load_expert(path)  # an unreadable file is refused here, not by every worker after the parts folder is made
     info = {"controller": "mango_loco.expert.load_expert", "expert_path": str(path), "expert_sha256": sha256_of(path)}
     if family == "antsoccer":
         drib = dribbler_checkpoint(dribbler)
         if drib is not None and not drib.is_file():
             raise FileNotFoundError(f"{drib}: no dribbler checkpoint; train one with "
                                     "`mango expert train --task dribble` or leave --dribbler out")
+        if drib is not None:
+            load_actor(drib)
         info["controller"] += " + mango_loco.expert.soccer_controller.DribbleController"
         info["dribbler_path"] = "" if drib is None else str(drib)
         info["dribbler_sha256"] = "" if drib is None else sha256_of(drib)
@@ -295,7 +301,7 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
     Returns ``{"paths": [...], "steps": total steps, "wall_s", "steps_per_s", "reused_parts"}``. An
     interrupted call leaves its finished parts in ``<out>.parts-<hash>/``; the same call again resumes.
     """
-    from mangobench.h5store import merge_parts, run_jobs
+    from mangobench.h5store import check_other_parts, merge_parts, run_jobs
     from mangobench.paths import split_path
 
     from .dataset_files import FORMAT, default_path
@@ -327,12 +333,16 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
                   dribbler=ctrl.get("dribbler_path") or None)
     splits = [("train", episodes)] + ([("val", val_episodes)] if val_episodes else [])
     jobs = [j for split, n in splits for j in plan_jobs(split, n, steps, chunk_episodes, **common)]
+    check_other_parts(out, parts_dir)
     try:
         result = run_jobs(generate_chunk, jobs, parts_dir, workers=workers, desc=f"datagen {name}", progress=progress)
     except BaseException:
         done = len([p for p in parts_dir.glob("*.hdf5") if ".tmp-" not in p.name]) if parts_dir.is_dir() else 0
-        print(f"datagen {name}: stopped; {done}/{len(jobs)} finished parts kept in {parts_dir}, "
-              "the same command resumes from them", file=sys.stderr)
+        if done:
+            print(f"datagen {name}: stopped; {done}/{len(jobs)} finished parts kept in {parts_dir}, "
+                  "the same command resumes from them", file=sys.stderr)
+        else:  # nothing to resume: no folder left behind
+            shutil.rmtree(parts_dir, ignore_errors=True)
         raise
 
     paths = []

@@ -51,9 +51,16 @@ def find_file(name_or_path, split: str = "train") -> Path:
         raise FileNotFoundError(
             f"no {split} dataset for {name} at {ours} or {ogb}; generate it with `mango datagen {name}`"
         )
+    if split not in ("train", "val"):  # a path is read whatever the split; any other split would be ignored
+        raise ValueError(f"split must be 'train' or 'val', got {split!r}")
     path = Path(name_or_path).expanduser()
     if split == "val" and not path.stem.endswith("-val"):  # the train file's path names its val sibling
         path = split_path(path, "val")
+    if path.is_dir():
+        raise ValueError(f"{path} is a folder, not a dataset file; give a file in it (.hdf5 or .npz) or a task name")
+    if path.suffix in (".pt", ".pth") and path.is_file():
+        raise ValueError(f"{path} is a checkpoint, not a dataset file; give a dataset (.hdf5 or .npz, "
+                         "from `mango datagen`) or a task name")
     if not path.is_file():
         hint = "" if path.suffix in (".hdf5", ".h5", ".npz") else f" (task names: {', '.join(tasks.LOCO_TASKS)})"
         raise FileNotFoundError(f"{path}: no such dataset file{hint}")

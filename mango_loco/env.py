@@ -7,11 +7,21 @@ re-expresses rewards in the goal-conditioned convention (0 at the goal, -1 elsew
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Mapping
+
 import numpy as np
 from gymnasium.spaces import Box
 from pettingzoo import ParallelEnv
 
 from . import partitions, tasks
+
+RESET_OPTIONS = ("task_id", "task_info", "render_goal")  # what ogbench's maze reset reads
+_warned_options = set()  # unknown reset options already warned about (once each per process)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)  # True is an int to Python only
 
 
 class MultiAgentMazeEnv(ParallelEnv):
@@ -22,6 +32,12 @@ class MultiAgentMazeEnv(ParallelEnv):
         self.family = tasks.family(name)
         tasks.check_conf(name, agent_conf)
         self.agent_conf = agent_conf
+        sizes = {"render_width": render_width, "render_height": render_height}
+        if ogbench_kwargs.get("max_episode_steps") is not None:  # None: the task's own limit
+            sizes["max_episode_steps"] = ogbench_kwargs["max_episode_steps"]
+        for arg, value in sizes.items():
+            if not (_is_int(value) and value >= 1):
+                raise ValueError(f"{arg} must be a positive integer, got {value!r}")
 
         self._env = tasks.make_ogbench(
             tasks.ogbench_env_id(name), render_mode="rgb_array", width=render_width, height=render_height, **ogbench_kwargs
@@ -58,10 +74,21 @@ class MultiAgentMazeEnv(ParallelEnv):
         return dict(zip(self.possible_agents, self.partition.local_obs(global_vec)))
 
     def reset(self, seed=None, options=None):
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"options must be a dict or None, got {type(options).__name__}: {options!r}")
         options = dict(options or {})
+        # options this env does not use are passed on, as PettingZoo's ParallelEnv contract expects, but a typo
+        # would otherwise change nothing without a word
+        unknown = sorted({str(k) for k in options if k not in RESET_OPTIONS} - _warned_options)
+        if unknown:
+            _warned_options.update(unknown)
+            warnings.warn(f"reset options {unknown} are not used by {self.task_name} and are ignored; "
+                          f"it reads {', '.join(RESET_OPTIONS)}", stacklevel=2)
         task_id = options.get("task_id")
-        if task_id is not None and not (isinstance(task_id, (int, np.integer)) and 1 <= task_id <= self.num_tasks):
+        if task_id is not None and not (_is_int(task_id) and 1 <= task_id <= self.num_tasks):
             raise ValueError(f"task_id must be an integer in 1..{self.num_tasks} for {self.task_name}, got {task_id!r}")
+        if seed is not None and not (_is_int(seed) and seed >= 0):
+            raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
         if seed is not None:
             # ogbench draws start/goal noise from the global numpy RNG and its settling steps from the action
             # space's RNG; seed both so a seeded reset is reproducible.

@@ -146,6 +146,8 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
 
     Expert attempts run as resumable part files in ``OUT.parts-<config digest>``, more attempts are planned
     until every split has enough successful episodes, and each split is then merged into its file."""
+    from mangobench.h5store import check_other_parts
+
     from .dataset_files import FORMAT, expert_sha256
     from .light_meshes import digest
 
@@ -155,6 +157,7 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
               "chunk": chunk_attempts, "expert_sha256": expert_sha256(), "light_meshes": digest()}
     digest = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:10]
     parts_dir = out.with_name(f"{out.name}.parts-{digest}")
+    check_other_parts(out, parts_dir)
     want = {"train": episodes, "val": val_episodes}
     common = dict(name=name, seed=seed, noise=noise, jitter=jitter, keep_failed=keep_failed)
     jobs, wall, reused = _run_attempts(name, want, common, parts_dir, chunk_attempts, workers, progress)
@@ -269,6 +272,7 @@ def run_cli(args) -> int:
     r = generate(args.name, episodes=episodes, workers=getattr(args, "workers", 2) or 2, out=args.out,
                  seed=args.seed, noise=noise, jitter=getattr(args, "jitter", DEFAULT_JITTER),
                  keep_failed=getattr(args, "keep_failed", False), val_episodes=getattr(args, "val_episodes", None),
+                 chunk_attempts=getattr(args, "chunk_episodes", None) or CHUNK_ATTEMPTS,
                  progress=not getattr(args, "no_progress", False))
     for split, s in r["splits"].items():
         print(f"{args.name} {split}: {s['episodes']} episodes, {s['steps']} steps; expert success before filtering "

@@ -173,6 +173,8 @@ def find_file(name_or_path, split: str = "train") -> Path:
             raise FileNotFoundError(f"no {split} dataset for {name_or_path} at {path}; generate it with "
                                     f"`mango datagen {name_or_path}` (150 episodes, about 15-50 min on 2 workers)")
         return path
+    if split not in ("train", "val"):  # a path is read whatever the split; any other split would be ignored
+        raise ValueError(f"split must be 'train' or 'val', got {split!r}")
     path = Path(name_or_path).expanduser()
     if split == "val" and not path.stem.endswith("-val"):
         path = split_path(path, "val")

@@ -8,6 +8,9 @@ state (same seed), first satisfied that goal's predicate; snapshots are cached p
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Mapping
+
 import numpy as np
 from gymnasium.spaces import Box, Dict
 from pettingzoo import ParallelEnv
@@ -17,6 +20,12 @@ from .light_meshes import light_model
 
 AGENTS = ("agent_0", "agent_1")
 PROPRIO_DIM = 23  # joint qpos 7, joint qvel 7, finger qpos 2, gripper-site position 3, quaternion (wxyz) 4
+RESET_OPTIONS = ("goal", "sequential", "goals")
+_warned_options = set()  # unknown reset options already warned about (once each per process)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)  # True is an int to Python only
 
 
 def task_class(name):
@@ -38,8 +47,13 @@ class BimanualEnv(ParallelEnv):
 
     def __init__(self, name, image_size=64, render_size=(256, 256), proprio=False, effects=False, goals=True,
                  max_episode_steps=HORIZON, light=True):
-        if not 1 <= max_episode_steps <= HORIZON:
-            raise ValueError(f"max_episode_steps must be in 1..{HORIZON}, got {max_episode_steps}")
+        if not (_is_int(max_episode_steps) and 1 <= max_episode_steps <= HORIZON):
+            raise ValueError(f"max_episode_steps must be an integer in 1..{HORIZON}, got {max_episode_steps!r}")
+        if not (_is_int(image_size) and image_size >= 1):
+            raise ValueError(f"image_size must be a positive integer (pixels per side), got {image_size!r}")
+        if not (isinstance(render_size, (tuple, list)) and len(render_size) == 2
+                and all(_is_int(v) and v >= 1 for v in render_size)):
+            raise ValueError(f"render_size must be (width, height), two positive integers, got {render_size!r}")
         # the simulator keeps the full horizon: goal images come from the expert's whole run even when an
         # episode is cut shorter
         self.task = task_class(name)(horizon=HORIZON)
@@ -153,7 +167,7 @@ class BimanualEnv(ParallelEnv):
         return images
 
     def set_goal(self, k):
-        if not (isinstance(k, (int, np.integer)) and 0 <= k < len(self.goal_names)):
+        if not (_is_int(k) and 0 <= k < len(self.goal_names)):
             raise ValueError(f"goal must be an integer in 0..{len(self.goal_names) - 1} ({', '.join(self.goal_names)}), got {k!r}")
         self.active_goal = int(k)
 
@@ -175,17 +189,28 @@ class BimanualEnv(ParallelEnv):
 
     # PettingZoo API ----------------------------------------------------------------------------------
     def reset(self, seed=None, options=None):
-        # options this env does not use are ignored, as PettingZoo's ParallelEnv contract expects
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"options must be a dict or None, got {type(options).__name__}: {options!r}")
         options = dict(options or {})
+        # options this env does not use are accepted, as PettingZoo's ParallelEnv contract expects, but a typo
+        # would otherwise change nothing without a word
+        unknown = sorted({str(k) for k in options if k not in RESET_OPTIONS} - _warned_options)
+        if unknown:
+            _warned_options.update(unknown)
+            warnings.warn(f"reset options {unknown} are not used by {self.task_name} and are ignored; "
+                          f"it reads {', '.join(RESET_OPTIONS)}", stacklevel=2)
+        for key in ("goals", "sequential"):
+            if key in options and not isinstance(options[key], (bool, np.bool_)):
+                raise ValueError(f"options[{key!r}] must be True or False, got {options[key]!r}")
         if seed is None:
             seed = int(self._np_random.integers(2**31))
-        if not isinstance(seed, (int, np.integer)) or seed < 0:
+        if not _is_int(seed) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         self.seed_value = int(seed)
+        self.set_goal(options.get("goal", 0))  # checked before the goal images' expert rollout
         want_goals = options.get("goals", self.compute_goals)
         self.goal_images = self.expert_goal_images(self.seed_value) if want_goals else None
         self._reset_task(self.seed_value)
-        self.set_goal(options.get("goal", 0))
         self.start_goal = self.active_goal
         self.sequential = bool(options.get("sequential", True))
         self.reached = [False] * len(self.goal_names)

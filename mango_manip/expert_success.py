@@ -32,6 +32,8 @@ def expert_success(name, seeds=100, noise=0.0, jitter=0, frozen=None, workers=2,
     """Fractions of seeds 0..seeds-1 on which the expert reached each goal in order, plus the per-seed steps."""
     from tqdm import tqdm
 
+    if frozen is not None and (isinstance(frozen, bool) or frozen not in (0, 1)):  # else no arm is frozen, silently
+        raise ValueError(f"frozen must be an arm, 0 or 1, or None; got {frozen!r}")
     results = {}
     # one task per worker process (building one takes ~10 s), seeds handed out one at a time
     with mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(name,)) as pool:

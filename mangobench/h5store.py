@@ -305,6 +305,18 @@ def finished_jobs(parts_dir, jobs) -> list[Job]:
     return done
 
 
+def check_other_parts(out, parts_dir):
+    """Refuse to start ``out`` beside the parts folder of an interrupted run with other settings (another
+    digest): that run's parts would otherwise stay on disk unmentioned, never resumed nor removed."""
+    import glob
+
+    out = Path(out)
+    others = sorted(str(p) for p in out.parent.glob(f"{glob.escape(out.name)}.parts-*") if p.is_dir() and p != Path(parts_dir))
+    if others:
+        raise ValueError(f"{', '.join(others)}: the parts of an interrupted generation of {out} with other arguments; "
+                         f"rerun that command to finish it, or delete {'them' if len(others) > 1 else 'it'} to start this one")
+
+
 def run_jobs(fn, jobs: list[Job], parts_dir, workers: int = 1, desc: str = "generate", unit: str = "step",
              progress: bool = True, part_compression=None, env_vars: dict | None = None) -> dict:
     """Run ``fn(report, **job.kwargs) -> (arrays, attrs)`` for every unfinished job, each result to its part file.

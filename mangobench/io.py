@@ -4,7 +4,9 @@ can be written, made before a command starts its work."""
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import tempfile
 from pathlib import Path
 
 
@@ -57,20 +59,32 @@ def check_writable_dir(path, flag: str = "--video-dir") -> Path:
     return path
 
 
+def _check_can_create_in(folder: Path, flag: str, path: Path):
+    # a real file, not os.access: root passes os.access everywhere, /proc included, and fails only on the write
+    try:
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        why = "it takes no new files" if exc.errno == errno.ENOENT else exc.strerror  # ENOENT: /proc, /sys
+        raise ValueError(f"{flag} {path}: cannot write in {folder} ({why}); choose another path") from None
+
+
+def _check_nearest_folder(path: Path, flag: str):
+    """The nearest existing parent of ``path`` must be a folder that takes new files."""
+    parent = next(p for p in path.parents if p.exists())  # "." or "/" at the latest
+    if not parent.is_dir():
+        raise ValueError(f"{flag} {path}: {parent} is a file, not a folder")
+    _check_can_create_in(parent, flag, path)
+
+
 def check_writable_file(path, flag: str) -> Path:
-    """Check that file ``path`` can be written (its folder is created if missing)."""
+    """Check, without creating anything, that file ``path`` can be written: it is not a folder, no parent
+    of it is a file, and its nearest existing folder takes new files (writers make the missing folders, so a
+    refusal after this check leaves nothing behind)."""
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{flag} {path} is a folder; give a file name")
-    parent = path.parent
-    if parent.exists() and not parent.is_dir():
-        raise ValueError(f"{flag} {path}: {parent} is a file, not a folder")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"{flag} {path}: cannot create {parent} ({exc.strerror})") from None
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"{flag} {path}: {parent} is not writable")
+    _check_nearest_folder(path, flag)
     return path
 
 
@@ -80,11 +94,8 @@ def check_folder_path(path, flag: str) -> Path:
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ValueError(f"{flag} {path} is a file, not a folder; choose a folder")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ValueError(f"{flag} {path}: {parent} is a file, not a folder")
-            if not os.access(parent, os.W_OK):
-                raise ValueError(f"{flag} {path}: {parent} is not writable")
-            break
+    if path.is_dir():
+        _check_can_create_in(path, flag, path)
+    else:
+        _check_nearest_folder(path, flag)
     return path

@@ -16,6 +16,9 @@ def load_dataset(name_or_path, agent_conf: str | None = None):
     from mango_manip import dataset_files as manip_files
 
     path = Path(name_or_path)
+    if path.suffix in (".pt", ".pth") and path.is_file():  # a run's checkpoint, given where its data goes
+        raise ValueError(f"--dataset {path} is a checkpoint, not a dataset; --dataset wants a task name or a dataset "
+                         "file (.hdf5 or .npz, from `mango datagen` or `mango devdata`)")
     if str(name_or_path) in mango_manip.TASKS or manip_files.is_manip_file(path):
         if agent_conf not in (None, manip_files.AGENT_CONF):
             raise ValueError(f"manipulation datasets have one factorization, {manip_files.AGENT_CONF} (one arm per "

@@ -328,9 +328,9 @@ def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) 
     from tqdm import tqdm
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     np_rng = np.random.default_rng(cfg.seed)
     cfg, agent, done = _start(cfg, out, resume, np_rng)
+    out.mkdir(parents=True, exist_ok=True)  # after _start: a refused --resume leaves no empty folder
     buffer = ReplayBuffer(min(cfg.buffer_size, cfg.total_steps), agent.obs_dim, ACT_DIM, np_rng)
     # After a resume the buffer is empty: refill it with the current policy before updating again.
     warmup_until = done.step + (cfg.learning_starts if resume else 0)

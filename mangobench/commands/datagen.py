@@ -20,27 +20,56 @@ def add_arguments(parser):
     parser.add_argument("--expert", default=None, help="ant expert checkpoint (default: assets/ant_expert.pt)")
     parser.add_argument("--dribbler", default=None,
                         help="antsoccer dribbler checkpoint (default: assets/ant_expert_dribble.pt if committed)")
-    parser.add_argument("--chunk-episodes", type=positive_int, default=None, help="episodes per resumable part file")
+    parser.add_argument("--chunk-episodes", type=positive_int, default=None,
+                        help="episodes per resumable part file (manipulation: expert attempts, default 5)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--keep-failed", action="store_true", help="manipulation: keep failed expert episodes too")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the dataset at --out (or the task's default file) if there is one already")
+
+
+def check_flags_used(args, manip: bool):
+    """A flag the task's generator has no use for is refused, not dropped."""
+    from mango_loco import tasks
+
+    if manip:
+        unused = {"--steps": "an episode runs until the scripted expert is done (at most 500 steps)",
+                  "--expert": "the manipulation expert is scripted (mango_manip/expert.py), not a checkpoint",
+                  "--dribbler": "it is antsoccer's ball dribbler"}
+    else:
+        unused = {"--keep-failed": "locomotion datasets keep every episode (there is no success filter)"}
+        if tasks.family(args.name) == "pointmaze":
+            unused["--expert"] = "the point mass takes the oracle's direction as its action, no learned expert"
+        if tasks.family(args.name) != "antsoccer":
+            unused["--dribbler"] = "it is antsoccer's ball dribbler"
+    for flag, why in unused.items():
+        if getattr(args, flag[2:].replace("-", "_")) not in (None, False):
+            raise ValueError(f"{flag} is not used by {args.name}: {why}; leave it out")
 
 
 def run(args):
-    import mango_manip
+    from pathlib import Path
 
+    import mango_manip
+    from mango_loco import tasks
+    from mangobench.paths import task_file
+
+    manip = args.name in mango_manip.TASKS
+    if not manip and args.name not in tasks.LOCO_TASKS:
+        valid = tuple(tasks.LOCO_TASKS) + tuple(mango_manip.TASKS)
+        raise ValueError(f"unknown dataset {args.name!r}; valid names: {', '.join(valid)}")
+    check_flags_used(args, manip)
     if args.out:  # before any work: a path that cannot be written fails now, not after the generation
         from mangobench.io import check_writable_file
 
         check_writable_file(args.out, "--out")
-    if args.name in mango_manip.TASKS:
+    out = Path(args.out).expanduser() if args.out else task_file(args.name)
+    if out.exists() and not args.overwrite:  # as `mango train` refuses a folder that holds a run
+        raise ValueError(f"{out} holds a dataset already; pass --overwrite to replace it, or choose another --out")
+    if manip:
         from mango_manip.datagen import run_cli
 
         return run_cli(args)
-    from mango_loco import tasks
-
-    if args.name not in tasks.LOCO_TASKS:
-        valid = tuple(tasks.LOCO_TASKS) + tuple(mango_manip.TASKS)
-        raise ValueError(f"unknown dataset {args.name!r}; valid names: {', '.join(valid)}")
 
     from mango_loco.datagen import generate
     from mango_loco.dataset_files import stats

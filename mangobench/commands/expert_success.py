@@ -11,7 +11,8 @@ def add_arguments(parser):
     parser.add_argument("--seeds", type=positive_int, default=100, help="episodes, seeds 0..N-1 (default 100)")
     parser.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the expert")
     parser.add_argument("--jitter", type=nonnegative_int, default=0, help="max extra dwell steps per stage")
-    parser.add_argument("--frozen", type=nonnegative_int, default=None, help="an arm index that never moves")
+    parser.add_argument("--frozen", type=nonnegative_int, choices=(0, 1), default=None,
+                        help="an arm that never moves: 0 or 1 (the tasks have two arms)")
     parser.add_argument("--workers", type=positive_int, default=2)
     parser.add_argument("--out", default=None, help="also write the result as JSON here")
 

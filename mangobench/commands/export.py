@@ -12,9 +12,11 @@ def run(args):
     from pathlib import Path
 
     from baselines.checkpoints import export_checkpoint, load_agent
+    from mangobench.io import check_writable_file
 
     if Path(args.out).suffix != ".pt":
         raise ValueError(f"{args.out}: the exported checkpoint's name must end in .pt")
+    check_writable_file(args.out, "output")  # a folder, a file in the way or /proc: refused before the run loads
     path = export_checkpoint(args.run, args.out)
     agent, config, step = load_agent(path)  # the export loads back, or this fails
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {config['algo']} on {config['task']} at step {step}")

@@ -44,6 +44,10 @@ def add_arguments(parser):
     parser.add_argument("--precision", choices=["fp32", "bf16"], default=None,
                         help="fp32 (default) or bf16: bfloat16 autocast of the hidden-layer matmuls, ~2x faster "
                         "on GPUs and AVX512-BF16 CPUs; parameters, optimizer and losses stay float32")
+    parser.add_argument("--deterministic", action="store_true", default=None,
+                        help="deterministic GPU kernels (cuDNN without autotuning, torch's deterministic algorithms, "
+                        "a fixed cuBLAS workspace): GPU runs repeat bit-exactly, at some cost in speed (see "
+                        "docs/baselines.md); CPU runs are deterministic without it")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override any algorithm setting, e.g. --set low_alpha=10 --set actor_loss=awr")
     parser.add_argument("--no-progress", action="store_true")
@@ -62,7 +66,7 @@ def run(args):
         "seed": args.seed, "device": args.device, "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
         "final_eval_episodes": args.final_eval_episodes, "eval_max_steps": args.eval_max_steps,
         "log_every": args.log_every, "save_every": args.save_every,
-        "threads": args.threads, "precision": args.precision, **dict(_kv(s) for s in args.set),
+        "threads": args.threads, "precision": args.precision, "deterministic": args.deterministic, **dict(_kv(s) for s in args.set),
     }
     if args.resume:
         if not args.out:
@@ -83,6 +87,7 @@ def run(args):
 
             check_folder_path(args.out, "--out")
         training.agent_class(args.algo)  # unknown algo: fail before loading data
+        check_for_dataset(args.dataset, overrides)
         ds = load_dataset(args.dataset, args.agent_conf)
         config = training.resolve_config(args.dataset, ds.agent_conf, args.algo, task_of(ds), overrides)
         out = args.out or f"runs/{config['task']}-{ds.agent_conf}-{args.algo}-s{config['seed']}"
@@ -90,6 +95,27 @@ def run(args):
         print(f"run folder: {out}")
     print(f"trained {result['step']} steps in {duration(result['train_wall_s'])} (evaluations not counted)")
     return 0
+
+
+def check_for_dataset(dataset, overrides: dict):
+    """Settings the dataset's family rules out, refused before it loads: the trainer itself finds out only at
+    its first batch (random crops of state vectors) or its first evaluation (an episode longer than the
+    manipulation env allows), after the run folder is made."""
+    import mango_manip
+    from mango_manip.dataset_files import is_manip_file
+
+    pixels = str(dataset) in mango_manip.TASKS or is_manip_file(dataset)  # manipulation data is images
+    p_aug = overrides.get("p_aug")
+    if not pixels and isinstance(p_aug, (int, float)) and 0 < p_aug <= 1:  # out of range: the range check says so
+        raise ValueError(f"--set p_aug={p_aug}: random crops need image observations, and {dataset} holds state "
+                         "vectors; leave p_aug out (0) for it")
+    limit = overrides.get("eval_max_steps")
+    if pixels and isinstance(limit, int):
+        from mango_manip.arena import HORIZON
+
+        if limit > HORIZON:
+            raise ValueError(f"--eval-max-steps {limit}: a manipulation episode lasts at most {HORIZON} steps; "
+                             f"give at most {HORIZON}, or leave it out for the task's length")
 
 
 def check_resume_flags(args, overrides: dict, ckpt: dict):
