@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import imageio.v3 as iio
+import numpy as np
 import pytest
 
 
@@ -47,9 +48,27 @@ def test_oracle_rollout_succeeds_and_writes_mp4(tmp_path):
     assert "Exception ignored" not in res.stderr and "Traceback" not in res.stderr  # renderers freed before exit
 
 
-def test_random_policy_rarely_reaches_far_goal():
+def test_random_policy_moves_but_does_not_reach_a_far_goal():
+    """A random walk of the point for the whole episode does not get to goal 1 (the command); the same episode,
+    run again through the evaluator's loop with the point's position recorded, shows that it did walk (a policy
+    or env that never moved would fail the goal just the same) and never came near the goal."""
+    from eval.env_pool import LocalEnvs
+    from eval.policies import scripted_policy
+    from eval.run_goals import run_episodes
+
     res = mango("rollout", "pointmaze-medium-navigate-v0", "--agent-conf", "2x1", "--policy", "random", "--goals", "1")
     assert res.returncode == 0 and "goal 1: success   0.0%" in res.stdout
+    pool = LocalEnvs("pointmaze-medium-navigate-v0", "2x1", 1)
+    try:  # the command's episode: seed 0 + 1000 * goal + episode 0
+        (outcome,), (xy,) = run_episodes(pool, scripted_policy("random", "loco"), [(1000, {"task_id": 1})], record=1,
+                                         frame=lambda env, obs, infos: (env.state(), np.array(env.maze.cur_goal_xy)))
+    finally:
+        pool.close()
+    assert outcome[0] == 0.0 and len(xy) == 1001  # the reset and all 1000 steps: it ran to the limit
+    path = np.array([p for p, _ in xy])
+    goal = xy[0][1]
+    assert np.ptp(path[:, 0]) > 1.0 and np.ptp(path[:, 1]) > 1.0  # each agent moved the point along its axis
+    assert np.linalg.norm(path - goal, axis=1).min() > 1.0  # never within ogbench's goal tolerance (1 m)
 
 
 def test_devdata_and_expert_success_commands(tmp_path, capsys):

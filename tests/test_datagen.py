@@ -27,8 +27,9 @@ def read(path):
 
 
 def assert_same(a, b):
+    """Byte-identical arrays: same dtype, shape and bytes (not merely equal values)."""
     for k in KEYS:
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        assert (a[k].dtype, a[k].shape) == (b[k].dtype, b[k].shape) and a[k].tobytes() == b[k].tobytes(), k
 
 
 @pytest.fixture(scope="module")
@@ -152,17 +153,15 @@ def test_datagen_cli_reports_and_rejects_bad_input(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def expert_ckpt(tmp_path_factory):
-    """The committed ant expert if there is one, else a random-weights checkpoint in the same format (the
-    recording, checksum and layout code paths are the same; only the data's quality differs)."""
-    path = oracle.expert_checkpoint()
-    if path.is_file():
-        return path
+    """A random-weights ant expert in the committed one's format, never the default (assets/ant_expert.pt): a
+    generate() that ignored ``expert=`` would use (and record) the default one, and the tests would see it."""
     import torch
     from mango_loco.expert.policy import Actor, policy_payload
 
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("expert") / "random_expert.pt"
     torch.save(policy_payload(Actor(), 256, 2, 0, {}), path)
+    assert datagen.sha256_of(path) != datagen.sha256_of(oracle.expert_checkpoint())
     return path
 
 
@@ -193,6 +192,34 @@ def test_ant_datasets_record_the_expert_checksum(tmp_path, expert_ckpt, dribbler
     assert ds.meta["noise"] == datagen.recipe(name)["noise"]
     assert ds.local_observations[0].shape == (80, local_dim)
     assert np.abs(ds.observations[1:40, :2] - ds.observations[0, :2]).max() > 0.01  # the ant moved
+    # the given expert drove the ant: the same recipe and seed with the default expert gives other actions
+    default = generate(name, episodes=2, steps=40, val_episodes=0, out=tmp_path / "default.hdf5",
+                       dribbler=dribbler_ckpt if soccer else None, progress=False)
+    ds_default = load_dataset(default["paths"][0], conf)
+    assert ds_default.meta["expert_sha256"] == datagen.sha256_of(oracle.expert_checkpoint()) != ds.meta["expert_sha256"]
+    assert not np.array_equal(ds.local_actions[0], ds_default.local_actions[0])
+
+
+@pytest.mark.parametrize("name", ["antmaze-medium-stitch-v0", "antmaze-medium-explore-v0", "antsoccer-arena-stitch-v0",
+                                  "antsoccer-arena-navigate-v0"])
+def test_ant_and_soccer_datasets_same_seed_same_bytes_other_seed_differs(tmp_path, name):
+    """The committed expert (and, in antsoccer, the committed dribbler) under every ant recipe: the same seed gives
+    byte-identical arrays whatever the chunking, another seed other data."""
+    kw = dict(episodes=4, steps=30, val_episodes=0, progress=False)
+    a = generate(name, seed=0, out=tmp_path / "a.hdf5", **kw)
+    b = generate(name, seed=0, out=tmp_path / "b.hdf5", chunk_episodes=1, **kw)
+    c = generate(name, seed=1, out=tmp_path / "c.hdf5", **kw)
+    (ra, attrs), (rb, _), (rc, _) = (read(r["paths"][0]) for r in (a, b, c))
+    assert_same(ra, rb)
+    assert not np.array_equal(ra["qpos"], rc["qpos"]) and not np.array_equal(ra["actions"], rc["actions"])
+    assert attrs["recipe"] == datagen.recipe(name)["recipe"] and attrs["expert_sha256"]
+    if name.startswith("antsoccer"):
+        assert attrs["dribbler_sha256"] == datagen.sha256_of(oracle.dribbler_checkpoint())
+    if name == "antsoccer-arena-stitch-v0":  # its dribble episodes start at the ball (navigate walks there first)
+        env, _, _ = datagen._worker_env(name, None)
+        ball = env.model.joint("ball_root").qposadr[0]
+        moved = [np.linalg.norm(ep[-1, ball:ball + 2] - ep[0, ball:ball + 2]) for ep in np.split(ra["qpos"], 4)]
+        assert max(moved) > 0.1, moved  # the dribbled ball is part of what came out the same
 
 
 def test_ant_workers_do_not_change_the_data(tmp_path, expert_ckpt):

@@ -33,18 +33,36 @@ def test_locomotion_outcomes_do_not_depend_on_envs_or_workers():
         assert r.per_goal == first
 
 
+def _sim_state(env, obs, infos):
+    """A recorded episode's "frame": the whole simulator state (made in the env's worker; picklable by name)."""
+    return env.state()
+
+
 @pytest.mark.slow
 def test_manipulation_outcomes_of_a_trained_agent_do_not_depend_on_envs_or_workers():
     from baselines.checkpoints import load_agent
     from eval.policies import policy_for
+    from eval.run_goals import eval_seeds, run_episodes, torch_threads
 
     agent, config, _ = load_agent("assets/manip/lift-barrier-ihiql.pt")
+    seeds = eval_seeds(3, 5)
     runs = []
     for envs, workers in ((1, 0), (2, 2)):
         policy = policy_for(agent, config["agents"], config["action_dims"])
-        runs.append(evaluate(policy, "lift-barrier", episodes=3, seed=5, envs=envs, workers=workers, max_steps=60,
-                             progress=False))
-    assert runs[0].per_goal == runs[1].per_goal and runs[0].seeds == runs[1].seeds
+        pool = make_pool("lift-barrier", None, envs, workers, max_steps=60)
+        try:  # the evaluator's own loop (one torch thread, as evaluate's), recording every step's simulator state
+            with torch_threads(1):
+                runs.append(run_episodes(pool, policy, [(s, {"goal": 0}) for s in seeds], record=3, frame=_sim_state))
+        finally:
+            pool.close()
+    (out1, states1), (out2, states2) = runs
+    for ep, seed in enumerate(seeds):  # per seed: the goals reached and the whole trajectory, bit for bit
+        assert out1[ep][1]["agent_0"]["reached"] == out2[ep][1]["agent_0"]["reached"], seed
+        assert len(states1[ep]) == len(states2[ep]) == 61, seed  # the reset and 60 steps
+        assert all(np.array_equal(a, b) for a, b in zip(states1[ep], states2[ep])), seed
+    assert any(out1[ep][1]["agent_0"]["reached"][0] for ep in range(3))  # the agents do reach goal 1
+    # the seeds' episodes differ from one another, so outcomes swapped between seeds would not pass
+    assert not np.array_equal(states1[0][-1], states1[1][-1]) and not np.array_equal(states1[1][-1], states1[2][-1])
 
 
 def test_bad_input_raised_in_a_worker_stays_a_one_line_value_error():

@@ -139,9 +139,16 @@ def test_point_agent_moves_only_its_axis():
 
 
 @pytest.mark.parametrize("name,conf", [("antmaze-teleport-navigate-v0", "2x4d"), ("antsoccer-medium-stitch-v0", "2x4"),
-                                       ("pointmaze-large-navigate-v0", "2x1")])
+                                       ("pointmaze-large-navigate-v0", "2x1"), ("antmaze-medium-stitch-v0", "4x2")])
 def test_pettingzoo_parallel_api(name, conf):
-    parallel_api_test(make_env(name, conf), num_cycles=50)
+    import warnings
+
+    env = make_env(name, conf)
+    with warnings.catch_warnings():
+        # the API test reports some faults (a live agent given no observation, ...) only as warnings
+        warnings.filterwarnings("error", message="Live agent was not given|Agent was given|No agents present")
+        parallel_api_test(env, num_cycles=50)
+    env.close()
 
 
 def test_reset_is_reproducible_with_seed(envs):
@@ -152,11 +159,25 @@ def test_reset_is_reproducible_with_seed(envs):
     assert all(np.array_equal(a[k], b[k]) for k in a) and np.array_equal(g1, env.global_goal)
 
 
-def test_render_gives_rgb_frame(envs):
+def test_render_draws_the_simulator_s_current_state(envs):
     env = envs("antmaze", "4x2")
-    env.reset(seed=0)
+    env.reset(seed=0, options={"task_id": 1})
     frame = env.render()
-    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3 and frame.std() > 0
+    assert frame.shape == (200, 200, 3) and frame.dtype == np.uint8  # the env's render_width x render_height
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 50  # a scene, not a blank or flat image
+    np.testing.assert_array_equal(env.render(), frame)  # the same state draws the same picture
+    qpos, qvel = env.maze.data.qpos.copy(), env.maze.data.qvel.copy()
+    changed = lambda a, b: float((np.abs(a.astype(int) - b.astype(int)).max(-1) > 10).mean())  # noqa: E731
+    moved = qpos.copy()
+    moved[:2] += (4.0, 0.0)  # the ant one maze cell (4 m) along x: the camera follows it past other walls
+    env.maze.set_state(moved, qvel)
+    assert changed(env.render(), frame) > 0.02
+    bent = qpos.copy()
+    bent[7:] += 0.5  # every leg joint: the ant's own pose is drawn
+    env.maze.set_state(bent, qvel)
+    assert changed(env.render(), frame) > 0.001
+    env.maze.set_state(qpos, qvel)
+    np.testing.assert_array_equal(env.render(), frame)  # and comes back with it (nothing cached)
 
 
 @pytest.mark.parametrize("name,conf,match", [

@@ -27,8 +27,8 @@ def reset0(env):
     return env.reset(seed=0)
 
 
-def test_spaces_dims_dtypes(env, reset0):
-    obs, infos = reset0
+def test_spaces_dims_dtypes(env):
+    obs, infos = env.reset(seed=0)  # its own reset: what the module's other tests did to the env does not matter
     assert env.possible_agents == ["agent_0", "agent_1"]
     for a in env.possible_agents:
         assert obs[a].shape == (64, 64, 3) and obs[a].dtype == np.uint8
@@ -229,12 +229,20 @@ def test_bad_input(env):
         env.set_state(np.zeros(3))
 
 
-def test_passes_pettingzoo_parallel_api_test():
-    """PettingZoo's own conformance test (reset takes options it does not use, spaces, dict keys...)."""
+@pytest.mark.parametrize("name,kwargs", [("lift-barrier", {}), ("place-food", {"goals": False})])
+def test_passes_pettingzoo_parallel_api_test(name, kwargs):
+    """PettingZoo's own conformance test (reset takes options it does not use, spaces, dict keys...), with the
+    faults it only warns about made errors. (place-food without goal images: the test resets from random
+    seeds, and the expert's goal-image run costs more there than the whole test; the API is the same.)"""
+    import warnings
+
     from pettingzoo.test import parallel_api_test
 
-    env = mango_manip.make_env("lift-barrier", max_episode_steps=20)
-    parallel_api_test(env, num_cycles=20)
+    env = mango_manip.make_env(name, max_episode_steps=20, **kwargs)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="Live agent was not given|Agent was given|No agents present")
+        parallel_api_test(env, num_cycles=25)  # past the 20-step limit: the agents leave together
+    assert env.agents == [] and env.steps == 20
     env.close()
 
 

@@ -54,6 +54,29 @@ def test_workers_do_not_change_the_data(generated, tmp_path):
         np.testing.assert_array_equal(one[k], other[k], err_msg=k)
 
 
+def test_place_food_same_seed_same_bytes_other_seed_differs(tmp_path, monkeypatch):
+    """place-food's generator (noisy expert, both agent cameras, HDF5 file) end to end on one short attempt: the
+    worker's env is cut at 30 steps (the expert's first stage), kept though it has not succeeded yet."""
+    import mango_manip
+
+    env = mango_manip.make_env("place-food", goals=False, max_episode_steps=30)
+    monkeypatch.setitem(datagen._ENVS, "place-food", env)  # the env generate_chunk takes in this process
+    kw = dict(episodes=1, val_episodes=0, workers=1, chunk_attempts=1, keep_failed=True, progress=False)
+    try:
+        runs = [datagen.generate("place-food", seed=s, out=tmp_path / f"{name}.hdf5", **kw)
+                for name, s in (("a", 0), ("b", 0), ("c", 1))]
+    finally:
+        env.close()
+    (a, attrs), (b, _), (c, _) = (dataset_files.load(r["paths"][0]) for r in runs)
+    assert attrs["name"] == "place-food" and len(a["terminals"]) == 30 and a["episode_seeds"][0] == datagen.episode_seed(0, "train", 0)
+    assert set(a) == set(b)
+    for k in a:
+        assert (a[k].dtype, a[k].shape) == (b[k].dtype, b[k].shape) and a[k].tobytes() == b[k].tobytes(), k
+    for k in ("qpos", "actions/agent_0", "actions/agent_1", "images/agent_0", "images/agent_1"):
+        assert not np.array_equal(a[k], c[k]), k
+    assert not np.array_equal(a["images/agent_1"][0], a["images/agent_1"][-1])  # the arms moved in view
+
+
 def test_stored_states_re_render_the_images(generated):
     import mango_manip
 

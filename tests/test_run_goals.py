@@ -46,13 +46,31 @@ def test_checkpoint_writes_json_csv_and_decodable_mp4(tiny_run, tmp_path):
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["policy"] == "gcmbc" and report["step"] == 2 and report["episodes"] == 2
     assert set(report["per_goal"]) == {"1", "2", "3", "4", "5"}
-    assert not set(report["seeds"]) & set(json.loads((tiny_run / "config.json").read_text())["dataset_seeds"])
     rows = (tmp_path / "report.csv").read_text().splitlines()
     assert rows[0].startswith("task,agent_conf,policy,goal") and len(rows) == 6 and rows[1].split(",")[4] == "descend"
     videos = sorted((tmp_path / "videos").glob("*.mp4"))
     assert [v.name for v in videos] == ["lift-barrier_ep0.mp4"]
     frames = iio.imread(videos[0])
     assert frames.shape == (13, 256 + 22, 512, 3)  # reset + 12 steps; caption bar over global view | views+goals
+
+
+def test_a_dataset_s_episode_seed_is_never_an_evaluation_seed(tiny_run, tmp_path):
+    """The datasets' seeds (stream 0) and the evaluation's (stream 2) never meet by chance, so a check that the
+    report's seeds avoid the run's dataset seeds passes whatever the evaluator does: plant the first evaluation
+    seed among the dataset seeds of a copy of the run's checkpoint and evaluate that checkpoint."""
+    import torch
+
+    from eval.run_goals import eval_seeds, main
+
+    first, second, third = eval_seeds(3, 0)
+    ckpt = torch.load(tiny_run / "checkpoint.pt", weights_only=True)
+    assert len(ckpt["config"]["dataset_seeds"]) == 10  # the small dataset's own episode seeds
+    ckpt["config"]["dataset_seeds"] = [*ckpt["config"]["dataset_seeds"], first]
+    planted = tmp_path / "planted.pt"
+    torch.save(ckpt, planted)
+    assert main(["--checkpoint", str(planted), "--episodes", "2", "--envs", "1", "--workers", "0", "--max-steps", "2",
+                 "--out", str(tmp_path / "planted.json"), "--no-progress"]) == 0
+    assert json.loads((tmp_path / "planted.json").read_text())["seeds"] == [second, third]  # skipped, not reused
 
 
 def test_bad_input_is_one_line_and_exit_2(tiny_run, tmp_path):
