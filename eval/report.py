@@ -2,16 +2,22 @@
 
 An entry is one evaluation: a run folder (its ``config.json``, ``results.json`` and the ``run_goals.py``
 JSON inside it with the most episodes, else its final evaluation) or a ``run_goals.py`` JSON file (a scripted
-policy, or a run's evaluation written elsewhere). Entries are grouped by (task, agent_conf, method, steps,
-batch, machine, evaluation episodes' length); a group's runs (seeds) are averaged, never two budgets or two
-machines, and the report lists what each group combined.
+policy, or a run's evaluation written elsewhere); a sweep folder (``mango sweep``, its ``sweep.json``) gives
+one entry per finished cell. Entries are grouped by everything but the seed: task, agent_conf, method, budget
+(steps x batch), machine, evaluation episodes' length, code version (recorded by ``mango sweep``) and every
+other setting of the run's config; a group's runs (seeds) are averaged, never two budgets, machines or code
+versions, and the report lists what each group combined (and which sweep cells it left out).
 
   * Table 7's shape (manipulation): per task, per method, per-goal and whole-task success and training time,
     with each time as a percentage of DP's on the same task and machine;
   * Table 8's shape (locomotion): per dataset and agent_conf, mean success over the five goals, mean ± std
     over seeds, values >= 95% of the row's best in bold;
-  * markdown (``report.md``), CSV (``table7.csv``, ``table8.csv``) and PNG plots: per-goal success bars per
-    task and method, learning curves from each run's ``eval.csv``.
+  * seed statistics (``eval.report_stats``): per group mean ± std, the IQM, and 95 % stratified-bootstrap
+    confidence intervals of the mean and the IQM (the goals are the strata); per method, the same over
+    every dataset of the report where it has several;
+  * markdown (``report.md``), CSV (``table7.csv``, ``table8.csv``, ``stats.csv``) and PNG plots: per-goal
+    success bars per task and method with 95 % CI whiskers, learning curves (``eval.csv`` and the final
+    evaluation) as the mean over seeds with its 95 % CI as a band.
 """
 
 from __future__ import annotations
@@ -59,11 +65,14 @@ class Entry:
     batch_size: int | None = None
     train_wall_s: float | None = None
     machine: str = "unknown"
-    curve: list = field(default_factory=list)  # (step, mean success) from eval.csv
+    curve: list = field(default_factory=list)  # (step, mean success) from eval.csv, then the final evaluation
+    settings: dict = field(default_factory=dict)  # the config's other settings (see _settings)
+    code: str = "-"  # the code version(s) that trained it, where `mango sweep` recorded them
 
     @property
     def group_key(self) -> tuple:
-        return (self.task, self.agent_conf, self.method, self.steps, self.batch_size, self.machine, self.max_steps)
+        return (self.task, self.agent_conf, self.method, self.steps, self.batch_size, self.machine, self.max_steps,
+                self.code, json.dumps(self.settings, sort_keys=True, default=str))
 
     @property
     def budget(self) -> str:
@@ -97,6 +106,30 @@ def _curve(run: Path) -> list:
         return []
     with open(path) as f:
         return [(int(r["step"]), float(r["mean"])) for r in csv.DictReader(f) if r.get("mean")]
+
+
+# config keys that do not change what a run learns or how it is scored, or that the group key holds already
+NOT_SETTINGS = {"seed", "threads", "device", "deterministic", "log_every", "save_every", "eval_every", "eval_episodes",
+                "final_eval_episodes", "eval_max_steps", "agents", "obs_dims", "action_dims", "spec", "dataset_seeds",
+                "task", "algo", "agent_conf", "steps", "batch_size"}
+
+
+def _settings(config: dict) -> dict:
+    """The run's settings that two seeds of one experiment share: train settings and the algorithm's (flat)."""
+    out = {}
+    for key, value in config.items():
+        if key == "agent" and isinstance(value, dict):
+            out.update(value)
+        elif key not in NOT_SETTINGS:
+            out[key] = value
+    return json.loads(json.dumps(out, default=str))  # tuples and lists alike
+
+
+def _sweep_cell(run: Path) -> dict | None:
+    from mangobench.sweep.cell import STATUS
+
+    path = run / STATUS
+    return _read_json(path, "sweep cell status") if path.is_file() else None
 
 
 def _evaluation_of_run(run: Path, results: dict) -> tuple[dict, str]:
@@ -156,6 +189,13 @@ def load_entry(path) -> Entry:
         raise ValueError(f"{eval_file}: unknown method {method!r}; the report knows {', '.join(known_methods())}")
     per_goal = {int(k): float(v) for k, v in evaluation["per_goal"].items()}
     wall = results.get("train_wall_s")
+    from mangobench.sweep.cell import code_label
+
+    status = _sweep_cell(run) if run is not None else None
+    curve = _curve(run) if run is not None else []
+    if run is not None and results.get("step") is not None and evaluation.get("mean") is not None:
+        if not curve or curve[-1][0] < int(results["step"]):  # the curve ends at the reported evaluation
+            curve.append((int(results["step"]), float(evaluation["mean"])))
     return Entry(
         source=str(run if run is not None else path), eval_file=str(eval_file), task=str(evaluation["task"]),
         agent_conf=str(evaluation.get("agent_conf") or config.get("agent_conf") or "-"),
@@ -169,7 +209,28 @@ def load_entry(path) -> Entry:
         batch_size=results.get("batch_size", config.get("batch_size")) if run is not None else None,
         train_wall_s=None if wall is None else float(wall),
         machine=str(results.get("machine", "unknown")) if run is not None else "-",
-        curve=_curve(run) if run is not None else [])
+        curve=curve, settings=_settings(config), code=code_label(status) if status else "-")
+
+
+def load_sweep(folder) -> tuple[list[Entry], list[str]]:
+    """The finished cells of a `mango sweep` folder as entries, and the cells left out (with their state)."""
+    from mangobench.sweep.cell import EVALUATION
+
+    folder = Path(folder)
+    data = _read_json(folder / "sweep.json", "sweep file (mango sweep's sweep.json)")
+    if not isinstance(data.get("cells"), list):
+        raise ValueError(f"{folder / 'sweep.json'}: no cell list; rerun `mango sweep SPEC` to rewrite it")
+    entries, left_out = [], []
+    for cell in data["cells"]:
+        run = folder / str(cell.get("run", cell.get("name", "")))
+        status = _sweep_cell(run) if run.is_dir() else None
+        if status and status.get("state") == "done" and (run / EVALUATION).is_file():
+            entries.append(load_entry(run))
+        else:
+            state = (status or {}).get("state") or "not started"
+            error = (status or {}).get("error")
+            left_out.append(f"{data.get('name', folder.name)} / {cell.get('name')} ({state}{': ' + error if error else ''})")
+    return entries, left_out
 
 
 # ------------------------------------------------------------------------------------------ tables
@@ -210,6 +271,37 @@ class Group:
         walls = [e.train_wall_s for e in self.entries if e.train_wall_s is not None]
         return float(np.mean(walls)) / 60 if walls else None
 
+    @property
+    def goals(self) -> list:
+        return sorted(self.first.per_goal)
+
+    def scores(self) -> np.ndarray:
+        """Runs x goals: each run's per-goal success (the strata of the bootstrap are the goals)."""
+        for e in self.entries:
+            if sorted(e.per_goal) != self.goals:
+                raise ValueError(f"{e.eval_file} scores goals {sorted(e.per_goal)} but {self.first.eval_file} scores "
+                                 f"{self.goals}; evaluate every run of a group on the same goals")
+        return np.array([[e.per_goal[k] for k in self.goals] for e in self.entries])
+
+    @property
+    def stats(self):
+        from eval.report_stats import seed_stats
+
+        if not hasattr(self, "_stats"):
+            self._stats = seed_stats(self.scores())
+        return self._stats
+
+    def goal_ci(self, k):
+        from eval.report_stats import stratified_ci
+
+        return stratified_ci([[e.per_goal[k] for e in self.entries]])
+
+    def success_ci(self):
+        from eval.report_stats import stratified_ci
+
+        values = [e.task_success for e in self.entries if e.task_success is not None]
+        return stratified_ci([values]) if len(values) == self.runs else None
+
 
 def group_entries(entries: list[Entry]) -> list[Group]:
     groups = defaultdict(list)
@@ -233,6 +325,59 @@ def dp_reference(groups: list[Group], g: Group) -> Group | None:
     return None
 
 
+# what may set two groups of one method apart, besides their settings; each shown only where it varies
+APART = ("budget", "machine", "code", "max_steps")
+
+
+def _apart(g: Group, kind: str):
+    e = g.first
+    return {"budget": e.budget, "machine": e.machine, "code": e.code, "max_steps": e.max_steps}[kind]
+
+
+def _describe(kind: str, value) -> str:
+    if kind == "budget":
+        return str(value)
+    if kind == "machine":
+        return f"on {value}"
+    if kind == "code":
+        return f"code {value}"
+    if kind == "max_steps":
+        return f"episodes of {value or 'the task horizon'} steps"
+    if isinstance(value, list):
+        value = "[" + ",".join(map(str, value)) + "]"
+    return f"{kind}={value}"
+
+
+def distinguishing(groups: list[Group]) -> dict:
+    """id(group) -> [(kind, text)]: what sets it apart from the other groups of its method. Budget, machine,
+    code version and episode length are named wherever they vary among the method's groups; settings only
+    where they vary within one (task, agent_conf) row (presets differ from task to task by design)."""
+    out = defaultdict(list)
+    by_method = defaultdict(list)
+    for g in groups:
+        by_method[g.first.method].append(g)
+    for gs in by_method.values():
+        for kind in APART:
+            if len({str(_apart(g, kind)) for g in gs}) > 1:
+                for g in gs:
+                    out[id(g)].append((kind, _describe(kind, _apart(g, kind))))
+        rows = defaultdict(list)
+        for g in gs:
+            rows[(g.first.task, g.first.agent_conf)].append(g)
+        for row in rows.values():
+            keys = sorted({k for g in row for k in g.first.settings})
+            for key in keys:
+                if len({json.dumps(g.first.settings.get(key), sort_keys=True) for g in row}) > 1:
+                    for g in row:
+                        out[id(g)].append(("setting", _describe(key, g.first.settings.get(key, "(unset)"))))
+    return out
+
+
+def label(g: Group, apart: dict, leave_out=()) -> str:
+    parts = [text for kind, text in apart.get(id(g), []) if kind not in leave_out]
+    return f"{g.first.method} ({', '.join(parts)})" if parts else g.first.method
+
+
 def _pct(mean_std: tuple, runs: int) -> str:
     m, s = mean_std
     if np.isnan(m):
@@ -242,14 +387,18 @@ def _pct(mean_std: tuple, runs: int) -> str:
 
 def table7(groups: list[Group]) -> list[dict]:
     rows = []
-    for g in groups:
-        if g.first.family != "manip":
-            continue
+    manip = [g for g in groups if g.first.family == "manip"]
+    apart = distinguishing(manip)
+    shown = ("budget", "machine", "max_steps")  # columns of their own
+    variants = any(k not in shown for g in manip for k, _ in apart.get(id(g), []))
+    for g in manip:
         ref = dp_reference(groups, g)
         t = g.train_min
         e = g.first
         row = {"task": e.task, "method": e.method, "runs": g.runs, "budget": e.budget, "machine": e.machine,
                "eval": f"{sum(x.episodes for x in g.entries)} episodes x {e.max_steps or 'horizon'} steps"}
+        if variants:
+            row["variant"] = ", ".join(text for kind, text in apart.get(id(g), []) if kind not in shown) or "-"
         for k in sorted(g.entries[0].per_goal):
             row[f"goal {k} {g.first.goal_names.get(k, '')}".strip()] = _pct(g.goal(k), g.runs)
         row["whole task %"] = _pct(g.success, g.runs)
@@ -264,14 +413,11 @@ def table7(groups: list[Group]) -> list[dict]:
 def table8(groups: list[Group]) -> list[dict]:
     """One row per (dataset, agent_conf); a column per method (and budget, where a method has several)."""
     loco = [g for g in groups if g.first.family == "loco"]
-    budgets = defaultdict(set)
-    for g in loco:
-        budgets[g.first.method].add(g.first.budget)
-    label = lambda g: g.first.method if len(budgets[g.first.method]) == 1 else f"{g.first.method} ({g.first.budget})"
-    columns = list(dict.fromkeys(label(g) for g in loco))
+    apart = distinguishing(loco)
+    columns = list(dict.fromkeys(label(g, apart) for g in loco))
     rows = []
     for key in dict.fromkeys((g.first.task, g.first.agent_conf) for g in loco):
-        cells = {label(g): g for g in loco if (g.first.task, g.first.agent_conf) == key}
+        cells = {label(g, apart): g for g in loco if (g.first.task, g.first.agent_conf) == key}
         best = max(g.mean[0] for g in cells.values())
         row = {"dataset": key[0], "agent_conf": key[1]}
         for c in columns:
@@ -283,6 +429,60 @@ def table8(groups: list[Group]) -> list[dict]:
             row[c] = f"**{text}**" if g.mean[0] >= 0.95 * best else text
         rows.append(row)
     return rows
+
+
+def _ci(ci) -> str:
+    return "-" if ci is None else f"[{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]"
+
+
+def _by_family(groups: list[Group]):
+    for family in ("manip", "loco"):
+        fam = [g for g in groups if g.first.family == family]
+        if fam:
+            yield family, fam, distinguishing(fam)
+
+
+def stats_table(groups: list[Group]) -> tuple[list[dict], list[dict]]:
+    """(markdown rows, CSV rows of plain numbers): each group's seed statistics of its mean success over goals."""
+    rows, numbers = [], []
+    for family, fam, apart in _by_family(groups):
+        for g in fam:
+            st, e = g.stats, g.first
+            row = {"task": e.task, "agent_conf": e.agent_conf, "method": label(g, apart), "runs": g.runs,
+                   "mean ± std": _pct((st.mean, st.std), g.runs), "mean 95% CI": _ci(st.mean_ci),
+                   "IQM": f"{100 * st.iqm:.1f}", "IQM 95% CI": _ci(st.iqm_ci)}
+            if family == "manip":
+                row["whole task 95% CI"] = _ci(g.success_ci())
+            rows.append(row)
+            mean_ci, iqm_ci = st.mean_ci or ("", ""), st.iqm_ci or ("", "")
+            numbers.append({"task": e.task, "agent_conf": e.agent_conf, "method": e.method, "label": row["method"],
+                            "runs": g.runs, "mean": st.mean, "std": st.std, "mean_ci_low": mean_ci[0],
+                            "mean_ci_high": mean_ci[1], "iqm": st.iqm, "iqm_ci_low": iqm_ci[0], "iqm_ci_high": iqm_ci[1]})
+    return rows, numbers
+
+
+def aggregate_table(groups: list[Group]) -> tuple[list[dict], dict]:
+    """Per method (and variant), its mean and IQM over every (dataset, agent_conf) row it has, with 95 %
+    stratified-bootstrap intervals (strata: each row's goals): rliable's aggregate. Only where a method has
+    several rows; returns the rows and, per row, the groups it pooled."""
+    from eval.report_stats import pooled_stats
+
+    rows, pooled = [], {}
+    for family, fam, apart in _by_family(groups):
+        pools = defaultdict(list)
+        for g in fam:
+            pools[label(g, apart)].append(g)
+        for name, gs in pools.items():
+            if len(gs) < 2:
+                continue
+            st = pooled_stats([column for g in gs for column in g.scores().T])
+            runs = sorted({g.runs for g in gs})
+            rows.append({"family": family, "method": name, "rows": len(gs),
+                         "runs per row": str(runs[0]) if len(runs) == 1 else f"{runs[0]}-{runs[-1]}",
+                         "mean": f"{100 * st.mean:.1f}", "mean 95% CI": _ci(st.mean_ci), "IQM": f"{100 * st.iqm:.1f}",
+                         "IQM 95% CI": _ci(st.iqm_ci)})
+            pooled[(family, name)] = gs
+    return rows, pooled
 
 
 def markdown_table(rows: list[dict]) -> str:
@@ -311,52 +511,79 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
 
 
+def _plot_label(g: Group, apart: dict, confs: int) -> str:
+    text = label(g, apart)
+    if text == g.first.method and g.first.steps:
+        text = f"{text} ({g.first.budget})"
+    return f"{text} {g.first.agent_conf}" if confs > 1 else text
+
+
 def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
+    """Per-goal success of each group on ``task``: the mean over its runs, whiskers its 95 % bootstrap CI."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     rows = [g for g in groups if g.first.task == task]
+    apart = distinguishing(rows)
+    confs = len({g.first.agent_conf for g in rows})
     goals = sorted({k for g in rows for k in g.entries[0].per_goal})
     names = rows[0].first.goal_names
     width = 0.8 / len(rows)
     fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(goals), 3.6))
     for i, g in enumerate(rows):
         means = [100 * g.goal(k)[0] for k in goals]
-        errs = [100 * g.goal(k)[1] for k in goals]
+        cis = [g.goal_ci(k) if k in g.first.per_goal else None for k in goals]
+        yerr = None
+        if all(ci is not None for ci in cis):  # one run: no interval
+            yerr = np.array([[max(0.0, m - 100 * lo), max(0.0, 100 * hi - m)] for m, (lo, hi) in zip(means, cis)]).T
         x = np.arange(len(goals)) + (i - (len(rows) - 1) / 2) * width
-        bars = ax.bar(x, means, width, yerr=errs if g.runs > 1 else None, capsize=2,
-                      label=f"{g.first.method} ({g.first.budget})" if g.first.steps else g.first.method)
+        bars = ax.bar(x, means, width, yerr=yerr, capsize=2, label=f"{_plot_label(g, apart, confs)}, {g.runs} run{'s' * (g.runs > 1)}")
         ax.bar_label(bars, fmt="%.0f", fontsize=6, padding=1)  # zeros stay visible as labels
     ax.set_xticks(np.arange(len(goals)), [f"{k} {names.get(k, '')}".strip() for k in goals])
     ax.set_ylim(0, 105)
     ax.set_ylabel("success (%)")
-    ax.set_title(f"{task}: per-goal success" + (f" ({rows[0].first.agent_conf})" if rows[0].first.family == "loco" else ""))
+    conf = f" ({rows[0].first.agent_conf})" if rows[0].first.family == "loco" and confs == 1 else ""
+    ax.set_title(f"{task}{conf}: per-goal success, mean over runs (whiskers: 95% CI)", fontsize=9)
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     return _save(fig, path)
 
 
 def plot_curves(groups: list[Group], task: str, path: Path) -> Path | None:
+    """Mean success over goals against training steps (eval.csv and the final evaluation), the mean over each
+    group's runs with its 95 % bootstrap CI as a band (where two runs or more have the step)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from eval.report_stats import stratified_ci
+
     rows = [g for g in groups if g.first.task == task and any(e.curve for e in g.entries)]
     if not rows:
         return None
+    apart = distinguishing(rows)
+    confs = len({g.first.agent_conf for g in rows})
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for g in rows:
+        by_step = defaultdict(list)
         for e in g.entries:
-            if e.curve:
-                steps, means = zip(*e.curve)
-                ax.plot(steps, [100 * m for m in means], marker=".", label=f"{g.first.method} seed {e.seed}")
+            for step, mean in e.curve:
+                by_step[step].append(mean)
+        steps = sorted(by_step)
+        means = np.array([100 * np.mean(by_step[s]) for s in steps])
+        (line,) = ax.plot(steps, means, marker=".", label=f"{_plot_label(g, apart, confs)}, {g.runs} run{'s' * (g.runs > 1)}")
+        band = [stratified_ci([by_step[s]]) for s in steps]
+        if any(b is not None for b in band):
+            low = [100 * b[0] if b else m for b, m in zip(band, means)]
+            high = [100 * b[1] if b else m for b, m in zip(band, means)]
+            ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
     ax.set_xlabel("gradient step")
     ax.set_ylabel("mean success over goals (%)")
     ax.set_ylim(0, 105)
-    ax.set_title(f"{task}: periodic evaluation (eval.csv)")
+    ax.set_title(f"{task}: mean over runs (band: 95% CI)", fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
     return _save(fig, path)
@@ -376,13 +603,44 @@ def _save(fig, path: Path) -> Path:
 # ------------------------------------------------------------------------------------------ report
 
 
+def is_sweep(path) -> bool:
+    return Path(path).is_dir() and (Path(path) / "sweep.json").is_file()
+
+
+def load_entries(paths) -> tuple[list[Entry], list, list[str]]:
+    """(entries, the path each came from, sweep cells left out) for run folders, run_goals JSONs and sweeps."""
+    entries, given, left_out = [], [], []
+    for path in paths:
+        if is_sweep(path):
+            found, skipped = load_sweep(path)
+            if not found:
+                raise ValueError(f"{path}: no finished cell yet ({len(skipped)} cell(s) not done); run "
+                                 "`mango sweep SPEC` to train and evaluate them")
+            entries += found
+            given += [path] * len(found)
+            left_out += skipped
+        else:
+            entries.append(load_entry(path))
+            given.append(path)
+    return entries, given, left_out
+
+
 def build_report(paths, out) -> tuple[str, list[Path]]:
-    """Write report.md, table7.csv, table8.csv and the plots under ``out``; returns (markdown, files)."""
+    """Write report.md, table7.csv, table8.csv, stats.csv and the plots under ``out``; returns (markdown, files)."""
     from mangobench.io import atomic_path
 
+    from eval.report_stats import CONFIDENCE, RESAMPLES, SEED
+
     if not paths:
-        raise ValueError("give at least one run folder or run_goals.py JSON file")
-    entries = [load_entry(p) for p in paths]
+        raise ValueError("give at least one run folder, sweep folder or run_goals.py JSON file")
+    entries, given, left_out = load_entries(paths)
+    seen = {}
+    for path, entry in zip(given, entries):  # a run given twice (or with its own JSON) would count as two seeds
+        key = Path(entry.source).resolve()
+        if key in seen:
+            same = "is given twice" if Path(path).resolve() == Path(seen[key]).resolve() else f"is the same run as {seen[key]}"
+            raise ValueError(f"{path} {same} ({entry.source}); pass each run once")
+        seen[key] = path
     groups = group_entries(entries)
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -390,7 +648,8 @@ def build_report(paths, out) -> tuple[str, list[Path]]:
     out.mkdir(parents=True, exist_ok=True)
     written = []
     md = ["# MangoBench report", "", f"{len(entries)} evaluation{'s' * (len(entries) != 1)} in {len(groups)} "
-          "group(s); runs are averaged only within one task, method, budget (steps x batch), machine and episode length."]
+          "group(s); runs are averaged only within one task, method, budget (steps x batch), machine, episode length, "
+          "code version and setting: what sets groups of one method apart is named beside it."]
     t7, t8 = table7(groups), table8(groups)
     if t7:
         md += ["", "## Manipulation (Table 7's shape)", "",
@@ -407,17 +666,37 @@ def build_report(paths, out) -> tuple[str, list[Path]]:
                markdown_table(t8), ""]
         for task in dict.fromkeys(r["dataset"] for r in t8):
             written.append(plot_goal_bars([g for g in groups if g.first.family == "loco"], task, out / f"goals_{_safe(task)}.png"))
+            md += [f"![{task} per-goal success]({written[-1].name})", ""]
+    stats, numbers = stats_table(groups)
+    md += ["", "## Seed statistics", "",
+           f"Mean success over the goals (%) of each group's runs: mean ± std (ddof 1), the interquartile mean (IQM) of "
+           f"all run × goal scores, and {100 * CONFIDENCE:.0f}% stratified-bootstrap confidence intervals of both "
+           f"(Agarwal et al., 2021: the goals are the strata; `scipy.stats.bootstrap`, percentile, {RESAMPLES} "
+           f"resamples, seed {SEED}); \"-\": one run, no interval.", "", markdown_table(stats), ""]
+    aggregate, pooled = aggregate_table(groups)
+    if aggregate:
+        md += ["## Aggregate over datasets", "",
+               "Each method's mean and IQM over all its (dataset, agent_conf) rows, every row's goals a stratum.", "",
+               markdown_table(aggregate), ""]
     for task in dict.fromkeys(g.first.task for g in groups):
         curve = plot_curves(groups, task, out / f"curves_{_safe(task)}.png")
         if curve:
             written.append(curve)
             md += [f"![{task} learning curves]({curve.name})", ""]
     md += ["", "## What each group combined", ""]
-    for g in groups:
-        srcs = ", ".join(f"{e.source} ({Path(e.eval_file).name}, {e.episodes} episodes)" for e in g.entries)
-        md.append(f"- {g.first.task} {g.first.agent_conf} {g.first.method} {g.first.budget} on {g.first.machine}: {srcs}")
+    for family, fam, apart in _by_family(groups):
+        for g in fam:
+            srcs = ", ".join(f"{e.source} ({Path(e.eval_file).name}, {e.episodes} episodes)" for e in g.entries)
+            seeds = ", ".join(str(e.seed) for e in g.entries)
+            md.append(f"- {g.first.task} {g.first.agent_conf} {label(g, apart)} {g.first.budget} on {g.first.machine}, "
+                      f"code {g.first.code}, seeds {seeds}: {srcs}")
+    for (family, name), gs in pooled.items():
+        md.append(f"- aggregate {family} {name}: " + ", ".join(f"{g.first.task} {g.first.agent_conf}" for g in gs))
+    if left_out:
+        md += ["", "## Sweep cells left out (not finished)", ""] + [f"- {c}" for c in left_out]
     text = "\n".join(md) + "\n"
-    for name, content in (("report.md", text), ("table7.csv", csv_text(t7)), ("table8.csv", csv_text(t8))):
+    for name, content in (("report.md", text), ("table7.csv", csv_text(t7)), ("table8.csv", csv_text(t8)),
+                          ("stats.csv", csv_text(numbers))):
         if name != "report.md" and not content:
             continue
         with atomic_path(out / name) as tmp:

@@ -23,6 +23,7 @@ COMMANDS = {
     "eval": "mangobench.commands.evaluate",
     "export": "mangobench.commands.export",
     "report": "mangobench.commands.report",
+    "sweep": "mangobench.commands.sweep",
     "expert-success": "mangobench.commands.expert_success",
     "stills": "mangobench.commands.stills",
     "devdata": "mangobench.commands.devdata",

@@ -1,21 +1,32 @@
 """The examples in README.md and docs/ run as written, so the docs cannot drift from the code.
 
 Every command of every ``bash`` block is parsed by the real parser (and `mango train`'s settings resolved
-against the presets); the commands that finish in seconds once shrunk (fewer steps, episodes and env steps)
-are run, in document order, in one scratch folder whose data folder holds tiny real datasets; every
-``python`` block is run as it stands. What is not run says why in ``NOT_RUN``.
+against the presets; a benchmark's flags, in code spans too, by the script's own parser; `make` targets by
+what their recipes run; a `cp` by the command that wrote its source); the commands that finish in seconds
+once shrunk (fewer steps, episodes and env steps) are run, in document order, in one scratch folder whose
+data folder holds tiny real datasets; every ``python`` block is run as it stands, statement by statement, and
+what its comments say a value is (a shape, a dtype, a space, a class) is checked. What is not run says why
+in ``NOT_RUN``.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
+import importlib
+import importlib.util
+import inspect
+import io
 import re
 import shlex
 import shutil
-import subprocess
-import sys
+import tokenize
+import tomllib
+import types
 from pathlib import Path
+from unittest import mock
 
+import numpy as np
 import pytest
 import torch
 
@@ -36,8 +47,12 @@ NOT_RUN = {  # command prefix -> why it is parsed but not run here
     "mango dataset info ~/.ogbench": "needs OGBench's own files",
     "mango rollout place-food": "the same path as the lift-barrier rollout before it, with a slower scene",
     "python eval/run_goals.py --run runs/cpu/": "the same evaluation as `--run runs/lb-ihiql` before it",
+    "python eval/run_goals.py --checkpoint lb-ihiql-t6.pt": "the export a GPU check brings back; tests/test_gpu_check.py "
+                                                           "loads the one its CPU run makes",
     "mango report": "its runs are not evaluated in the docs (final evaluation 0); tests/test_report.py runs it",
+    "mango sweep": "starts Ray and trains every cell; tests/test_sweep.py runs sweeps/smoke.toml on a local Ray",
     "python benchmarks/": "a speed measurement; its flags are checked against its --help",
+    "python scripts/": "a helper over run folders or assets; its flags are parsed by its own parser",
     "cp runs/expert": "copies into assets/",
 }
 
@@ -86,21 +101,139 @@ def _parse(argv):
     raise AssertionError(f"{' '.join(argv)}: not a command this test knows")
 
 
-_HELP = {}
+def _make_recipe(target: str) -> list[list[str]]:
+    """The commands `make TARGET` runs, the Makefile's variables expanded."""
+    text = (ROOT / "Makefile").read_text().replace("\\\n", " ")
+    variables = dict(re.findall(r"^(\w+)\s*[:?]?=\s*(.*?)\s*$", text, re.M))
+    m = re.search(rf"^{re.escape(target)}:[^\n]*\n((?:\t[^\n]*\n)+)", text, re.M)
+    assert m, f"the Makefile has no recipe for `make {target}`"
+
+    def expand(line):
+        while "$(" in line:
+            line = re.sub(r"\$\((\w+)\)", lambda v: variables[v.group(1)], line)
+        return line
+
+    return [shlex.split(expand(line.strip())) for line in m.group(1).splitlines()]
 
 
-def _check(argv, capsys):
+def _check_make(target, capsys):
+    """`make demo` / `make demo-pointmaze`: each command of the recipe parses and names files that exist; `make
+    test`: the README's and CI's test command, pytest in the venv with one worker per core."""
+    readme = (ROOT / "README.md").read_text()
+    venv = ".venv/bin/"
+    if target == "test":
+        assert _make_recipe("test") == [[venv + "python", "-m", "pytest"]]
+        project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+        assert "-n auto" in project["tool"]["pytest"]["ini_options"]["addopts"]  # README: one worker per core
+        assert any(d.startswith("pytest-xdist") for d in project["project"]["optional-dependencies"]["test"])
+        assert f"`{venv}python -m pytest -n 0" in readme  # the README's one-process form: the same runner
+        ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()
+              if line.strip() and not line.lstrip().startswith("#")]
+        assert "make test" in ci  # CI runs the README's test command, not one of its own
+        return
+    recipe = _make_recipe(target)
+    assert recipe
+    for cmd in recipe:
+        assert cmd[0] in (venv + "python", venv + "mango"), cmd  # what the setup target installs
+        argv = ["python", *cmd[1:]] if cmd[0].endswith("python") else ["mango", *cmd[1:]]
+        try:
+            args = _parse(argv)
+        except SystemExit:
+            raise AssertionError(capsys.readouterr().err) from None
+        if argv[:2] == ["python", "eval/run_goals.py"] and args.checkpoint:
+            from baselines.checkpoints import read_checkpoint
+
+            config = read_checkpoint(ROOT / args.checkpoint)["config"]  # committed, and a readable checkpoint
+            task = config["task"]
+            assert task == "lift-barrier" and f"**pixel {config['algo'].upper()}**" in readme  # what the README says it is
+            stem = str(Path(args.out).with_suffix(""))
+            for said in (args.checkpoint, f"{args.episodes} episodes", f"`{stem}.{{json,csv}}`",
+                         f"`{args.video_dir}/{task}_ep0.mp4`"):
+                assert said in readme, said  # what the README says the demo does and writes
+        if argv[:2] == ["mango", "rollout"] and args.video:
+            assert f"`{args.video}`" in readme
+
+
+class _Parsed(Exception):
+    def __init__(self, namespace):
+        self.namespace = namespace
+
+
+_BENCHMARKS = {}
+
+
+def _benchmark_args(argv, capsys):
+    """Parse a documented ``python benchmarks/X.py ...`` with X's own argparse parser, in this process, and
+    stop X before it measures anything. A placeholder value (NAME, N, PATH) becomes a valid one of its flag."""
+    script = argv[1]
+    if script not in _BENCHMARKS:
+        assert (ROOT / script).is_file(), f"{script} does not exist"
+        spec = importlib.util.spec_from_file_location(f"_bench_{Path(script).stem}", ROOT / script)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        _BENCHMARKS[script] = module
+    real = argparse.ArgumentParser.parse_args
+
+    def parse(parser, args=None, namespace=None):
+        args = list(argv[2:])
+        for i, a in enumerate(args[1:], 1):
+            action = parser._option_string_actions.get(args[i - 1])
+            if action is not None and action.nargs is None and re.fullmatch(r"[A-Z][A-Z_]*", a):
+                args[i] = str(action.choices[0]) if action.choices else "1" if action.type in (int, float) else a
+        raise _Parsed(real(parser, args, namespace))
+
+    try:
+        with mock.patch.object(argparse.ArgumentParser, "parse_args", parse):
+            _BENCHMARKS[script].main()
+    except _Parsed as parsed:
+        return parsed.namespace
+    except SystemExit:
+        raise AssertionError(f"{' '.join(argv)}: {capsys.readouterr().err}") from None
+    raise AssertionError(f"{script} ran without parsing its arguments")
+
+
+def _code_span_benchmarks():
+    """``python benchmarks/...`` in the docs' prose and tables (code spans), as (where, argv)."""
+    out = []
+    for doc in DOCS:
+        text = doc.read_text()
+        for m in re.finditer(r"`(python benchmarks/[^`]+)`", text):
+            line = re.sub(r"\[(--[^\]]*)\]", r"\1", m.group(1))
+            out.append((f"{doc.relative_to(ROOT)}:{text[:m.start()].count(chr(10)) + 1}", shlex.split(line)))
+    return out
+
+
+def _check_copy(index):
+    """A documented `cp` copies what an earlier command of the same page wrote (its --out folder, or a file the
+    command says it writes there); a copy into assets/ lands where the code loads its default from."""
+    where, argv = COMMANDS[index]
+    src, dst = argv[-2], argv[-1]
+    page = where.split(":")[0]
+    folder = src if "-r" in argv else str(Path(src).parent)
+    writers = [a for w, a in COMMANDS[:index] if w.split(":")[0] == page and "--out" in a
+               and a[a.index("--out") + 1] == folder]
+    assert writers, f"{where}: `cp {src}`: no earlier command on the page writes {folder}"
+    writer = writers[-1]
+    if "-r" not in argv:
+        module = importlib.import_module(cli.COMMANDS[writer[1]])
+        assert Path(src).name in inspect.getsource(module), f"{where}: `{' '.join(writer)}` does not write {src}"
+    if dst.startswith("assets/"):
+        from mango_loco.expert import DEFAULT_CHECKPOINT
+        from mango_loco.expert.learned_dribbler import DEFAULT_DRIBBLER
+
+        dribble = writer[:2] == ["mango", "expert"] and "--task" in writer and writer[writer.index("--task") + 1] == "dribble"
+        assert (ROOT / dst).resolve() == (DEFAULT_DRIBBLER if dribble else DEFAULT_CHECKPOINT).resolve(), where
+
+
+def _check(argv, capsys, index=None):
     if argv[0] == "make":
-        assert argv[1] in re.findall(r"^(\w[\w-]*):", (ROOT / "Makefile").read_text(), re.M)
+        _check_make(argv[1], capsys)
         return
     if argv[0] == "cp":
+        _check_copy(index)
         return
-    if argv[0] == "python" and argv[1].startswith("benchmarks/"):
-        if argv[1] not in _HELP:
-            _HELP[argv[1]] = subprocess.run([sys.executable, str(ROOT / argv[1]), "--help"], capture_output=True,
-                                            text=True, timeout=120, cwd=ROOT).stdout
-        flags = [a for a in argv[2:] if a.startswith("--")]
-        assert all(f in _HELP[argv[1]] for f in flags), (flags, _HELP[argv[1]])
+    if argv[0] == "python" and argv[1].startswith(("benchmarks/", "scripts/")):
+        _benchmark_args(argv, capsys)
         return
     try:
         args = _parse(argv)
@@ -118,9 +251,17 @@ def _check(argv, capsys):
             training.resolve_config(args.dataset, conf, args.algo, args.dataset, over)
 
 
-@pytest.mark.parametrize("where,argv", COMMANDS, ids=[f"{w}:{' '.join(a)[:40]}" for w, a in COMMANDS])
-def test_every_documented_command_parses(where, argv, capsys):
-    _check(argv, capsys)
+@pytest.mark.parametrize("index", range(len(COMMANDS)), ids=[f"{w}:{' '.join(a)[:40]}" for w, a in COMMANDS])
+def test_every_documented_command_parses(index, capsys):
+    _check(COMMANDS[index][1], capsys, index)
+
+
+BENCHMARK_SPANS = _code_span_benchmarks()
+
+
+@pytest.mark.parametrize("where,argv", BENCHMARK_SPANS, ids=[f"{w}:{' '.join(a)[7:47]}" for w, a in BENCHMARK_SPANS])
+def test_every_benchmark_command_in_the_prose_parses(where, argv, capsys):
+    _benchmark_args(argv, capsys)
 
 
 def _put(argv, flag, value, append=True):
@@ -153,7 +294,7 @@ def _shrunk(argv):
     elif what == "datagen":
         _put(a, "--episodes", 2)
         _put(a, "--steps", 30)
-        a.append("--no-progress")
+        a += ["--no-progress", "--overwrite"]  # the scratch data folder holds the tasks' tiny datasets already
     elif what == "devdata":
         _put(a, "--episodes", 2)
     elif what == "expert" and a[2] == "train":
@@ -208,9 +349,92 @@ def test_documented_commands_run_shrunk(scratch, monkeypatch, capsys):
     assert ran >= 25
 
 
+DTYPES = ("uint8", "float32", "float64", "int64", "bool")
+
+
+def _said_values(value):
+    """The arrays a commented expression shows: its value, or each of a tuple of arrays; a (shape, dtype) pair
+    (``x.shape, x.dtype``) is one array's description."""
+    if isinstance(value, tuple) and len(value) == 2 and isinstance(value[0], tuple) and isinstance(value[1], np.dtype):
+        return [types.SimpleNamespace(shape=value[0], dtype=value[1])]
+    return list(value) if isinstance(value, tuple) else [value]
+
+
+def _check_comment(value, comment: str, sizes: dict) -> int:
+    """Check what ``comment`` says ``value`` is; the number of claims checked. Claims: a leading shape
+    ``(T, 29)`` (a name is a size, the same throughout the block), dtype names, ``HxW`` (an image's size), a
+    leading ``Box(...)`` (a gymnasium space), ``PettingZoo ParallelEnv``, ``N ... actions`` (an action's size)."""
+    import gymnasium
+    from pettingzoo import ParallelEnv
+
+    text, checked = comment.lstrip("#").strip(), 0
+    shape = re.match(r"\(((?:\s*\w+\s*,)*\s*\w+\s*,?)\)", text)
+    if shape and not text.startswith("(+"):
+        dims = [d.strip() for d in shape.group(1).split(",") if d.strip()]
+        for v in _said_values(value):
+            assert len(v.shape) == len(dims), (text, v.shape)
+            for d, n in zip(dims, v.shape):
+                assert (int(d) if d.isdigit() else sizes.setdefault(d, n)) == n, (text, v.shape, sizes)
+        checked += 1
+    for name in DTYPES:
+        if re.search(rf"\b{name}\b", text):
+            assert all(np.dtype(v.dtype) == np.dtype(name) for v in _said_values(value)), (text, value)
+            checked += 1
+    size = re.search(r"\b(\d+)x(\d+)\b", text)
+    if size:
+        assert tuple(np.shape(value))[:2] == (int(size.group(1)), int(size.group(2))), (text, np.shape(value))
+        checked += 1
+    if text.startswith("Box("):
+        depth, end = 0, 0
+        for end, c in enumerate(text):
+            depth += {"(": 1, ")": -1}.get(c, 0)
+            if depth == 0 and c == ")":
+                break
+        assert value == eval("gymnasium.spaces." + text[:end + 1], {"gymnasium": gymnasium}), (text, value)
+        checked += 1
+    if text.startswith("PettingZoo ParallelEnv"):
+        assert isinstance(value, ParallelEnv), (text, type(value))
+        checked += 1
+    actions = re.match(r"(\d+) [\w -]*?actions\b", text)
+    if actions:
+        assert np.shape(value) == (int(actions.group(1)),), (text, np.shape(value))
+        checked += 1
+    return checked
+
+
+def run_checking_comments(code: str, where: str) -> int:
+    """Run a python block statement by statement; check what the comment on each expression (or on a plain
+    ``name = ...``) says its value is. Returns the number of claims checked."""
+    comments = {t.start[0]: t.string for t in tokenize.generate_tokens(io.StringIO(code).readline)
+                if t.type == tokenize.COMMENT}
+    namespace, sizes, checked = {"__name__": "__docs__"}, {}, 0
+    for stmt in ast.parse(code).body:
+        comment = comments.get(stmt.end_lineno, "")
+        if isinstance(stmt, ast.Expr):
+            value = eval(compile(ast.Expression(stmt.value), where, "eval"), namespace)
+        else:
+            exec(compile(ast.Module([stmt], []), where, "exec"), namespace)
+            single = isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and isinstance(stmt.targets[0], ast.Name)
+            if not single:
+                continue
+            value = namespace[stmt.targets[0].id]
+        if comment:
+            checked += _check_comment(value, comment, sizes)
+    return checked
+
+
 @pytest.mark.parametrize("where,code", list(_blocks("python")), ids=[w for w, _ in _blocks("python")])
-def test_python_examples_run(where, code, scratch, monkeypatch):
+def test_python_examples_run_and_their_values_are_as_commented(where, code, scratch, monkeypatch):
     work, data = scratch
     monkeypatch.chdir(work)
     monkeypatch.setenv("MANGOBENCH_DATA", str(data))
-    exec(compile(code, where, "exec"), {"__name__": "__docs__"})
+    assert run_checking_comments(code, where) >= 1, f"{where}: no comment says what a value is (a shape, a dtype, ...)"
+
+
+def test_the_comment_checker_catches_a_wrong_claim():
+    import numpy  # noqa: F401  (the blocks below import it themselves)
+
+    assert run_checking_comments("import numpy as np\nx = np.zeros((5, 3), np.float32)\nx  # (T, 3) float32\n", "ok") == 2
+    for wrong in ("x  # (T, 4)", "x  # (5, 3) uint8", "x, x[:4]  # (T, 3)", "x  # 5x4 image"):
+        with pytest.raises(AssertionError):
+            run_checking_comments(f"import numpy as np\nx = np.zeros((5, 3), np.float32)\n{wrong}\n", wrong)

@@ -1,5 +1,6 @@
 """`mango report`: aggregation of hand-made run folders into Table 7 / Table 8 shapes, and its plots."""
 
+import csv
 import json
 
 import imageio.v3 as iio
@@ -91,3 +92,124 @@ def test_report_bad_input_is_one_clear_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("mango report: error:") and "\n" not in err
     assert not (tmp_path / "r" / "report.md").exists()
+
+
+def test_report_command_writes_table8_csv_and_the_markdown(tmp_path, capsys):
+    """`mango report` as a user runs it, on locomotion runs of two factorizations and a scripted policy's
+    run_goals.py JSON: exit 0, the files it names, and Table 8's CSV cell by cell (counted by hand)."""
+    task = "antmaze-medium-navigate-v0"
+    runs = [make_run(tmp_path, f"{algo}{seed}", task, algo, seed, [v] * 5, 100, family="loco", agent_conf="2x4")
+            for algo, vals in {"ihiql": (0.96, 0.94), "gcmbc": (0.2, 0.3)}.items() for seed, v in enumerate(vals)]
+    runs.append(make_run(tmp_path, "ihiql-4x2", task, "ihiql", 0, [0.2, 0.4, 0.6, 0.8, 0.5], 100, family="loco",
+                         agent_conf="4x2"))
+    oracle = tmp_path / "oracle.json"  # what `run_goals.py --policy oracle --out` writes: no run folder
+    oracle.write_text(json.dumps({"policy": "oracle", "task": task, "agent_conf": "2x4", "family": "loco", "episodes": 20,
+                                  "per_goal": {str(k): 1.0 for k in range(1, 6)}, "mean": 1.0, "seed": 0}))
+    out = tmp_path / "report"
+    assert main(["report", *map(str, runs), str(oracle), "--out", str(out)]) == 0
+    said = capsys.readouterr()
+    assert said.err == "" and "## Locomotion (Table 8's shape)" in said.out
+    wrote = said.out.strip().splitlines()[-1]
+    assert wrote.startswith("wrote ") and str(out / "table8.csv") in wrote and str(out / "report.md") in wrote
+    assert not (out / "table7.csv").exists() and str(out / "table7.csv") not in wrote  # no manipulation entry
+    assert (out / "report.md").read_text() in said.out  # the markdown printed is the file's
+    with open(out / "table8.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == ["dataset", "agent_conf", "gcmbc", "ihiql", "oracle"]  # methods in the paper's order
+    assert rows == [
+        {"dataset": task, "agent_conf": "2x4", "gcmbc": "25.0 ± 7.1", "ihiql": "95.0 ± 1.4", "oracle": "100.0"},
+        {"dataset": task, "agent_conf": "4x2", "gcmbc": "-", "ihiql": "50.0", "oracle": "-"},
+    ]
+    assert "| antmaze-medium-navigate-v0 | 2x4 | 25.0 ± 7.1 | **95.0 ± 1.4** | **100.0** |" in said.out  # bold >= 95%
+    png = iio.imread(out / f"goals_{task}.png")
+    assert png.ndim == 3 and png.shape[0] > 100
+
+
+def test_seed_statistics_match_a_hand_computation(tmp_path):
+    """Three seeds x two goals: the mean, std, IQM and 95% stratified-bootstrap CIs of the report (stats.csv and the
+    markdown) against numbers worked out by hand, and the CIs against the exact bootstrap distribution."""
+    import itertools
+
+    import numpy as np
+    from scipy import stats as scipy_stats
+
+    task = "antmaze-medium-navigate-v0"
+    goal_1, goal_2 = [0.9, 0.5, 0.2], [0.6, 0.1, 0.0]  # per seed
+    runs = [make_run(tmp_path, f"ihiql{s}", task, "ihiql", s, [goal_1[s], goal_2[s]], 100, family="loco", agent_conf="2x4")
+            for s in range(3)]
+    (group,) = group_entries([load_entry(r) for r in runs])
+    st = group.stats
+    assert st.runs == 3
+    assert st.mean == pytest.approx((0.75 + 0.30 + 0.10) / 3)  # the seeds' means over their goals
+    m = (0.75 + 0.30 + 0.10) / 3
+    assert st.std == pytest.approx((((0.75 - m) ** 2 + (0.30 - m) ** 2 + (0.10 - m) ** 2) / 2) ** 0.5)
+    assert st.iqm == pytest.approx((0.1 + 0.2 + 0.5 + 0.6) / 4)  # 0.0 0.1 0.2 0.5 0.6 0.9: drop one at each end
+
+    # the same call of scipy's bootstrap: the goals as separate (stratified) samples, percentile, seed 0
+    pooled_mean = lambda *s, axis: np.mean(np.concatenate(s, axis=axis), axis=axis)  # noqa: E731
+    direct = scipy_stats.bootstrap((goal_1, goal_2), pooled_mean, n_resamples=9999, method="percentile",
+                                   rng=np.random.default_rng(0), vectorized=True, axis=-1).confidence_interval
+    assert st.mean_ci == (direct.low, direct.high)
+
+    # the exact stratified-bootstrap distribution: every resample of each goal's three runs, 27 x 27 of them
+    def exact(statistic):
+        resamples = itertools.product(itertools.product(goal_1, repeat=3), itertools.product(goal_2, repeat=3))
+        return np.percentile([statistic(np.array(a + b)) for a, b in resamples], [2.5, 97.5])
+
+    assert st.mean_ci == pytest.approx(exact(np.mean), abs=0.02)  # [0.167, 0.600]
+    assert st.iqm_ci == pytest.approx(exact(lambda x: scipy_stats.trim_mean(x, 0.25)), abs=0.02)  # [0.125, 0.650]
+
+    build_report(runs, tmp_path / "report")
+    with open(tmp_path / "report" / "stats.csv") as f:
+        (row,) = list(csv.DictReader(f))
+    assert (row["method"], row["runs"]) == ("ihiql", "3")
+    assert float(row["mean"]) == pytest.approx(st.mean) and float(row["iqm"]) == pytest.approx(0.35)
+    assert (float(row["mean_ci_low"]), float(row["mean_ci_high"])) == pytest.approx(st.mean_ci)
+    assert (float(row["iqm_ci_low"]), float(row["iqm_ci_high"])) == pytest.approx(st.iqm_ci)
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert f"| {task} | 2x4 | ihiql | 3 | 38.3 ± 33.3 | [{100 * st.mean_ci[0]:.1f}, {100 * st.mean_ci[1]:.1f}] | 35.0 |" in text
+
+    one = make_run(tmp_path, "one", task, "gcmbc", 0, [0.5, 0.5], 100, family="loco", agent_conf="2x4")
+    alone = group_entries([load_entry(one)])[0].stats
+    assert alone.std == 0.0 and alone.mean_ci is None and alone.iqm_ci is None  # one run: no interval
+
+
+def make_cell(sweep, name, task, algo, seed, per_goal, code, settings, machine=MACHINE, state="done", error=None):
+    """A `mango sweep` cell by hand: a run folder with its settings in config.json and a sweep_cell.json."""
+    run = make_run(sweep, name, task, algo, seed, per_goal, 100, family="loco", agent_conf="2x4", machine=machine)
+    config = json.loads((run / "config.json").read_text())
+    config["agent"] = settings
+    (run / "config.json").write_text(json.dumps(config))
+    (run / "sweep_cell.json").write_text(json.dumps({"cell": name, "state": state, "error": error,
+                                                     "attempts": [{"code": f"{code} (git 1234567)"}]}))
+    if state != "done":
+        (run / "goals.json").unlink()
+    return {"name": name, "run": name, "state": state}
+
+
+def test_a_sweep_folder_is_grouped_by_all_but_the_seed_never_across_code_versions_or_machines(tmp_path, capsys):
+    task = "antmaze-medium-navigate-v0"
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    cells = [make_cell(sweep, f"a3-s{s}", task, "ihiql", s, [0.8 + 0.1 * s] * 5, "aaa", {"low_alpha": 3.0}) for s in (0, 1)]
+    cells += [make_cell(sweep, f"a10-s{s}", task, "ihiql", s, [0.2 + 0.1 * s] * 5, "aaa", {"low_alpha": 10.0}) for s in (0, 1)]
+    cells.append(make_cell(sweep, "a3-s2", task, "ihiql", 2, [0.1] * 5, "bbb", {"low_alpha": 3.0}))  # other code
+    cells.append(make_cell(sweep, "a3-s3", task, "ihiql", 3, [0.3] * 5, "aaa", {"low_alpha": 3.0}, machine="GPU X"))
+    cells.append(make_cell(sweep, "a3-s4", task, "ihiql", 4, [0.5] * 5, "aaa", {"low_alpha": 3.0}, state="failed",
+                           error="ValueError: boom"))
+    (sweep / "sweep.json").write_text(json.dumps({"format": "mangobench-sweep-v1", "name": "hand", "cells": cells}))
+
+    assert main(["report", str(sweep)]) == 0  # default --out: SWEEP/report
+    out = capsys.readouterr().out
+    groups = group_entries([e for c in cells if c["state"] == "done" for e in [load_entry(sweep / c["name"])]])
+    assert sorted(g.runs for g in groups) == [1, 1, 2, 2]
+    with open(sweep / "report" / "table8.csv") as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["ihiql (on Test CPU (2 cores), code aaa, low_alpha=3.0)"] == "85.0 ± 7.1"  # seeds 0 and 1 only
+    assert row["ihiql (on Test CPU (2 cores), code aaa, low_alpha=10.0)"] == "25.0 ± 7.1"
+    assert row["ihiql (on Test CPU (2 cores), code bbb, low_alpha=3.0)"] == "10.0"
+    assert row["ihiql (on GPU X, code aaa, low_alpha=3.0)"] == "30.0"
+    assert "## Sweep cells left out (not finished)" in out and "hand / a3-s4 (failed: ValueError: boom)" in out
+    for c in cells[:-1]:
+        assert str(sweep / c["name"]) in out  # what each group combined
+    assert "code aaa, seeds 0, 1:" in out

@@ -1,18 +1,26 @@
-"""`mango report`: run folders and run_goals.py outputs -> Table 7 / Table 8 tables (markdown, CSV) and plots."""
+"""`mango report`: run folders, sweep folders and run_goals.py outputs -> Table 7 / Table 8 tables with seed
+statistics (markdown, CSV) and plots."""
 
-HELP = "aggregate run folders and run_goals.py outputs into Table 7 / Table 8 shaped tables and plots"
+HELP = ("aggregate run folders, sweep folders and run_goals.py outputs into Table 7 / Table 8 shaped tables with "
+        "bootstrap CIs of the mean and IQM over seeds, and plots")
 
 
 def add_arguments(parser):
     parser.add_argument("runs", nargs="+", metavar="RUN",
-                        help="run folders (`mango train --out`, evaluated by eval/run_goals.py) or run_goals.py JSON files")
-    parser.add_argument("--out", default="runs/report", help="folder for report.md, table7.csv, table8.csv and PNGs")
+                        help="run folders (`mango train --out`, evaluated by eval/run_goals.py), sweep folders "
+                             "(`mango sweep`: their finished cells) or run_goals.py JSON files")
+    parser.add_argument("--out", default=None,
+                        help="folder for report.md, table7.csv, table8.csv, stats.csv and PNGs (default: SWEEP/report "
+                             "for one sweep folder, else runs/report)")
 
 
 def run(args):
-    from eval.report import build_report
+    from pathlib import Path
 
-    text, files = build_report(args.runs, args.out)
+    from eval.report import build_report, is_sweep
+
+    out = args.out or (Path(args.runs[0]) / "report" if len(args.runs) == 1 and is_sweep(args.runs[0]) else "runs/report")
+    text, files = build_report(args.runs, out)
     print(text)
     print("wrote " + ", ".join(str(f) for f in files))
     return 0
