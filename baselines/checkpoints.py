@@ -137,9 +137,8 @@ def load_agent(run_or_file, device="cpu"):
             for k, v in list(state.items()):
                 if k.startswith(kept + "."):
                     state.setdefault(dropped + k[len(kept):], v)
-        left_out = tuple(m + "." for m in agent.training_only)
-        for k, v in full.items():  # what the export left out keeps the freshly built agent's initialization
-            if k.startswith(left_out):
+        for k, v in full.items():  # a training-only module keeps the freshly built agent's initialization
+            if k.startswith(agent.left_out_of_export):
                 state.setdefault(k, v)
     load_weights(agent, state, path, config)
     return agent.eval(), config, int(ckpt["step"])
@@ -169,8 +168,8 @@ def export_checkpoint(run_or_file, out, dtype=torch.float16) -> Path:
     """Write the acting networks of a checkpoint (no targets, values or critics, no optimizer) in ``dtype``."""
     ckpt = read_checkpoint(run_or_file)
     agent, _, step = load_agent(run_or_file)
-    targets = tuple(t + "." for _, t in agent.export_pairs) + tuple(m + "." for m in agent.training_only)
-    weights = {k: v.to(dtype) if v.is_floating_point() else v for k, v in ckpt["agent"].items() if not k.startswith(targets)}
+    left_out = agent.left_out_of_export
+    weights = {k: v.to(dtype) if v.is_floating_point() else v for k, v in ckpt["agent"].items() if not k.startswith(left_out)}
     with atomic_path(out) as tmp:
         torch.save({"format": EXPORT_FORMAT, "step": step, "config": ckpt["config"], "agent": weights}, tmp)
     return Path(out)

@@ -157,6 +157,11 @@ class Agent(nn.Module):
     training_only: tuple[str, ...] = ()
 
     @property
+    def left_out_of_export(self) -> tuple[str, ...]:
+        """State-dict prefixes an export does not hold: each dropped copy and every training-only module."""
+        return tuple(d + "." for _, d in self.export_pairs) + tuple(m + "." for m in self.training_only)
+
+    @property
     def export_pairs(self) -> tuple[tuple[str, str], ...]:
         """(kept, dropped) module names: an export leaves out each dropped module, which loads as a copy of
         its kept one. Default: keep the online networks, drop their targets."""

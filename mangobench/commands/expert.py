@@ -50,11 +50,11 @@ def _train(args):
 
     import torch
 
+    from baselines.runtime import check_device
     from mango_loco.expert.sac import SACConfig, train
     from mangobench.commands import duration
 
-    if args.device == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda requested but torch sees no CUDA device; use --device cpu")
+    check_device(args.device)
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))
     torch.set_num_threads(args.threads)
     overrides = {
