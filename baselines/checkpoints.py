@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from mangobench.io import atomic_path
+from mango_core.io import atomic_path
 
 from .algos import agent_class
 from .common import Spec, config_from_dict

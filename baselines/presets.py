@@ -16,7 +16,7 @@ lift-barrier, 155 200 on place-food).
 
 from __future__ import annotations
 
-from mangobench.task_names import split_loco_name
+from mango_core.task_names import split_loco_name
 
 from .algos import ALGOS
 

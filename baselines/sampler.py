@@ -22,18 +22,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from mangobench.multiagent_dataset import MultiAgentDataset
-
-
-def pad_stack(arrays: list[np.ndarray], width: int | None = None) -> tuple[np.ndarray, list[int]]:
-    """Stack per-agent (T, d_i) arrays to (A, T, width) float32 (default width: the widest agent's), zero-padding
-    agents with fewer dims: the agent-stacked layout of every batch and every acting call. Also the d_i."""
-    dims = [a.shape[-1] for a in arrays]
-    width = max(dims) if width is None else width
-    out = np.zeros((len(arrays), len(arrays[0]), width), dtype=np.float32)
-    for i, a in enumerate(arrays):
-        out[i, :, : a.shape[-1]] = a
-    return out, dims
+from mango_core.multiagent_dataset import MultiAgentDataset, pad_stack
 
 
 def shift_crop(images: torch.Tensor, oy: torch.Tensor, ox: torch.Tensor, pad: int) -> torch.Tensor:

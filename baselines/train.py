@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from mangobench.io import atomic_path
+from mango_core.io import atomic_path
 
 from .algos import agent_class
 from .checkpoints import (  # noqa: F401  (the run API)
@@ -146,11 +146,13 @@ class _CSV:
 CHANGEABLE_ON_RESUME = ("steps", "threads")
 
 
-def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds=None, evaluate=None) -> dict:
-    """Train (or resume) the run in ``run_dir``; returns {"step", "train_wall_s", "final_eval"}.
+def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True, evaluate=None) -> dict:
+    """Train (or resume) the run in ``run_dir`` on the dataset ``ds`` (a ``MultiAgentDataset``; for a resume,
+    the one its checkpoint names: ``mangobench.loading.dataset_of_config``); returns {"step", "train_wall_s",
+    "final_eval"}.
 
     ``evaluate(agent, config, episodes, seed) -> report`` runs the periodic and final evaluations
-    (``eval.run_goals.evaluate_agent``; the ``mango train`` command passes it). Without it the run is
+    (``eval.evaluator.evaluate_agent``; the ``mango train`` command passes it). Without it the run is
     not evaluated."""
     run_dir = Path(run_dir)
     ckpt_path = run_dir / CHECKPOINT
@@ -167,10 +169,6 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
         raise ValueError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
     if config["threads"]:
         torch.set_num_threads(int(config["threads"]))
-    if ds is None:
-        from mangobench.loading import load_dataset
-
-        ds = load_dataset(config["dataset"], config["agent_conf"])
     agent, sampler = build(config, ds)
     config = {**config, "agents": list(ds.agents), "obs_dims": sampler.obs_dims, "action_dims": sampler.action_dims,
               "spec": dataclasses.asdict(agent.spec), "dataset_seeds": list(ds.meta.get("episode_seeds", []))}

@@ -21,7 +21,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 
 from mango_loco import datagen, oracle, tasks
-from mangobench.h5store import single_threaded_blas
+from mango_core.jobs import single_threaded_blas
 
 
 def raw_rate(env, steps: int) -> float:

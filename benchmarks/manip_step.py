@@ -41,7 +41,7 @@ def cpu_name():
 def eval_rate(name, envs, workers, episodes, max_steps):
     from baselines.checkpoints import load_agent
     from eval.policies import policy_for
-    from eval.run_goals import evaluate
+    from eval.evaluator import evaluate
 
     agent, config, _ = load_agent(DEMO)
     policy = policy_for(agent, config["agents"], config["action_dims"])

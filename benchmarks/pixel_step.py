@@ -26,7 +26,7 @@ from baselines.algos import ALGOS, agent_class
 from baselines.common import Spec, config_from_dict
 from baselines.sampler import GoalSampler
 from baselines.train import resolve_config
-from mangobench.multiagent_dataset import MultiAgentDataset
+from mango_core.multiagent_dataset import MultiAgentDataset
 
 
 # OGBench's own JAX pixel agents (impala_small, one agent): seconds per step, hard-coded from earlier sittings

@@ -36,7 +36,7 @@ from baselines import runtime
 from baselines.common import Spec, check_precision
 from baselines.ihiql import IHIQL, IHIQLConfig
 from baselines.sampler import GoalSampler
-from mangobench.multiagent_dataset import MultiAgentDataset
+from mango_core.multiagent_dataset import MultiAgentDataset
 
 CONFS = {"2x4": (2, 21, 4), "4x2": (4, 17, 2)}  # agents, local obs dim, local action dim (Table 1)
 

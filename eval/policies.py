@@ -20,7 +20,7 @@ from collections import deque
 import numpy as np
 import torch
 
-from baselines.sampler import pad_stack
+from mango_core.multiagent_dataset import pad_stack
 
 
 def stack_agents(per_env: list[dict], names, obs_shape: tuple) -> np.ndarray:
@@ -143,8 +143,6 @@ class ScriptedPolicy:
 
     def controller(self, env, seed):
         if self.kind == "random":
-            from mango_loco.oracle import RandomPolicy  # uniform over each agent's action space, any ParallelEnv
-
             return RandomPolicy(env, seed=seed)
         if self.family == "manip":
             return _Expert(env, seed, self.noise)
@@ -179,3 +177,14 @@ def scripted_policy(kind: str, family: str, noise: float = 0.0) -> ScriptedPolic
     choices = "expert or random" if family == "manip" else "oracle or random"
     raise ValueError(f"unknown policy {kind!r} for a {'manipulation' if family == 'manip' else 'locomotion'} task; "
                      f"choose {choices}")
+
+
+class RandomPolicy:
+    """Uniform in [-1, 1] over each agent's action space, for any PettingZoo ParallelEnv (both families)."""
+
+    def __init__(self, env, seed: int = 0):
+        self.env = env
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, observations=None, goals=None) -> dict[str, np.ndarray]:
+        return {a: self.rng.uniform(-1, 1, self.env.action_space(a).shape) for a in self.env.possible_agents}

@@ -258,7 +258,7 @@ def _worker_env(name: str, expert, dribbler=None):
 
 def generate_chunk(report, name: str, split: str, first: int, last: int, steps: int, noise: float, seed: int,
                    expert=None, dribbler=None) -> tuple[dict, dict]:
-    """Episodes ``first..last-1`` of a split as one block of arrays (a job of ``mangobench.h5store.run_jobs``)."""
+    """Episodes ``first..last-1`` of a split as one block of arrays (a job of ``mango_core.jobs.run_jobs``)."""
     env, guide, controller = _worker_env(name, expert, dribbler)
     _, _, kind = tasks.parse(name)
     episode_fn = soccer_episode if tasks.family(name) == "antsoccer" else maze_episode
@@ -277,13 +277,13 @@ def generate_chunk(report, name: str, split: str, first: int, last: int, steps: 
 
 
 def _versions() -> dict:
-    from mangobench.h5store import package_versions
+    from mango_core.hdf5 import package_versions
 
     return package_versions("mangobench", "ogbench", "mujoco", "gymnasium", "numpy", "h5py", "torch")
 
 
 def plan_jobs(split: str, episodes: int, steps: int, chunk_episodes: int, **kwargs):
-    from mangobench.h5store import Job
+    from mango_core.jobs import Job
 
     jobs = []
     for first in range(0, episodes, chunk_episodes):
@@ -301,8 +301,9 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
     Returns ``{"paths": [...], "steps": total steps, "wall_s", "steps_per_s", "reused_parts"}``. An
     interrupted call leaves its finished parts in ``<out>.parts-<hash>/``; the same call again resumes.
     """
-    from mangobench.h5store import check_other_parts, merge_parts, run_jobs
-    from mangobench.paths import split_path
+    from mango_core.hdf5 import merge_parts
+    from mango_core.jobs import check_other_parts, run_jobs
+    from mango_core.paths import split_path
 
     from .dataset_files import FORMAT, default_path
 

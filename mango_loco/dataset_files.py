@@ -1,7 +1,7 @@
 """Locomotion dataset files: the HDF5 format, where files live, validation, and the multi-agent loader.
 
 A file holds one split of one task's dataset as flat global arrays in time order (OGBench's compact layout,
-see ``mangobench.multiagent_dataset``): row ``t`` is the observation before step ``t``, the action taken at it, and
+see ``mango_core.multiagent_dataset``): row ``t`` is the observation before step ``t``, the action taken at it, and
 ``terminals[t] == 1`` exactly at each episode's last row. Per-agent views are *not* stored; the loader cuts
 them from the global arrays through ``mango_loco.partitions`` so every factorization reads the same file.
 
@@ -17,11 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mangobench.h5store import (
-    check_episode_ends, check_finite, check_finite_unread, check_shape, fail, h5_shapes, read_h5, require_keys,
-)
+from mango_core.hdf5 import check_episode_ends, check_finite, check_finite_unread, check_shape, fail, h5_shapes, read_h5, require_keys
 
-from mangobench.paths import split_path, task_file
+from mango_core.paths import split_path, task_file
 
 from . import tasks
 
@@ -162,7 +160,7 @@ def load_arrays(name_or_path, split: str = "train", keys=None) -> tuple[dict, di
 
 
 def load_dataset(name_or_path, agent_conf: str | None = None, split: str = "train"):
-    """The multi-agent view (``mangobench.multiagent_dataset.MultiAgentDataset``) of a locomotion dataset.
+    """The multi-agent view (``mango_core.multiagent_dataset.MultiAgentDataset``) of a locomotion dataset.
 
     ``agent_conf`` may be left out where the file or the task has only one (a `mango devdata` file, pointmaze).
 
@@ -170,7 +168,7 @@ def load_dataset(name_or_path, agent_conf: str | None = None, split: str = "trai
     ``~/.ogbench/data``) or a path to an ``.hdf5``/``.npz`` file (``mango_loco.datagen.load_or_generate``
     makes the small quickstart dataset first when a task has none yet).
     """
-    from mangobench.multiagent_dataset import from_global_arrays
+    from mango_core.multiagent_dataset import from_global_arrays
 
     from .partitions import resolve
 

@@ -46,7 +46,7 @@ def generate(name: str, agent_conf: str, episodes: int, noise: float, seed: int,
 
 def save_npz(path, name, agent_conf, observations, actions, terminals):
     """Write the arrays as the ``.npz`` the trainer reads (atomically)."""
-    from mangobench.io import atomic_path
+    from mango_core.io import atomic_path
 
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:

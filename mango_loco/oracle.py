@@ -99,12 +99,3 @@ class OraclePolicy:
             action = action + self.noise * self.rng.standard_normal(action.shape)
         action = np.clip(action, -1.0, 1.0)
         return dict(zip(self.env.possible_agents, self.env.partition.local_actions(action)))
-
-
-class RandomPolicy:
-    def __init__(self, env, seed: int = 0):
-        self.env = env
-        self.rng = np.random.default_rng(seed)
-
-    def act(self, observations=None, goals=None) -> dict[str, np.ndarray]:
-        return {a: self.rng.uniform(-1, 1, self.env.action_space(a).shape) for a in self.env.possible_agents}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import tempfile
 
-from mangobench.task_names import split_loco_name
+from mango_core.task_names import split_loco_name
 
 from .partitions import FAMILY_CONFS
 

@@ -4,7 +4,7 @@ Episodes are *attempts* numbered 0, 1, 2, ... within a split's random stream; at
 with seed ``SeedSequence([seed, split, k])`` and runs the noisy expert until its script ends (at most
 500 steps). Failed attempts are dropped (unless ``keep_failed``) and more attempts are planned until the
 split has its episodes; the expert's success rate before filtering is stored in the file. Jobs of a few
-attempts each run in worker processes and write part files (``mangobench.h5store.run_jobs``); a rerun of
+attempts each run in worker processes and write part files (``mango_core.jobs.run_jobs``); a rerun of
 the same command resumes from the finished parts, and the parts are merged, in attempt order, atomically.
 """
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mangobench.paths import split_path, task_file
+from mango_core.paths import split_path, task_file
 
 DEFAULT_NOISE = 0.1  # std of the Gaussian noise on the joint-delta actions (action units)
 DEFAULT_JITTER = 3  # up to this many extra dwell steps per arm and stage
@@ -135,7 +135,7 @@ def _stack(episodes, env):
 
 
 def _versions() -> dict:
-    from mangobench.h5store import package_versions
+    from mango_core.hdf5 import package_versions
 
     return package_versions("mangobench", "robosuite", "mujoco", "numpy", "h5py")
 
@@ -146,7 +146,7 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
 
     Expert attempts run as resumable part files in ``OUT.parts-<config digest>``, more attempts are planned
     until every split has enough successful episodes, and each split is then merged into its file."""
-    from mangobench.h5store import check_other_parts
+    from mango_core.jobs import check_other_parts
 
     from .dataset_files import FORMAT, expert_sha256
     from .light_meshes import digest
@@ -197,7 +197,8 @@ def _check_request(name, episodes, workers, val_episodes, noise, out) -> Path:
 def _run_attempts(name, want, common, parts_dir, chunk_attempts, workers, progress):
     """Run expert attempts in chunks until every split has ``want[split]`` successes (at most 8 rounds,
     each planning 1.3x the shortfall); returns (all jobs, wall seconds, reused parts)."""
-    from mangobench.h5store import Job, read_h5, run_jobs
+    from mango_core.hdf5 import read_h5
+    from mango_core.jobs import Job, run_jobs
 
     planned = {s: 0 for s in want}
     jobs, wall, reused = [], 0.0, 0

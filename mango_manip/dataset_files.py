@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mangobench.h5store import check_episode_ends, check_finite, check_shape, fail, open_h5, read_h5, require_keys
-from mangobench.io import atomic_path
+from mango_core.hdf5 import check_episode_ends, check_finite, check_shape, fail, open_h5, read_h5, require_keys
+from mango_core.io import atomic_path
 
 FORMAT = "mangobench-manip-v2"
 FORMAT_PREFIX = "mangobench-manip-"
@@ -56,7 +56,7 @@ def expert_sha256() -> str:
 
 
 def _create(h5, key, shape, dtype):
-    from mangobench.h5store import create_dataset
+    from mango_core.hdf5 import create_dataset
 
     rows = IMAGE_CHUNK_ROWS if len(shape) == 4 else 4096  # image chunks of a few frames: reads gather rows
     return create_dataset(h5, key, shape=shape, dtype=dtype, chunk_rows=min(rows, shape[0]) or None)
@@ -66,7 +66,7 @@ def write_episodes(path, episodes, attrs):
     """Write a list of episode dicts (step arrays + ``seed``/``attempt``) as one file, atomically."""
     import h5py
 
-    from mangobench.h5store import encode_attr
+    from mango_core.hdf5 import encode_attr
 
     lengths = [len(e["terminals"]) for e in episodes]
     total = sum(lengths)
@@ -163,7 +163,7 @@ AGENT_CONF = "2x1arm"  # the one factorization: one Panda arm per agent
 def find_file(name_or_path, split: str = "train") -> Path:
     """A task name resolves to its file in the data folder; anything else is a path. A missing file's error
     names the command that makes it."""
-    from mangobench.paths import split_path, task_file
+    from mango_core.paths import split_path, task_file
 
     from .tasks import TASKS
 
@@ -193,9 +193,9 @@ def is_manip_file(path) -> bool:
 
 
 def load_multiagent(name_or_path, split: str = "train"):
-    """The ``mangobench.multiagent_dataset.MultiAgentDataset`` of a manipulation file: each agent observes its own camera,
+    """The ``mango_core.multiagent_dataset.MultiAgentDataset`` of a manipulation file: each agent observes its own camera,
     (T, 64, 64, 3) uint8; no separate global observation (the agents' images together are the global one)."""
-    from mangobench.multiagent_dataset import MultiAgentDataset
+    from mango_core.multiagent_dataset import MultiAgentDataset
 
     path = find_file(name_or_path, split)
     arrays, attrs = load(path)

@@ -20,7 +20,7 @@ import numpy as np
 def _save(path, image):
     import imageio.v2 as imageio
 
-    from mangobench.io import atomic_path
+    from mango_core.io import atomic_path
 
     with atomic_path(path) as tmp:
         imageio.imwrite(tmp, image)

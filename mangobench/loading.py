@@ -1,7 +1,7 @@
 """Any task's dataset by name or path, as the ``MultiAgentDataset`` the algorithms train on.
 
 The one place that asks each simulator family for its files: the algorithms (``baselines``) call this and see
-only ``mangobench.multiagent_dataset``, never ogbench or robosuite.
+only ``mango_core.multiagent_dataset``, never ogbench or robosuite.
 """
 
 from __future__ import annotations
@@ -36,3 +36,10 @@ def load_dataset(name_or_path, agent_conf: str | None = None):
 def task_of(ds) -> str:
     """The task a dataset was made for (a file's ``task`` attribute, else its name)."""
     return str(ds.meta.get("task", ds.name))
+
+
+
+def dataset_of_config(config: dict):
+    """The dataset a resolved run config (``config.json``, a checkpoint's ``config``) names: what
+    ``baselines.train.train(..., resume=True)`` continues on."""
+    return load_dataset(config["dataset"], config.get("agent_conf"))

@@ -3,7 +3,9 @@
     python scripts/import_graph.py              # arrows "a -> b (n names)", back-arrows marked, and a summary
     python scripts/import_graph.py --long 60    # also every function longer than 60 lines
 
-An arrow a -> b counts the names package a imports from package b, at module level or inside functions.
+An arrow a -> b counts the names package a imports from package b, at module level or inside functions,
+but not under ``if __name__ == "__main__":`` (a script's entry point, never run on import); tests/test_imports.py
+asserts the layers these arrows must follow.
 A back-arrow is one of a pair a -> b and b -> a: the two packages depend on each other, so neither is
 below the other.
 """
@@ -35,7 +37,7 @@ def imported_names(path: Path, root: Path = ROOT):
     """(package imported from, name) for every absolute or relative import of the file."""
     tree = ast.parse(path.read_text(), str(path))
     parts = path.relative_to(root).with_suffix("").parts
-    for node in ast.walk(tree):
+    for node in _imports_outside_main_guards(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 yield alias.name.split(".")[0], alias.name
@@ -47,6 +49,16 @@ def imported_names(path: Path, root: Path = ROOT):
                 module = node.module or ""
             for alias in node.names:
                 yield module.split(".")[0], f"{module}.{alias.name}"
+
+
+def _imports_outside_main_guards(tree):
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            yield node
+        elif not (isinstance(node, ast.If) and "__main__" in ast.unparse(node.test)):
+            todo.extend(ast.iter_child_nodes(node))
 
 
 def arrows(root: Path = ROOT) -> Counter:

@@ -22,7 +22,7 @@ import torch
 
 from baselines.algos import ALGOS
 from baselines.train import resolve_config, train
-from mangobench.multiagent_dataset import MultiAgentDataset
+from mango_core.multiagent_dataset import MultiAgentDataset
 
 STEPS = 3
 

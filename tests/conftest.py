@@ -8,6 +8,18 @@ if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
 import pytest  # noqa: E402
 
 
+def train_run(config: dict, run_dir, resume: bool = False, ds=None, **train_kw) -> dict:
+    """``baselines.train.train`` on the dataset the config names (for a resume: the one its checkpoint names),
+    loaded the way ``mango train`` loads it, unless ``ds`` is given."""
+    from baselines import train as training
+    from mangobench.loading import dataset_of_config
+
+    if ds is None:
+        named = training.read_checkpoint(run_dir)["config"] if resume else config
+        ds = dataset_of_config(named)
+    return training.train(config, run_dir, ds, resume=resume, **train_kw)
+
+
 @pytest.fixture(autouse=True)
 def _torch_threads_restored():
     """A training's ``threads`` setting is process-wide: it must not carry over into the next test."""
@@ -49,12 +61,10 @@ def resumed_equals_uninterrupted(tmp_path):
     bit-identical, return the straight run's checkpoint."""
     import torch
 
-    from baselines import train as training
-
     def check(config, stop=5, **train_kw):
-        training.train(config, tmp_path / "full", progress=False, **train_kw)
-        training.train({**config, "steps": stop}, tmp_path / "part", progress=False, **train_kw)
-        training.train({"steps": config["steps"]}, tmp_path / "part", resume=True, progress=False, **train_kw)
+        train_run(config, tmp_path / "full", progress=False, **train_kw)
+        train_run({**config, "steps": stop}, tmp_path / "part", progress=False, **train_kw)
+        train_run({"steps": config["steps"]}, tmp_path / "part", resume=True, progress=False, **train_kw)
         a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
         b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
         for k in a["agent"]:

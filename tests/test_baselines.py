@@ -16,7 +16,7 @@ from baselines.ihiql import IHIQL, IHIQLConfig
 from baselines.encoders import ImpalaEncoder
 from baselines.networks import GoalValue, StackedMLP
 from baselines.sampler import GoalSampler
-from mangobench.multiagent_dataset import MultiAgentDataset
+from mango_core.multiagent_dataset import MultiAgentDataset
 
 
 def toy_dataset(episode_lengths=(300, 200, 500), agents=2, obs_dim=3, act_dim=2, seed=0):

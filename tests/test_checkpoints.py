@@ -8,6 +8,7 @@ from baselines import checkpoints
 from baselines import train as training
 from baselines.algos import ALGOS
 from tests.test_pixels import coded_images
+from conftest import train_run
 
 TASK = "pointmaze-medium-navigate-v0"
 TINY = {"batch_size": 8, "hidden": 16, "layers": 1, "log_every": 1, "save_every": 2, "final_eval_episodes": 0,
@@ -75,11 +76,11 @@ def test_checkpoints_hold_and_restore_every_gpu_s_generator_state(monkeypatch, t
     config = pixel_config("dp", steps=4)
     fake = FakeCuda()
     fake.install(monkeypatch)  # the run itself stays on the CPU: only torch.cuda's RNG calls are stood in for
-    training.train({**config, "steps": 2}, tmp_path / "run", progress=False, ds=ds)
+    train_run({**config, "steps": 2}, tmp_path / "run", progress=False, ds=ds)
     ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert [torch.equal(a, b) for a, b in zip(ckpt["cuda_rng"], fake.states)] == [True, True]
     fake.states = [torch.zeros(16, dtype=torch.uint8)] * 2  # the GPUs' generators moved on since
-    training.train({"steps": 4}, tmp_path / "run", resume=True, progress=False, ds=ds)
+    train_run({"steps": 4}, tmp_path / "run", resume=True, progress=False, ds=ds)
     assert fake.restored is not None and [int(s[1]) for s in fake.restored] == [1, 17]
     monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)  # resumed on a machine with fewer GPUs
     fake.restored = None
@@ -88,7 +89,7 @@ def test_checkpoints_hold_and_restore_every_gpu_s_generator_state(monkeypatch, t
 
 
 def test_cpu_checkpoints_record_no_gpu_state(tmp_path):
-    training.train(pixel_config("gcmbc", steps=2), tmp_path / "run", progress=False, ds=coded_images())
+    train_run(pixel_config("gcmbc", steps=2), tmp_path / "run", progress=False, ds=coded_images())
     ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
     assert ckpt["cuda_rng"] is None and ckpt["agent_rng"] is not None
 
@@ -110,7 +111,7 @@ def test_deterministic_is_recorded_and_switches_torch_to_deterministic_algorithm
     was = torch.are_deterministic_algorithms_enabled()
     try:
         config = training.resolve_config(str(pm_file), "2x1", "gcmbc", TASK, {**TINY, "steps": 2, "deterministic": True})
-        training.train(config, tmp_path / "run", progress=False)
+        train_run(config, tmp_path / "run", progress=False)
         assert torch.are_deterministic_algorithms_enabled() and torch.backends.cudnn.deterministic
         assert not torch.backends.cudnn.benchmark
         import os
@@ -136,7 +137,7 @@ def _pm_dataset(pm_file):
 @pytest.mark.parametrize("algo", sorted(ALGOS))
 def test_an_export_leaves_out_what_acting_never_reads_and_acts_like_the_run(tmp_path, algo):
     ds = coded_images()
-    training.train(pixel_config(algo, steps=2), tmp_path / "run", progress=False, ds=ds)
+    train_run(pixel_config(algo, steps=2), tmp_path / "run", progress=False, ds=ds)
     checkpoints.export_checkpoint(tmp_path / "run", tmp_path / "agent.pt")
     run_agent, _, _ = checkpoints.load_agent(tmp_path / "run")
     exp_agent, _, _ = checkpoints.load_agent(tmp_path / "agent.pt")

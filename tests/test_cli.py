@@ -54,7 +54,7 @@ def test_random_policy_moves_but_does_not_reach_a_far_goal():
     or env that never moved would fail the goal just the same) and never came near the goal."""
     from eval.env_pool import LocalEnvs
     from eval.policies import scripted_policy
-    from eval.run_goals import run_episodes
+    from eval.evaluator import run_episodes
 
     res = mango("rollout", "pointmaze-medium-navigate-v0", "--agent-conf", "2x1", "--policy", "random", "--goals", "1")
     assert res.returncode == 0 and "goal 1: success   0.0%" in res.stdout

@@ -11,8 +11,8 @@ from mango_loco.datagen import generate
 from mango_loco.partitions import ANT_CONFS, resolve
 from mango_loco.tasks import make_ogbench
 from mangobench.cli import main as mango
-from mangobench.paths import split_path
-from mangobench.h5store import write_h5
+from mango_core.paths import split_path
+from mango_core.hdf5 import write_h5
 
 POINT = "pointmaze-medium-navigate-v0"
 

@@ -31,7 +31,7 @@ import pytest
 import torch
 
 from baselines import train as training
-from eval import run_goals
+from mangobench.commands import evaluate as run_goals
 from mangobench import cli
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -16,6 +16,7 @@ from baselines.dp import DP, ConditionalUnet1D, DPConfig, cosine_with_warmup, em
 from baselines.sampler import GoalSampler, shift_crop
 from eval.policies import ChunkedPolicy, policy_for
 from test_pixels import coded_images
+from conftest import train_run
 
 TINY = {"down_dims": (16, 32), "step_embed_dim": 16, "n_groups": 4, "horizon": 8, "n_action_steps": 4}
 PM_TASK = "pointmaze-medium-navigate-v0"
@@ -213,7 +214,7 @@ def test_dp_resumes_bit_for_bit_and_exports_its_ema_weights(pm_file, tmp_path, r
 
 
 def test_plain_dp_ignores_the_goal(pm_file, tmp_path):
-    training.train(tiny_run(pm_file, steps=2, goal_conditioned=False), tmp_path / "plain", progress=False)
+    train_run(tiny_run(pm_file, steps=2, goal_conditioned=False), tmp_path / "plain", progress=False)
     agent, _, _ = training.load_agent(tmp_path / "plain")
     obs = torch.randn(2, 3, 2, 2)
     act = lambda g: agent.predict_action(obs, g, torch.Generator().manual_seed(0))
@@ -227,7 +228,7 @@ def test_tiny_dp_on_pointmaze_beats_random(tmp_path):
     run_goals with the chunked adapter. (Measured on the loaded 2-core machine: 20% mean against 0%.)"""
     from mango_loco.devdata import generate
     from eval.policies import scripted_policy
-    from eval.run_goals import evaluate, evaluate_agent
+    from eval.evaluator import evaluate, evaluate_agent
 
     o, a, t = generate(PM_TASK, "2x1", episodes=40, noise=0.5, seed=1, progress=False)
     path = tmp_path / "pm.npz"
@@ -235,7 +236,7 @@ def test_tiny_dp_on_pointmaze_beats_random(tmp_path):
     cfg = training.resolve_config(str(path), "2x1", "dp", PM_TASK, {
         "steps": 1500, "batch_size": 64, "down_dims": [16, 32, 64], "step_embed_dim": 32, "lr": 1e-3,
         "lr_warmup_steps": 100, "log_every": 250, "save_every": 1500, "final_eval_episodes": 0, "threads": 1})
-    training.train(cfg, tmp_path / "run", progress=False)
+    train_run(cfg, tmp_path / "run", progress=False)
     agent, config, _ = training.load_agent(tmp_path / "run")
     learned = evaluate_agent(agent, config, episodes=2, seed=7)
     random_report = evaluate(scripted_policy("random", "loco"), PM_TASK, "2x1", 2, seed=7, progress=False)

@@ -5,7 +5,7 @@ import pytest
 
 from eval.env_pool import LocalEnvs, WorkerEnvs, make_pool
 from eval.policies import scripted_policy
-from eval.run_goals import evaluate
+from eval.evaluator import evaluate
 
 
 def test_make_pool_puts_envs_in_workers_by_default_and_in_process_on_request():
@@ -42,7 +42,7 @@ def _sim_state(env, obs, infos):
 def test_manipulation_outcomes_of_a_trained_agent_do_not_depend_on_envs_or_workers():
     from baselines.checkpoints import load_agent
     from eval.policies import policy_for
-    from eval.run_goals import eval_seeds, run_episodes, torch_threads
+    from eval.evaluator import eval_seeds, run_episodes, torch_threads
 
     agent, config, _ = load_agent("assets/manip/lift-barrier-ihiql.pt")
     seeds = eval_seeds(3, 5)

@@ -21,7 +21,7 @@ import torch
 
 from eval.env_pool import LocalEnvs
 from eval.policies import policy_for
-from eval.run_goals import GoalReport, eval_seeds, evaluate, evaluate_manip, run_episodes, write_outputs
+from eval.evaluator import GoalReport, eval_seeds, evaluate, evaluate_manip, run_episodes, write_outputs
 
 MAX_STEPS = 10
 N_GOALS = 5

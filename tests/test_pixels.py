@@ -23,7 +23,8 @@ from baselines.ihiql import IHIQL, IHIQLConfig
 from baselines.networks import StackedLayerNorm
 from baselines.sampler import GoalSampler
 from mangobench.loading import load_dataset
-from mangobench.multiagent_dataset import MultiAgentDataset
+from mango_core.multiagent_dataset import MultiAgentDataset
+from conftest import train_run
 
 PIXELS = {"encoder": "impala_small", "encoder_dim": 16, "hidden": 16, "layers": 1}
 
@@ -190,14 +191,14 @@ def test_tiny_pixel_gcmbc_learns_to_descend(small_lift_barrier, tmp_path):
     bar below (at least 1) leaves one of slack. (The 150-episode CPU run reaches 92% of 50 episodes,
     docs/manipulation.md "Learning from pixels".)"""
     from eval.policies import scripted_policy
-    from eval.run_goals import evaluate, evaluate_agent
+    from eval.evaluator import evaluate, evaluate_agent
 
     # bf16 where it is native (about 2x faster); on an AVX2-only CPU emulated bf16 runs ~10x slower than fp32
     precision = "bf16" if bf16_is_native() else "fp32"
     cfg = training.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
         "steps": 1500, "batch_size": 32, "hidden": 64, "layers": 2, "encoder_dim": 64, "p_aug": 0.5,
         "final_eval_episodes": 0, "log_every": 100, "save_every": 600, "precision": precision})
-    training.train(cfg, tmp_path / "run", progress=False)
+    train_run(cfg, tmp_path / "run", progress=False)
     agent, config, _ = training.load_agent(tmp_path / "run")
     learned = evaluate_agent(agent, config, episodes=16, seed=1, max_steps=50, envs=2)
     random = evaluate(scripted_policy("random", "manip"), "lift-barrier", episodes=16, seed=1, max_steps=50, envs=2,

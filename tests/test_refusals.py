@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from baselines import train as training
-from eval.run_goals import main as run_goals
+from mangobench.commands.evaluate import main as run_goals
 from mangobench.cli import main
+from conftest import train_run
 
 TASK = "pointmaze-medium-navigate-v0"
 
@@ -20,7 +21,7 @@ def finished_run(pm_file, tmp_path_factory):
     run = tmp_path_factory.mktemp("run") / "gcmbc"
     cfg = training.resolve_config(str(pm_file), "2x1", "gcmbc", TASK, {
         "steps": 3, "batch_size": 16, "hidden": 16, "layers": 1, "save_every": 3, "final_eval_episodes": 0})
-    training.train(cfg, run, progress=False)
+    train_run(cfg, run, progress=False)
     return run
 
 

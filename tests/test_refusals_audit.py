@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-import eval.run_goals as run_goals_module
-from eval.run_goals import main as run_goals
+import eval.evaluator as evaluator_module
+from mangobench.commands.evaluate import main as run_goals
 from mangobench.cli import main
 
 POINT = "pointmaze-medium-navigate-v0"
@@ -36,7 +36,7 @@ def no_evaluation(monkeypatch):
     def evaluate(*args, **kwargs):
         raise AssertionError("the evaluation ran; the input should have been refused before it")
 
-    monkeypatch.setattr(run_goals_module, "evaluate", evaluate)
+    monkeypatch.setattr(evaluator_module, "evaluate", evaluate)
 
 
 @pytest.fixture

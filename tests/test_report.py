@@ -6,7 +6,7 @@ import json
 import imageio.v3 as iio
 import pytest
 
-from eval.report import build_report, group_entries, load_entry, table7, table8
+from mangobench.report import build_report, group_entries, load_entry, table7, table8
 from mangobench.cli import main
 
 MACHINE = "Test CPU (2 cores)"

@@ -10,6 +10,7 @@ import imageio.v3 as iio
 import pytest
 
 from baselines import train as training
+from conftest import train_run
 
 RUN_GOALS = str(Path(__file__).resolve().parents[1] / "eval" / "run_goals.py")
 
@@ -25,7 +26,7 @@ def tiny_run(small_lift_barrier, tmp_path_factory):
     cfg = training.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
         "steps": 2, "batch_size": 4, "hidden": 16, "layers": 1, "encoder_dim": 16, "final_eval_episodes": 0,
         "log_every": 1, "save_every": 2})
-    training.train(cfg, out, progress=False)
+    train_run(cfg, out, progress=False)
     return out
 
 
@@ -60,7 +61,7 @@ def test_a_dataset_s_episode_seed_is_never_an_evaluation_seed(tiny_run, tmp_path
     seed among the dataset seeds of a copy of the run's checkpoint and evaluate that checkpoint."""
     import torch
 
-    from eval.run_goals import eval_seeds, main
+    from eval.evaluator import eval_seeds, main
 
     first, second, third = eval_seeds(3, 0)
     ckpt = torch.load(tiny_run / "checkpoint.pt", weights_only=True)

@@ -11,9 +11,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from baselines import train as training  # noqa: E402
 from eval.policies import AgentPolicy, scripted_policy  # noqa: E402
-from eval.run_goals import evaluate, evaluate_agent  # noqa: E402
+from eval.evaluator import evaluate, evaluate_agent  # noqa: E402
 from mangobench.cli import main  # noqa: E402
 from mangobench.loading import load_dataset  # noqa: E402
+from conftest import train_run  # noqa: E402
 
 TASK = "pointmaze-medium-navigate-v0"
 
@@ -27,7 +28,7 @@ def tiny_config(pm_file, algo="ihiql", steps=6, **kw):
 @pytest.mark.parametrize("algo", ["gcmbc", "icrl", "ihiql", "hiql_ctde"])
 def test_checkpoint_roundtrip_gives_identical_actions(pm_file, tmp_path, algo):
     cfg = tiny_config(pm_file, algo)
-    training.train(cfg, tmp_path / "run", progress=False)
+    train_run(cfg, tmp_path / "run", progress=False)
     assert json.loads((tmp_path / "run" / "config.json").read_text())["agent"]["hidden"] == 16
     agent, config, step = training.load_agent(tmp_path / "run")
     assert step == 6
@@ -42,9 +43,9 @@ def test_checkpoint_roundtrip_gives_identical_actions(pm_file, tmp_path, algo):
 
 def test_resume_equals_uninterrupted_run(pm_file, tmp_path):
     full = tiny_config(pm_file, "ihiql", steps=8)
-    training.train(full, tmp_path / "full", progress=False)
-    training.train({**full, "steps": 5}, tmp_path / "part", progress=False)  # stops at 5 (checkpoint at 3 and 5)
-    training.train({"steps": 8}, tmp_path / "part", resume=True, progress=False)
+    train_run(full, tmp_path / "full", progress=False)
+    train_run({**full, "steps": 5}, tmp_path / "part", progress=False)  # stops at 5 (checkpoint at 3 and 5)
+    train_run({"steps": 8}, tmp_path / "part", resume=True, progress=False)
     a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)
     b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)
     assert a["step"] == b["step"] == 8
@@ -66,7 +67,7 @@ def test_resume_is_exact_with_periodic_evaluation_on(pm_file, resumed_equals_uni
     # the stopped run's evaluations (2, 4 and its final one at 5) are kept; 6 and the final 8 come once
     assert [r.split(",")[0] for r in part[1:]] == ["2", "4", "5", "6", "8"]
     assert [r for r in part if not r.startswith("5,")] == full
-    again = training.train({}, tmp_path / "part", resume=True, progress=False, evaluate=evaluate_agent)
+    again = train_run({}, tmp_path / "part", resume=True, progress=False, evaluate=evaluate_agent)
     assert again["already_finished"] and again["step"] == 8  # a finished run is not evaluated again
     assert (tmp_path / "part" / "eval.csv").read_text().splitlines() == part
 
@@ -102,14 +103,14 @@ def test_training_killed_by_sigkill_resumes_to_the_uninterrupted_result(pm_file,
 
 def test_bf16_run_records_its_precision_and_resumes_exactly(pm_file, tmp_path):
     full = tiny_config(pm_file, "ihiql", steps=6, precision="bf16")
-    training.train(full, tmp_path / "full", progress=False)
-    training.train({**full, "steps": 3}, tmp_path / "part", progress=False)
-    training.train({"steps": 6}, tmp_path / "part", resume=True, progress=False)
+    train_run(full, tmp_path / "full", progress=False)
+    train_run({**full, "steps": 3}, tmp_path / "part", progress=False)
+    train_run({"steps": 6}, tmp_path / "part", resume=True, progress=False)
     assert json.loads((tmp_path / "part" / "config.json").read_text())["precision"] == "bf16"
     a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)["agent"]
     b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)["agent"]
     fp32 = tiny_config(pm_file, "ihiql", steps=6)
-    training.train(fp32, tmp_path / "fp32", progress=False)
+    train_run(fp32, tmp_path / "fp32", progress=False)
     c = torch.load(tmp_path / "fp32" / "checkpoint.pt", weights_only=True)["agent"]
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert any(not torch.equal(a[k], c[k]) for k in a)  # bf16 is not silently ignored
@@ -119,9 +120,9 @@ def test_bf16_run_records_its_precision_and_resumes_exactly(pm_file, tmp_path):
 
 def test_existing_run_without_resume_is_refused(pm_file, tmp_path):
     cfg = tiny_config(pm_file, "gcmbc", steps=2)
-    training.train(cfg, tmp_path / "r", progress=False)
+    train_run(cfg, tmp_path / "r", progress=False)
     with pytest.raises(ValueError, match="--resume"):
-        training.train(cfg, tmp_path / "r", progress=False)
+        train_run(cfg, tmp_path / "r", progress=False)
 
 
 def test_presets_follow_table6():
@@ -196,7 +197,7 @@ def test_set_values_of_the_wrong_type_or_range_are_refused(pm_file, tmp_path, ca
 
 
 def test_resume_refuses_flags_that_disagree_with_the_saved_run(pm_file, tmp_path, capsys):
-    training.train(tiny_config(pm_file, "gcmbc", steps=4), tmp_path / "run", progress=False)
+    train_run(tiny_config(pm_file, "gcmbc", steps=4), tmp_path / "run", progress=False)
     before = (tmp_path / "run" / "checkpoint.pt").read_bytes()
     for argv, needle in [(["--algo", "icrl"], "--algo icrl disagrees with the run"),
                          (["--batch-size", "8"], "--batch-size 8 disagrees"),
@@ -237,7 +238,7 @@ def test_tiny_training_on_pointmaze_beats_random(tmp_path, precision):
     cfg = training.resolve_config(str(path), "2x1", "gcmbc", TASK, {
         "steps": 4000, "batch_size": 256, "hidden": 128, "layers": 2, "log_every": 500, "save_every": 4000,
         "final_eval_episodes": 0, "threads": 1, "precision": precision})
-    training.train(cfg, tmp_path / "run", progress=False)
+    train_run(cfg, tmp_path / "run", progress=False)
     agent, config, _ = training.load_agent(tmp_path / "run")
     learned = evaluate_agent(agent, config, episodes=2, seed=7)
     random_report = evaluate(scripted_policy("random", "loco"), TASK, "2x1", 2, seed=7, progress=False)
@@ -259,8 +260,8 @@ def test_lockstep_evaluation_matches_one_env_at_a_time():
 def test_a_checkpoint_copied_into_another_run_folder_is_refused(pm_file, tmp_path, capsys):
     import shutil
 
-    training.train(tiny_config(pm_file, "gcmbc", steps=3), tmp_path / "a", progress=False)
-    training.train(tiny_config(pm_file, "ihiql", steps=3), tmp_path / "b", progress=False)
+    train_run(tiny_config(pm_file, "gcmbc", steps=3), tmp_path / "a", progress=False)
+    train_run(tiny_config(pm_file, "ihiql", steps=3), tmp_path / "b", progress=False)
     shutil.copy(tmp_path / "b" / "checkpoint.pt", tmp_path / "a" / "checkpoint.pt")
     for argv in (["eval", "--run", str(tmp_path / "a"), "--episodes", "1"],
                  ["train", "--out", str(tmp_path / "a"), "--resume", "--steps", "5"]):
@@ -294,5 +295,5 @@ def test_trainer_evaluations_use_the_configured_episode_length(pm_file, tmp_path
                         progress=False)
 
     cfg = tiny_config(pm_file, "gcmbc", steps=4, eval_every=2, eval_episodes=1, final_eval_episodes=1, eval_max_steps=7)
-    training.train(cfg, tmp_path / "run", progress=False, evaluate=fake_evaluate)
+    train_run(cfg, tmp_path / "run", progress=False, evaluate=fake_evaluate)
     assert calls == [(1, {"max_steps": 7}), (1, {"max_steps": 7})]  # periodic at step 2, final at 4

@@ -24,7 +24,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from mangobench.io import atomic_path
+from mango_core.io import atomic_path
 
 from .directional import DT, evaluate_speed, make_direction_env
 from .policy import ACT_DIM, Actor, NumpyPolicy, load_actor, policy_payload

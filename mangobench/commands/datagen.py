@@ -52,7 +52,7 @@ def run(args):
 
     import mango_manip
     from mango_loco import tasks
-    from mangobench.paths import task_file
+    from mango_core.paths import task_file
 
     manip = args.name in mango_manip.TASKS
     if not manip and args.name not in tasks.LOCO_TASKS:
@@ -60,7 +60,7 @@ def run(args):
         raise ValueError(f"unknown dataset {args.name!r}; valid names: {', '.join(valid)}")
     check_flags_used(args, manip)
     if args.out:  # before any work: a path that cannot be written fails now, not after the generation
-        from mangobench.io import check_writable_file
+        from mango_core.io import check_writable_file
 
         check_writable_file(args.out, "--out")
     out = Path(args.out).expanduser() if args.out else task_file(args.name)

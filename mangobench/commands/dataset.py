@@ -17,11 +17,11 @@ def _manip_file(target: str, split: str):
     from pathlib import Path
 
     from mango_manip import TASKS
-    from mangobench.h5store import read_h5
+    from mango_core.hdf5 import read_h5
 
     path = Path(target).expanduser()
     if target in TASKS:
-        from mangobench.paths import task_file
+        from mango_core.paths import task_file
 
         path = task_file(target, split)
         if not path.is_file():

@@ -16,7 +16,7 @@ def add_arguments(parser):
 
 def run(args):
     from mango_loco.devdata import generate, save_npz
-    from mangobench.io import check_writable_file
+    from mango_core.io import check_writable_file
 
     if not str(args.out).endswith(".npz"):
         raise ValueError(f"--out {args.out}: the development data's name must end in .npz")

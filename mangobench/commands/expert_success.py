@@ -21,7 +21,7 @@ def run(args):
     import json
 
     from mango_manip.expert_success import expert_success
-    from mangobench.io import atomic_path, check_writable_file
+    from mango_core.io import atomic_path, check_writable_file
 
     if args.out:
         check_writable_file(args.out, "--out")

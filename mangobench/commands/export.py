@@ -12,7 +12,7 @@ def run(args):
     from pathlib import Path
 
     from baselines.checkpoints import export_checkpoint, load_agent
-    from mangobench.io import check_writable_file
+    from mango_core.io import check_writable_file
 
     if Path(args.out).suffix != ".pt":
         raise ValueError(f"{args.out}: the exported checkpoint's name must end in .pt")

@@ -17,7 +17,7 @@ def add_arguments(parser):
 def run(args):
     from pathlib import Path
 
-    from eval.report import build_report, is_sweep
+    from mangobench.report import build_report, is_sweep
 
     out = args.out or (Path(args.runs[0]) / "report" if len(args.runs) == 1 and is_sweep(args.runs[0]) else "runs/report")
     text, files = build_report(args.runs, out)

@@ -23,10 +23,10 @@ def add_arguments(parser):
 
 def run(args):
     import mango_manip
-    from eval.run_goals import evaluate
-    from mangobench.io import check_writable_file
+    from eval.evaluator import evaluate
+    from mango_core.io import check_writable_file
     from eval.policies import scripted_policy
-    from mangobench.io import write_video
+    from mango_core.io import write_video
 
     manip = args.name in mango_manip.TASKS
     if manip and args.agent_conf not in (None, "2x1arm"):

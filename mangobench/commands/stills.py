@@ -14,7 +14,7 @@ def add_arguments(parser):
 
 def run(args):
     from mango_manip.stills import stills
-    from mangobench.io import check_writable_dir
+    from mango_core.io import check_writable_dir
 
     check_writable_dir(args.out, "--out")
     for name in args.tasks:

@@ -57,9 +57,9 @@ def run(args):
     from pathlib import Path
 
     from baselines import train as training
-    from eval.run_goals import evaluate_agent
+    from eval.evaluator import evaluate_agent
     from mangobench.commands import duration
-    from mangobench.loading import load_dataset, task_of
+    from mangobench.loading import dataset_of_config, load_dataset, task_of
 
     overrides = {
         "steps": args.steps, "batch_size": args.batch_size, "hidden": args.hidden, "layers": args.layers,
@@ -71,9 +71,10 @@ def run(args):
     if args.resume:
         if not args.out:
             raise ValueError("--resume needs --out DIR (the run folder to continue)")
-        check_resume_flags(args, overrides, training.read_checkpoint(args.out))
+        ckpt = training.read_checkpoint(args.out)
+        check_resume_flags(args, overrides, ckpt)
         changed = {k: getattr(args, k) for k in training.CHANGEABLE_ON_RESUME if getattr(args, k) is not None}
-        result = training.train(changed, args.out, resume=True,
+        result = training.train(changed, args.out, dataset_of_config(ckpt["config"]), resume=True,
                                 progress=not args.no_progress, evaluate=evaluate_agent)
         if result.get("already_finished"):
             print(f"{args.out} finished at step {result['step']} already (results in {Path(args.out) / 'results.json'});"
@@ -83,7 +84,7 @@ def run(args):
         if not args.dataset or not args.algo:
             raise ValueError("--dataset and --algo are required (or --out DIR --resume to continue a run)")
         if args.out:
-            from mangobench.io import check_folder_path
+            from mango_core.io import check_folder_path
 
             check_folder_path(args.out, "--out")
         training.agent_class(args.algo)  # unknown algo: fail before loading data
@@ -91,7 +92,7 @@ def run(args):
         ds = load_dataset(args.dataset, args.agent_conf)
         config = training.resolve_config(args.dataset, ds.agent_conf, args.algo, task_of(ds), overrides)
         out = args.out or f"runs/{config['task']}-{ds.agent_conf}-{args.algo}-s{config['seed']}"
-        result = training.train(config, Path(out), progress=not args.no_progress, ds=ds, evaluate=evaluate_agent)
+        result = training.train(config, Path(out), ds, progress=not args.no_progress, evaluate=evaluate_agent)
         print(f"run folder: {out}")
     print(f"trained {result['step']} steps in {duration(result['train_wall_s'])} (evaluations not counted)")
     return 0

@@ -27,8 +27,8 @@ LOG = "cell.log"
 LOCK = ".sweep_cell.lock"
 # what a cell's code version covers: the packages that train and evaluate it, less the modules that only
 # parse commands, schedule cells or write reports (editing those does not make two cells incomparable)
-CODE_PACKAGES = ("baselines", "eval", "mangobench", "mango_loco", "mango_manip")
-NOT_CODE = ("eval/report", "mangobench/cli.py", "mangobench/commands/", "mangobench/sweep/driver.py",
+CODE_PACKAGES = ("baselines", "eval", "mango_core", "mangobench", "mango_loco", "mango_manip")
+NOT_CODE = ("mangobench/report", "mangobench/cli.py", "mangobench/commands/", "mangobench/sweep/driver.py",
             "mangobench/sweep/progress.py")
 
 
@@ -45,7 +45,7 @@ def read_status(run_dir) -> dict | None:
 
 
 def write_status(run_dir, status: dict):
-    from mangobench.io import atomic_path
+    from mango_core.io import atomic_path
 
     status["updated"] = time.time()
     with atomic_path(Path(run_dir) / STATUS) as tmp:
@@ -103,13 +103,14 @@ def _checkpoint_step(run_dir: Path):
 
 def _train(identity: dict, dataset: str, run_dir: Path, resume: bool, eval_workers: int):
     from baselines import train as training
-    from eval.run_goals import evaluate_agent
+    from eval.evaluator import evaluate_agent
     from mangobench.commands.train import check_for_dataset
-    from mangobench.loading import load_dataset, task_of
+    from mangobench.loading import dataset_of_config, load_dataset, task_of
 
     periodic = partial(evaluate_agent, workers=eval_workers)  # the cell's own CPUs, no process per core
     if resume:
-        return training.train({}, run_dir, resume=True, progress=False, evaluate=periodic)
+        saved = training.read_checkpoint(run_dir)["config"]
+        return training.train({}, run_dir, dataset_of_config(saved), resume=True, progress=False, evaluate=periodic)
     settings = dict(identity["settings"])
     if "device" not in settings:  # a cell Ray gave a GPU trains on it
         import torch
@@ -124,14 +125,14 @@ def _train(identity: dict, dataset: str, run_dir: Path, resume: bool, eval_worke
         raise ValueError(f"[eval] max_steps: {exc}") from None
     ds = load_dataset(dataset, identity["agent_conf"])
     config = training.resolve_config(dataset, ds.agent_conf, identity["algo"], task_of(ds), overrides)
-    return training.train(config, run_dir, progress=False, ds=ds, evaluate=periodic)
+    return training.train(config, run_dir, ds, progress=False, evaluate=periodic)
 
 
 def _evaluate(identity: dict, run_dir: Path, eval_workers: int):
     """The cell's evaluation is the evaluator's command line: `run_goals.py --run RUN --out RUN/goals.json`."""
     import argparse
 
-    from eval import run_goals
+    from mangobench.commands import evaluate as run_goals
 
     config = json.loads((run_dir / "config.json").read_text())
     ev = identity["eval"]

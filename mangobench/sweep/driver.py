@@ -204,7 +204,7 @@ class Sweep:
         return [row(n, self.state[n], self.out / n, self.result.get(n), self.error.get(n), self.since.get(n)) for n in names]
 
     def write(self):
-        from mangobench.io import atomic_path
+        from mango_core.io import atomic_path
 
         path = self.out / SWEEP_FILE
         try:
@@ -276,7 +276,7 @@ def run_sweep(spec: Spec, address=None, max_parallel=None, only=(), dry_run=Fals
     """Run ``spec``'s unfinished cells (those ``only`` picks); 0 when all of them are done, 1 if any failed."""
     stream = stream or sys.stdout
     out = spec.out
-    from mangobench.io import check_folder_path
+    from mango_core.io import check_folder_path
 
     check_folder_path(out, "the sweep folder")
     selected = select(spec.cells, only)

@@ -80,3 +80,14 @@ def from_global_arrays(name, agent_conf, partition, observations, actions, termi
         terminals=np.asarray(terminals, dtype=np.float32),
         meta=dict(meta or {}),
     )
+
+
+def pad_stack(arrays: list[np.ndarray], width: int | None = None) -> tuple[np.ndarray, list[int]]:
+    """Stack per-agent (T, d_i) arrays to (A, T, width) float32 (default width: the widest agent's), zero-padding
+    agents with fewer dims: the agent-stacked layout of every training batch (``baselines.sampler``) and every acting call (``eval.policies``). Also the d_i."""
+    dims = [a.shape[-1] for a in arrays]
+    width = max(dims) if width is None else width
+    out = np.zeros((len(arrays), len(arrays[0]), width), dtype=np.float32)
+    for i, a in enumerate(arrays):
+        out[i, :, : a.shape[-1]] = a
+    return out, dims

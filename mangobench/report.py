@@ -12,7 +12,7 @@ versions, and the report lists what each group combined (and which sweep cells i
     with each time as a percentage of DP's on the same task and machine;
   * Table 8's shape (locomotion): per dataset and agent_conf, mean success over the five goals, mean ± std
     over seeds, values >= 95% of the row's best in bold;
-  * seed statistics (``eval.report_stats``): per group mean ± std, the IQM, and 95 % stratified-bootstrap
+  * seed statistics (``mangobench.report_stats``): per group mean ± std, the IQM, and 95 % stratified-bootstrap
     confidence intervals of the mean and the IQM (the goals are the strata); per method, the same over
     every dataset of the report where it has several;
   * markdown (``report.md``), CSV (``table7.csv``, ``table8.csv``, ``stats.csv``) and PNG plots: per-goal
@@ -285,19 +285,19 @@ class Group:
 
     @property
     def stats(self):
-        from eval.report_stats import seed_stats
+        from .report_stats import seed_stats
 
         if not hasattr(self, "_stats"):
             self._stats = seed_stats(self.scores())
         return self._stats
 
     def goal_ci(self, k):
-        from eval.report_stats import stratified_ci
+        from .report_stats import stratified_ci
 
         return stratified_ci([[e.per_goal[k] for e in self.entries]])
 
     def success_ci(self):
-        from eval.report_stats import stratified_ci
+        from .report_stats import stratified_ci
 
         values = [e.task_success for e in self.entries if e.task_success is not None]
         return stratified_ci([values]) if len(values) == self.runs else None
@@ -465,7 +465,7 @@ def aggregate_table(groups: list[Group]) -> tuple[list[dict], dict]:
     """Per method (and variant), its mean and IQM over every (dataset, agent_conf) row it has, with 95 %
     stratified-bootstrap intervals (strata: each row's goals): rliable's aggregate. Only where a method has
     several rows; returns the rows and, per row, the groups it pooled."""
-    from eval.report_stats import pooled_stats
+    from .report_stats import pooled_stats
 
     rows, pooled = [], {}
     for family, fam, apart in _by_family(groups):
@@ -559,7 +559,7 @@ def plot_curves(groups: list[Group], task: str, path: Path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from eval.report_stats import stratified_ci
+    from .report_stats import stratified_ci
 
     rows = [g for g in groups if g.first.task == task and any(e.curve for e in g.entries)]
     if not rows:
@@ -590,7 +590,7 @@ def plot_curves(groups: list[Group], task: str, path: Path) -> Path | None:
 
 
 def _save(fig, path: Path) -> Path:
-    from mangobench.io import atomic_path
+    from mango_core.io import atomic_path
 
     import matplotlib.pyplot as plt
 
@@ -627,9 +627,9 @@ def load_entries(paths) -> tuple[list[Entry], list, list[str]]:
 
 def build_report(paths, out) -> tuple[str, list[Path]]:
     """Write report.md, table7.csv, table8.csv, stats.csv and the plots under ``out``; returns (markdown, files)."""
-    from mangobench.io import atomic_path
+    from mango_core.io import atomic_path
 
-    from eval.report_stats import CONFIDENCE, RESAMPLES, SEED
+    from .report_stats import CONFIDENCE, RESAMPLES, SEED
 
     if not paths:
         raise ValueError("give at least one run folder, sweep folder or run_goals.py JSON file")

@@ -4,7 +4,8 @@ import h5py
 import numpy as np
 import pytest
 
-from mangobench.h5store import Job, decode_attr, merge_parts, read_h5, run_jobs, write_h5
+from mango_core.hdf5 import decode_attr, merge_parts, read_h5, write_h5
+from mango_core.jobs import Job, run_jobs
 
 CALLS = []
 

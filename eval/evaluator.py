@@ -1,0 +1,268 @@
+"""Evaluate a policy on a task's predefined goals: the one evaluator of MangoBench. Its command line is
+``eval/run_goals.py`` (= ``mango eval``, parsed in ``mangobench/commands/evaluate.py``).
+
+Goals are numbered 1..5 in both families.
+  * Locomotion: OGBench's five goals, each from a fresh reset (episode ``ep`` of goal ``k`` uses seed
+    ``seed + 1000 k + ep``); ``--episodes`` per goal; the mean over goals is Table 8's metric.
+  * Manipulation: one episode gives the five goals in order (goal k+1 once goal k's predicate holds);
+    ``--episodes`` episodes; per goal the fraction of episodes that reached it, the mean number of goals
+    reached, and whole-task success (goal 5). Episode seeds come from their own stream, never one of the
+    dataset's episode seeds.
+K envs run in lockstep with one batched policy call per step, in W worker processes (one per core by
+default; eval/env_pool.py); an episode's outcome does not depend on K or W. The trainer's periodic evaluation
+calls ``evaluate_agent``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+
+from eval.env_pool import family_of, make_pool
+
+EVAL_SPLIT_ID = 2  # manipulation datagen's streams: train 0, val 1; evaluation draws from stream 2
+
+
+@dataclass
+class GoalReport:
+    """Per-goal success of one evaluation. ``per_goal[k]`` (k = 1..5) holds one 0/1 per episode."""
+
+    task: str
+    agent_conf: str
+    family: str  # "loco" or "manip"
+    goal_names: list = field(default_factory=list)
+    per_goal: dict = field(default_factory=dict)
+    policy: str = ""
+    seeds: list = field(default_factory=list)
+
+    def rate(self, k: int) -> float:
+        return float(np.mean(self.per_goal[k]))
+
+    @property
+    def mean(self) -> float:
+        """Mean over goals of the per-goal success rate (Table 8's metric; manipulation: goals reached / 5)."""
+        return float(np.mean([self.rate(k) for k in self.per_goal]))
+
+    @property
+    def goals_reached(self) -> float:
+        """Manipulation: the mean number of goals an episode reached (goals are reached in order)."""
+        return float(sum(self.rate(k) for k in self.per_goal))
+
+    @property
+    def task_success(self) -> float:
+        return self.rate(max(self.per_goal))
+
+    def summary(self) -> dict:
+        out = {"task": self.task, "agent_conf": self.agent_conf, "family": self.family, "policy": self.policy,
+               "episodes": len(next(iter(self.per_goal.values()))),
+               "per_goal": {str(k): self.rate(k) for k in sorted(self.per_goal)},
+               "goal_names": {str(k): n for k, n in zip(sorted(self.per_goal), self.goal_names)}, "mean": self.mean}
+        if self.family == "manip":
+            out.update(goals_reached=self.goals_reached, task_success=self.task_success)
+        return out
+
+    def lines(self) -> list[str]:
+        n = len(next(iter(self.per_goal.values())))
+        if self.family == "loco":
+            out = [f"{self.task} ({self.agent_conf}) {self.policy}".rstrip()]
+            out += [f"  goal {k}: success {100 * self.rate(k):5.1f}%  ({n} episode{'s' * (n != 1)})"
+                    for k in sorted(self.per_goal)]
+            return out + [f"  mean over goals: {100 * self.mean:5.1f}%"]
+        out = [f"{self.task} {self.policy}: {n} episode{'s' * (n != 1)}, the goals given in order".replace("  ", " ")]
+        out += [f"  goal {k} {name:<8s}: success {100 * self.rate(k):5.1f}%" for k, name in zip(sorted(self.per_goal), self.goal_names)]
+        out.append(f"  goals reached: {self.goals_reached:.2f} of {len(self.per_goal)} per episode")
+        return out + [f"  whole task: success {100 * self.task_success:5.1f}%"]
+
+
+# ------------------------------------------------------------------------------------------ running
+
+
+def run_episodes(pool, policy, resets, record: int = 0, frame=None, bar=None):
+    """Run one episode per ``(seed, options)`` in ``resets`` on the pool's K envs in lockstep.
+
+    Returns (outcomes, videos): per episode ``(max success over its steps, its last infos)``; the frames
+    (``frame(env, obs, infos)``, made beside the env) of the first ``record`` episodes."""
+    outcomes, videos = [None] * len(resets), [[] for _ in range(min(record, len(resets)))]
+    scripted = policy if getattr(policy, "runs_beside_env", False) else None
+    state = {}  # slot -> [episode, obs, goals, success]
+    pending = iter(range(len(resets)))
+
+    def start(slot):
+        ep = next(pending, None)
+        if ep is None:
+            return
+        seed, options = resets[ep]
+        obs, infos, _, image = pool.reset(slot, seed, options, scripted, frame if ep < record else None)
+        if scripted is None:
+            policy.reset(slot, None, seed)
+        state[slot] = [ep, obs, {a: infos[a]["goal"] for a in infos}, 0.0]
+        if image is not None:
+            videos[ep].append(image)
+
+    for slot in range(pool.size):
+        start(slot)
+    while state:
+        slots = sorted(state)
+        if scripted is None:
+            actions = policy.act(slots, [state[s][1] for s in slots], [state[s][2] for s in slots])
+        else:
+            actions = [None] * len(slots)
+        for slot, (obs, infos, done, image) in zip(slots, pool.step(slots, actions)):
+            st = state[slot]
+            first = next(iter(infos.values()))
+            st[1], st[3] = obs, max(st[3], float(first["success"]))
+            if "goal" in first:  # manipulation: the goal image moves on with the active goal
+                st[2] = {a: infos[a]["goal"] for a in infos}
+            if image is not None:
+                videos[st[0]].append(image)
+            if done:
+                outcomes[st[0]] = (st[3], infos)
+                del state[slot]
+                if bar is not None:
+                    bar.update(1)
+                start(slot)
+    return outcomes, videos
+
+
+def eval_seeds(episodes: int, seed: int, exclude=()) -> list[int]:
+    """Manipulation evaluation seeds: stream ``EVAL_SPLIT_ID`` of the datagen seeding, skipping ``exclude``."""
+    exclude, out, i = set(int(s) for s in exclude), [], 0
+    while len(out) < episodes:
+        s = int(np.random.SeedSequence([seed, EVAL_SPLIT_ID, i]).generate_state(1)[0] >> 1)
+        if s not in exclude:
+            out.append(s)
+        i += 1
+    return out
+
+
+def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None):
+    """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
+    from eval.video import manip_frame
+
+    info = pool.info
+    seeds = eval_seeds(episodes, seed, exclude_seeds)
+    outcomes, videos = run_episodes(pool, policy, [(s, {"goal": 0}) for s in seeds], video_episodes, manip_frame, bar)
+    report = GoalReport(info.task_name, "2x1arm", "manip", list(info.goal_names), seeds=seeds)
+    for k in range(len(info.goal_names)):
+        report.per_goal[k + 1] = [float(infos["agent_0"]["reached"][k]) for _, infos in outcomes]
+    return report, videos
+
+
+def evaluate_loco_goal(pool, policy, goal: int, episodes: int, seed: int, video_episodes=0, bar=None):
+    """One OGBench goal of a locomotion task, each episode from a fresh reset: (successes, videos)."""
+    from eval.video import loco_goal_frame
+
+    resets = [(seed + 1000 * goal + ep, {"task_id": goal}) for ep in range(episodes)]
+    outcomes, videos = run_episodes(pool, policy, resets, video_episodes, partial(loco_goal_frame, goal), bar)
+    return [success for success, _ in outcomes], videos
+
+
+@contextlib.contextmanager
+def torch_threads(n: int | None):
+    """Acting is many small forward passes: one intra-op thread is fastest on a busy machine."""
+    if not n:
+        yield
+        return
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 50, seed: int = 0, envs: int | None = None,
+             video_dir=None, video_episodes: int = 0, max_steps: int | None = None, exclude_seeds=(), threads: int | None = 1,
+             progress: bool = True, policy_name: str = "", goal_ids=None, videos: dict | None = None,
+             workers: int | None = None) -> GoalReport:
+    """Evaluate ``policy`` (see ``eval.policies``) on ``task``'s goals; records the first ``video_episodes``
+    episodes (of every goal, for locomotion) as mp4s under ``video_dir`` and/or as frames into ``videos``.
+    ``goal_ids`` picks locomotion goals (default all five); manipulation episodes always give all in order.
+    The ``envs`` envs run in ``workers`` processes (default one per core; 0: in this process)."""
+    from tqdm import tqdm
+
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    family = family_of(task)
+    count = min(envs or (2 if family == "manip" else 25), episodes)
+    if count < 1:
+        raise ValueError(f"--envs must be >= 1, got {envs}")
+    if goal_ids is not None and family == "manip":
+        raise ValueError(f"--goals is for locomotion tasks; {task}'s episodes give all five goals in order")
+    if workers is not None and workers < 0:
+        raise ValueError(f"--workers must be >= 0, got {workers}")
+    pool = make_pool(task, agent_conf, count, workers, max_steps)
+    goals = None
+    if family == "loco":
+        all_ids = list(range(1, pool.info.num_tasks + 1))
+        goals = all_ids if goal_ids is None else list(goal_ids)
+        if not goals or any(k not in all_ids for k in goals):
+            pool.close()
+            raise ValueError(f"goal ids must be among {all_ids} for {task}, got {goals}")
+    total = episodes * (len(goals) if goals else 1)
+    bar = tqdm(total=total, desc=f"eval {task}", unit="episode", disable=not progress, leave=False)
+    videos = {} if videos is None else videos
+    try:
+        with torch_threads(threads):
+            if family == "manip":
+                report, clips = evaluate_manip(pool, policy, episodes, seed, exclude_seeds, video_episodes, bar)
+                videos.update({f"{task}_ep{i}": c for i, c in enumerate(clips)})
+            else:
+                info = pool.info
+                report = GoalReport(info.task_name, info.agent_conf, "loco", [f"goal{k}" for k in goals])
+                for k in goals:
+                    report.per_goal[k], clips = evaluate_loco_goal(pool, policy, k, episodes, seed, video_episodes, bar)
+                    videos.update({f"{task}_goal{k}_ep{i}": c for i, c in enumerate(clips)})
+    finally:
+        bar.close()
+        pool.close()
+    report.policy = policy_name or getattr(policy, "name", "")
+    if video_dir is not None:
+        from mango_core.io import write_video
+
+        for name, frames in videos.items():
+            write_video(Path(video_dir) / f"{name}.mp4", frames, fps=20)
+    return report
+
+
+def evaluate_agent(agent, config: dict, episodes: int, seed: int = 0, progress: bool = False, **kwargs) -> GoalReport:
+    """A trained agent on its run's task (the trainer's periodic and final evaluation)."""
+    from eval.policies import policy_for
+
+    policy = policy_for(agent, config["agents"], config["action_dims"])
+    was_training = agent.training
+    try:
+        return evaluate(policy, config["task"], config.get("agent_conf"), episodes, seed, progress=progress,
+                        exclude_seeds=config.get("dataset_seeds", ()), policy_name=config["algo"], **kwargs)
+    finally:
+        agent.train(was_training)
+
+
+# ------------------------------------------------------------------------------------------- output
+
+
+def write_outputs(report: GoalReport, out, meta: dict) -> list[Path]:
+    """``out`` (.json) and its .csv sibling (one row per goal), atomically."""
+    from mango_core.io import atomic_path
+
+    json_path = Path(out)
+    csv_path = json_path.with_suffix(".csv")
+    with atomic_path(json_path) as tmp:
+        tmp.write_text(json.dumps({**meta, **report.summary(), "seeds": report.seeds}, indent=2))
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["task", "agent_conf", "policy", "goal", "goal_name", "success", "episodes"])
+    for k, name in zip(sorted(report.per_goal), report.goal_names):
+        w.writerow([report.task, report.agent_conf, report.policy, k, name, f"{report.rate(k):.4f}", len(report.per_goal[k])])
+    with atomic_path(csv_path) as tmp:
+        tmp.write_text(buf.getvalue())
+    return [json_path, csv_path]
