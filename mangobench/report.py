@@ -31,6 +31,12 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.algos import ALGOS
+from mango_core.io import atomic_path
+
+from .report_stats import CONFIDENCE, RESAMPLES, SEED, pooled_stats, seed_stats, stratified_ci
+from .sweep.cell import EVALUATION, STATUS, code_label
+
 SCRIPTED = ("expert", "oracle", "random")
 # Table 7 of the paper (100 seeds, the authors' machine): whole-task success (%) and training time (min)
 PAPER_TABLE7 = {
@@ -41,8 +47,6 @@ DP_METHODS = ("dp", "dp-plain")  # the reference of the time percentages, in ord
 
 
 def known_methods() -> tuple[str, ...]:
-    from baselines.algos import ALGOS
-
     return (*ALGOS, "dp-plain", *SCRIPTED)
 
 
@@ -126,8 +130,6 @@ def _settings(config: dict) -> dict:
 
 
 def _sweep_cell(run: Path) -> dict | None:
-    from mangobench.sweep.cell import STATUS
-
     path = run / STATUS
     return _read_json(path, "sweep cell status") if path.is_file() else None
 
@@ -189,8 +191,6 @@ def load_entry(path) -> Entry:
         raise ValueError(f"{eval_file}: unknown method {method!r}; the report knows {', '.join(known_methods())}")
     per_goal = {int(k): float(v) for k, v in evaluation["per_goal"].items()}
     wall = results.get("train_wall_s")
-    from mangobench.sweep.cell import code_label
-
     status = _sweep_cell(run) if run is not None else None
     curve = _curve(run) if run is not None else []
     if run is not None and results.get("step") is not None and evaluation.get("mean") is not None:
@@ -214,8 +214,6 @@ def load_entry(path) -> Entry:
 
 def load_sweep(folder) -> tuple[list[Entry], list[str]]:
     """The finished cells of a `mango sweep` folder as entries, and the cells left out (with their state)."""
-    from mangobench.sweep.cell import EVALUATION
-
     folder = Path(folder)
     data = _read_json(folder / "sweep.json", "sweep file (mango sweep's sweep.json)")
     if not isinstance(data.get("cells"), list):
@@ -285,20 +283,14 @@ class Group:
 
     @property
     def stats(self):
-        from .report_stats import seed_stats
-
         if not hasattr(self, "_stats"):
             self._stats = seed_stats(self.scores())
         return self._stats
 
     def goal_ci(self, k):
-        from .report_stats import stratified_ci
-
         return stratified_ci([[e.per_goal[k] for e in self.entries]])
 
     def success_ci(self):
-        from .report_stats import stratified_ci
-
         values = [e.task_success for e in self.entries if e.task_success is not None]
         return stratified_ci([values]) if len(values) == self.runs else None
 
@@ -465,8 +457,6 @@ def aggregate_table(groups: list[Group]) -> tuple[list[dict], dict]:
     """Per method (and variant), its mean and IQM over every (dataset, agent_conf) row it has, with 95 %
     stratified-bootstrap intervals (strata: each row's goals): rliable's aggregate. Only where a method has
     several rows; returns the rows and, per row, the groups it pooled."""
-    from .report_stats import pooled_stats
-
     rows, pooled = [], {}
     for family, fam, apart in _by_family(groups):
         pools = defaultdict(list)
@@ -520,10 +510,7 @@ def _plot_label(g: Group, apart: dict, confs: int) -> str:
 
 def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
     """Per-goal success of each group on ``task``: the mean over its runs, whiskers its 95 % bootstrap CI."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     rows = [g for g in groups if g.first.task == task]
     apart = distinguishing(rows)
@@ -554,12 +541,7 @@ def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
 def plot_curves(groups: list[Group], task: str, path: Path) -> Path | None:
     """Mean success over goals against training steps (eval.csv and the final evaluation), the mean over each
     group's runs with its 95 % bootstrap CI as a band (where two runs or more have the step)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from .report_stats import stratified_ci
+    plt = _pyplot()
 
     rows = [g for g in groups if g.first.task == task and any(e.curve for e in g.entries)]
     if not rows:
@@ -590,9 +572,7 @@ def plot_curves(groups: list[Group], task: str, path: Path) -> Path | None:
 
 
 def _save(fig, path: Path) -> Path:
-    from mango_core.io import atomic_path
-
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
@@ -627,20 +607,7 @@ def load_entries(paths) -> tuple[list[Entry], list, list[str]]:
 
 def build_report(paths, out) -> tuple[str, list[Path]]:
     """Write report.md, table7.csv, table8.csv, stats.csv and the plots under ``out``; returns (markdown, files)."""
-    from mango_core.io import atomic_path
-
-    from .report_stats import CONFIDENCE, RESAMPLES, SEED
-
-    if not paths:
-        raise ValueError("give at least one run folder, sweep folder or run_goals.py JSON file")
-    entries, given, left_out = load_entries(paths)
-    seen = {}
-    for path, entry in zip(given, entries):  # a run given twice (or with its own JSON) would count as two seeds
-        key = Path(entry.source).resolve()
-        if key in seen:
-            same = "is given twice" if Path(path).resolve() == Path(seen[key]).resolve() else f"is the same run as {seen[key]}"
-            raise ValueError(f"{path} {same} ({entry.source}); pass each run once")
-        seen[key] = path
+    entries, left_out = _distinct_entries(paths)
     groups = group_entries(entries)
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -651,6 +618,46 @@ def build_report(paths, out) -> tuple[str, list[Path]]:
           "group(s); runs are averaged only within one task, method, budget (steps x batch), machine, episode length, "
           "code version and setting: what sets groups of one method apart is named beside it."]
     t7, t8 = table7(groups), table8(groups)
+    md += _table_sections(groups, t7, t8, out, written)
+    stats, numbers = stats_table(groups)
+    aggregate, pooled = aggregate_table(groups)
+    md += _statistics_sections(stats, aggregate)
+    for task in dict.fromkeys(g.first.task for g in groups):
+        curve = plot_curves(groups, task, out / f"curves_{_safe(task)}.png")
+        if curve:
+            written.append(curve)
+            md += [f"![{task} learning curves]({curve.name})", ""]
+    md += _what_was_combined(groups, pooled, left_out)
+    text = "\n".join(md) + "\n"
+    for name, content in (("report.md", text), ("table7.csv", csv_text(t7)), ("table8.csv", csv_text(t8)),
+                          ("stats.csv", csv_text(numbers))):
+        if name != "report.md" and not content:
+            continue
+        with atomic_path(out / name) as tmp:
+            tmp.write_text(content)
+        written.append(out / name)
+    return text, written
+
+
+def _distinct_entries(paths) -> tuple[list, list]:
+    """(entries, unfinished sweep cells) of the given paths; a run given twice (or with its own JSON) would
+    count as two seeds, so it is refused."""
+    if not paths:
+        raise ValueError("give at least one run folder, sweep folder or run_goals.py JSON file")
+    entries, given, left_out = load_entries(paths)
+    seen = {}
+    for path, entry in zip(given, entries):
+        key = Path(entry.source).resolve()
+        if key in seen:
+            same = "is given twice" if Path(path).resolve() == Path(seen[key]).resolve() else f"is the same run as {seen[key]}"
+            raise ValueError(f"{path} {same} ({entry.source}); pass each run once")
+        seen[key] = path
+    return entries, left_out
+
+
+def _table_sections(groups, t7, t8, out: Path, written: list) -> list[str]:
+    """The Table 7 and Table 8 shaped sections with their per-goal plots (appended to ``written``)."""
+    md = []
     if t7:
         md += ["", "## Manipulation (Table 7's shape)", "",
                "Success is the fraction of evaluation episodes that reached each goal, the goals given in order; "
@@ -667,23 +674,25 @@ def build_report(paths, out) -> tuple[str, list[Path]]:
         for task in dict.fromkeys(r["dataset"] for r in t8):
             written.append(plot_goal_bars([g for g in groups if g.first.family == "loco"], task, out / f"goals_{_safe(task)}.png"))
             md += [f"![{task} per-goal success]({written[-1].name})", ""]
-    stats, numbers = stats_table(groups)
-    md += ["", "## Seed statistics", "",
-           f"Mean success over the goals (%) of each group's runs: mean ± std (ddof 1), the interquartile mean (IQM) of "
-           f"all run × goal scores, and {100 * CONFIDENCE:.0f}% stratified-bootstrap confidence intervals of both "
-           f"(Agarwal et al., 2021: the goals are the strata; `scipy.stats.bootstrap`, percentile, {RESAMPLES} "
-           f"resamples, seed {SEED}); \"-\": one run, no interval.", "", markdown_table(stats), ""]
-    aggregate, pooled = aggregate_table(groups)
+    return md
+
+
+def _statistics_sections(stats, aggregate) -> list[str]:
+    md = ["", "## Seed statistics", "",
+          f"Mean success over the goals (%) of each group's runs: mean ± std (ddof 1), the interquartile mean (IQM) of "
+          f"all run × goal scores, and {100 * CONFIDENCE:.0f}% stratified-bootstrap confidence intervals of both "
+          f"(Agarwal et al., 2021: the goals are the strata; `scipy.stats.bootstrap`, percentile, {RESAMPLES} "
+          f"resamples, seed {SEED}); \"-\": one run, no interval.", "", markdown_table(stats), ""]
     if aggregate:
         md += ["## Aggregate over datasets", "",
                "Each method's mean and IQM over all its (dataset, agent_conf) rows, every row's goals a stratum.", "",
                markdown_table(aggregate), ""]
-    for task in dict.fromkeys(g.first.task for g in groups):
-        curve = plot_curves(groups, task, out / f"curves_{_safe(task)}.png")
-        if curve:
-            written.append(curve)
-            md += [f"![{task} learning curves]({curve.name})", ""]
-    md += ["", "## What each group combined", ""]
+    return md
+
+
+def _what_was_combined(groups, pooled, left_out) -> list[str]:
+    """Where each group's numbers come from: its runs, their evaluation files, seeds and code version."""
+    md = ["", "## What each group combined", ""]
     for family, fam, apart in _by_family(groups):
         for g in fam:
             srcs = ", ".join(f"{e.source} ({Path(e.eval_file).name}, {e.episodes} episodes)" for e in g.entries)
@@ -694,12 +703,15 @@ def build_report(paths, out) -> tuple[str, list[Path]]:
         md.append(f"- aggregate {family} {name}: " + ", ".join(f"{g.first.task} {g.first.agent_conf}" for g in gs))
     if left_out:
         md += ["", "## Sweep cells left out (not finished)", ""] + [f"- {c}" for c in left_out]
-    text = "\n".join(md) + "\n"
-    for name, content in (("report.md", text), ("table7.csv", csv_text(t7)), ("table8.csv", csv_text(t8)),
-                          ("stats.csv", csv_text(numbers))):
-        if name != "report.md" and not content:
-            continue
-        with atomic_path(out / name) as tmp:
-            tmp.write_text(content)
-        written.append(out / name)
-    return text, written
+    return md
+
+
+def _pyplot():
+    """matplotlib's pyplot on the file-writing Agg backend. The backend is process-wide, so it is chosen when a
+    plot is drawn, not when this module is imported."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt

@@ -36,6 +36,8 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from baselines.algos import ALGOS  # the registry alone: no torch
+
 TOP_KEYS = ("name", "description", "out", "grid", "settings", "override", "eval", "resources", "devdata")
 GRID_KEYS = ("datasets", "tasks", "agent_confs", "algos", "seeds", "sets")
 EVAL_KEYS = {"episodes": 50, "max_steps": None, "seed": 0, "envs": None}
@@ -224,18 +226,33 @@ def cell_name(coords: dict) -> str:
 def load_spec(path, out=None) -> Spec:
     """Read and check a sweep spec; bad input is a one-line ValueError naming the key and the fix."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"sweep spec {path} does not exist; see sweeps/*.toml for examples")
-    raw = path.read_bytes()
-    try:
-        data = tomllib.loads(raw.decode())
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+    raw, data = _read_toml(path)
     _check_keys(data, TOP_KEYS, path, "")
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not name or slug(name) != name:
         raise ValueError(f"{path}: name must be a folder-safe string (letters, digits, . _ = + -), got {name!r}")
-    grid = _table(data, "grid", path)
+    axes = _grid_axes(_table(data, "grid", path), path)
+    settings = {**DEFAULT_SETTINGS, **_settings(_table(data, "settings", path), f"{path}: [settings]")}
+    overrides = _overrides(data.get("override", []), path)
+    base_eval = _eval(_table(data, "eval", path), path, "eval", EVAL_KEYS)
+    cells = _cells(axes, settings, overrides, base_eval, path)
+    folder = Path(out or data.get("out") or Path("runs") / "sweeps" / name)
+    return Spec(path, name, folder, tuple(cells), _resources(_table(data, "resources", path), path),
+                _devdata(data.get("devdata", []), path), hashlib.sha256(raw).hexdigest())
+
+
+def _read_toml(path: Path) -> tuple[bytes, dict]:
+    if not path.is_file():
+        raise FileNotFoundError(f"sweep spec {path} does not exist; see sweeps/*.toml for examples")
+    raw = path.read_bytes()
+    try:
+        return raw, tomllib.loads(raw.decode())
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+
+
+def _grid_axes(grid: dict, path: Path) -> tuple[list, list, list, list, list]:
+    """The [grid] table's axes, checked: (datasets, agent_confs, algos, sets, seeds)."""
     _check_keys(grid, GRID_KEYS, path, "grid")
     if ("datasets" in grid) == ("tasks" in grid):
         raise ValueError(f"{path}: [grid] needs datasets = [...] (or tasks = [...], the same axis), and only one of them")
@@ -244,8 +261,6 @@ def load_spec(path, out=None) -> Spec:
     if "algos" not in grid:
         raise ValueError(f"{path}: [grid] needs algos = [...] (gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar, dp)")
     algos = _strings(grid["algos"], f"{path}: [grid] algos")
-    from baselines.algos import ALGOS  # the registry alone: no torch
-
     unknown = [a for a in algos if a not in ALGOS]
     if unknown:
         raise ValueError(f"{path}: [grid] algos: unknown algo {unknown[0]!r}; choose among {', '.join(ALGOS)}")
@@ -260,9 +275,12 @@ def load_spec(path, out=None) -> Spec:
         dup = next((v for v in values if values.count(v) > 1), None)
         if dup is not None:
             raise ValueError(f"{path}: [grid] {axis} lists {dup or '{}'} twice")
-    settings = {**DEFAULT_SETTINGS, **_settings(_table(data, "settings", path), f"{path}: [settings]")}
-    overrides = _overrides(data.get("override", []), path)
-    base_eval = _eval(_table(data, "eval", path), path, "eval", EVAL_KEYS)
+    return datasets, confs, algos, sets, seeds
+
+
+def _cells(axes, settings: dict, overrides: list, base_eval: dict, path: Path) -> list:
+    """One cell per point of the grid, each with its [[override]]s applied; every override must match a cell."""
+    datasets, confs, algos, sets, seeds = axes
     cells, names, used = [], {}, set()
     for dataset, conf, algo, extra, seed in itertools.product(datasets, confs, algos, sets, seeds):
         coords = {"dataset": dataset, "agent_conf": conf or "", "algo": algo, "seed": seed, "set": set_label(extra)}
@@ -285,9 +303,7 @@ def load_spec(path, out=None) -> Spec:
     if idle is not None:  # a misspelt name would otherwise leave its settings out without a word
         raise ValueError(f"{path}: [[override]] number {idle + 1} ({overrides[idle][0]}) matches no cell of the grid; "
                          "correct its names or remove it")
-    folder = Path(out or data.get("out") or Path("runs") / "sweeps" / name)
-    return Spec(path, name, folder, tuple(cells), _resources(_table(data, "resources", path), path),
-                _devdata(data.get("devdata", []), path), hashlib.sha256(raw).hexdigest())
+    return cells
 
 
 # ------------------------------------------------------------------------------------- comparisons
