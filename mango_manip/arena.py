@@ -1,7 +1,8 @@
 """The scene both tasks share: a table, two Panda arms facing each other across it, and three cameras.
 
 Tasks subclass ``TwoPandaTable`` (a robosuite ``TwoArmEnv``) and only add their objects, their
-placement on reset and their goal predicates, the way robosuite's own tasks are written.
+placement on reset and their goal predicates, the way robosuite's own tasks are written; each registers
+itself in ``mango_manip.tasks``, which gives the class its ``spec``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ TABLE_TOP_Z = 0.8
 BASE_DISTANCE = 0.75  # each arm's base sits this far from the table centre (DESIGN.md §3)
 TABLE_SIZE = (0.8, 2 * (BASE_DISTANCE - 0.16), 0.05)  # robosuite puts the Panda base 0.16 m behind the edge
 CONTROL_FREQ = 20
-HORIZON = 500
+HORIZON = 500  # both tasks' episode length (each declares its own in its registration)
 JOINT_DELTA_MAX = 0.05  # rad per control step at action 1.0 (robosuite JOINT_POSITION output_max)
 
 AGENT_CAMERAS = ("head0", "head1")
@@ -61,12 +62,21 @@ def controller_config():
 
 
 class TwoPandaTable(TwoArmEnv):
-    """Two Panda arms at y = -0.75 (agent 0) and y = +0.75 (agent 1), facing each other across a table."""
+    """Two Panda arms at y = -0.75 (agent 0) and y = +0.75 (agent 1), facing each other across a table.
+
+    The task owns its randomness and its goal state: ``reset(seed)`` places the objects from ``seed``'s own
+    stream and clears what goal checks count across steps; ``goal_checks()`` names which goals hold now.
+    """
+
+    spec = None  # the task's ``mango_manip.tasks.TaskSpec``, set by ``@register_task``
 
     def __init__(self, **kwargs):
+        if self.spec is None:
+            raise TypeError(f"{type(self).__name__} is not a registered task; decorate it with @register_task")
         self.table_full_size = TABLE_SIZE
         self.table_offset = np.array((0.0, 0.0, TABLE_TOP_Z))
-        self.task_rng = np.random.default_rng(0)
+        # robosuite's constructor already places the objects once: from this stream until reset(seed) is called
+        self._placement_rng = np.random.default_rng(0)
         defaults = dict(
             robots=["Panda", "Panda"],
             env_configuration="opposed",
@@ -78,7 +88,7 @@ class TwoPandaTable(TwoArmEnv):
             has_offscreen_renderer=False,
             render_camera=None,
             control_freq=CONTROL_FREQ,
-            horizon=HORIZON,
+            horizon=self.spec.horizon,
             ignore_done=True,
             hard_reset=False,
         )
@@ -132,13 +142,43 @@ class TwoPandaTable(TwoArmEnv):
             mujoco_objects=self.objects(),
         )
 
+    def reset(self, seed=None):
+        """A new episode, its objects placed from ``seed``'s own random stream (None: the current stream goes
+        on); robosuite's observations, which the env does not read."""
+        if seed is not None:
+            self._placement_rng = np.random.default_rng(seed)
+        return super().reset()
+
     def _reset_internal(self):
         super()._reset_internal()
-        self.place_objects(self.task_rng)
+        self.place_objects(self._placement_rng)
+        self.reset_goal_counters()
 
     def place_objects(self, rng):
         """Set the objects' free-joint poses for a new episode (overridden by each task)."""
         raise NotImplementedError
+
+    # goals -------------------------------------------------------------------------------------
+    def reset_goal_counters(self):
+        """Clear what the goal checks count across steps (overridden by a task with such goals)."""
+
+    def goal_checks(self) -> dict:
+        """Which goals hold now: ``{goal name: bool}`` in ``spec.goal_names`` order (overridden by each
+        task). Call it once per control step: a goal may count steps."""
+        raise NotImplementedError
+
+    def goals_held(self) -> list:
+        """``goal_checks()`` as a list in goal order, for callers that number the goals."""
+        flags = self.goal_checks()
+        if tuple(flags) != self.spec.goal_names:
+            raise ValueError(f"{self.spec.name}: goal_checks() named {tuple(flags)}, expected "
+                             f"{self.spec.goal_names}; return one flag per registered goal, in order")
+        return [bool(v) for v in flags.values()]
+
+    def rise_heights(self) -> dict:
+        """Heights (m) whose greatest rise over an expert episode ``run_expert_episode`` reports, by name, one
+        per arm (overridden by a task that measures one)."""
+        return {}
 
     def set_free_pose(self, obj, pos, yaw=0.0):
         quat = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])

@@ -21,6 +21,8 @@ import numpy as np
 
 from mangobench.paths import split_path, task_file
 
+from .tasks import task_spec
+
 DEFAULT_NOISE = 0.1  # std of the Gaussian noise on the joint-delta actions (action units)
 DEFAULT_JITTER = 3  # up to this many extra dwell steps per arm and stage
 CHUNK_ATTEMPTS = 5
@@ -148,13 +150,15 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
     until every split has enough successful episodes, and each split is then merged into its file."""
     from mangobench.h5store import check_other_parts
 
-    from .dataset_files import FORMAT, expert_sha256
+    from .dataset_files import FORMAT
     from .light_meshes import digest
 
     val_episodes = max(1, episodes // 10) if val_episodes is None else int(val_episodes)
     out = _check_request(name, episodes, workers, val_episodes, noise, out)
+    spec = task_spec(name)
     config = {"format": FORMAT, "name": name, "seed": seed, "noise": noise, "jitter": jitter, "keep_failed": keep_failed,
-              "chunk": chunk_attempts, "expert_sha256": expert_sha256(), "light_meshes": digest()}
+              "chunk": chunk_attempts, "expert_version": spec.expert_version, "light_meshes": digest(),
+              "max_episode_steps": spec.horizon}
     digest = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:10]
     parts_dir = out.with_name(f"{out.name}.parts-{digest}")
     check_other_parts(out, parts_dir)
@@ -179,10 +183,7 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
 
 def _check_request(name, episodes, workers, val_episodes, noise, out) -> Path:
     """The output path, once the task and numbers are valid."""
-    from .tasks import TASKS
-
-    if name not in TASKS:
-        raise ValueError(f"unknown manipulation task {name!r}; choose one of {', '.join(TASKS)}")
+    task_spec(name)  # an unknown task: the registry's one-line error
     for flag, value, low in (("--episodes", episodes, 1), ("--workers", workers, 1), ("--val-episodes", val_episodes, 0)):
         if value < low:
             raise ValueError(f"{flag} must be >= {low}, got {value}")
@@ -226,7 +227,6 @@ def _run_attempts(name, want, common, parts_dir, chunk_attempts, workers, progre
 def _merge_split(path, split, n, jobs, parts_dir, config) -> dict:
     """Write the first ``n`` successful episodes of a split's part files to ``path``; returns its summary."""
     from .dataset_files import read_episodes, write_episodes
-    from .env import HORIZON
 
     episodes_kept, attempts, successes = [], 0, 0
     for job in jobs:
@@ -242,8 +242,9 @@ def _merge_split(path, split, n, jobs, parts_dir, config) -> dict:
     attrs = {"format": config["format"], "name": config["name"], "split": split, "num_episodes": n,
              "num_steps": int(sum(len(e["terminals"]) for e in episodes_kept)), "seed": config["seed"],
              "noise": config["noise"], "jitter": config["jitter"], "keep_failed": config["keep_failed"],
-             "attempts": attempts, "successes": successes, "expert_success_rate": rate, "max_episode_steps": HORIZON,
-             "generator": "mango_manip.datagen", "expert_sha256": config["expert_sha256"], "versions": _versions(),
+             "attempts": attempts, "successes": successes, "expert_success_rate": rate,
+             "max_episode_steps": config["max_episode_steps"], "generator": "mango_manip.datagen",
+             "expert_version": config["expert_version"], "versions": _versions(),
              "created_utc": config["created_utc"], "command": " ".join(sys.argv)}
     write_episodes(path, episodes_kept, attrs)
     return {"episodes": n, "attempts": attempts, "successes": successes, "expert_success_rate": rate,

@@ -18,12 +18,13 @@ and the action it took there; ``terminals[t] == 1`` at each episode's last row. 
   episode_attempts (E,) int64             attempt number within the split's random stream
 
 Root attributes: format, name, split, num_episodes, num_steps, seed, noise, jitter, attempts, successes,
-expert_success_rate (before filtering), keep_failed, generator, expert_sha256, versions, created_utc.
+expert_success_rate (before filtering), keep_failed, max_episode_steps, generator, expert_version (the task's
+``spec.expert_version``; files written before it existed carry ``expert_sha256``, a checksum of the expert's
+source files, instead: see ``expert_version``), versions, created_utc, command.
 """
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -46,13 +47,18 @@ STEP_KEYS = [k for k in keys() if not k.startswith("episode_")]
 EPISODE_KEYS = ["episode_ends", "episode_seeds", "episode_attempts"]
 
 
-def expert_sha256() -> str:
-    """Checksum of the code that decides what the demonstrations are (expert + task definitions)."""
-    here = Path(__file__).parent
-    h = hashlib.sha256()
-    for p in [here / "expert.py", here / "arena.py", *sorted((here / "tasks").glob("*.py"))]:
-        h.update(p.read_bytes())
-    return h.hexdigest()
+# Until the tasks declared an expert version, files recorded ``expert_sha256``, the sha256 of the bytes of
+# expert.py, arena.py and tasks/*.py. This is its value for the code that became version 1 of both tasks'
+# experts (the same actions and goals on every seed); files with another checksum came from older code.
+EXPERT_SHA256_OF_VERSION_1 = "ddaa7a37a93cc240ac13e33747761f0851c1703ad9aaadbb1c75034fe9a6aab1"
+
+
+def expert_version(attrs) -> int | None:
+    """The expert version a file's demonstrations came from (compare ``task_spec(name).expert_version``);
+    None for a file from code older than version 1."""
+    if "expert_version" in attrs:
+        return int(attrs["expert_version"])
+    return 1 if attrs.get("expert_sha256") == EXPERT_SHA256_OF_VERSION_1 else None
 
 
 def _create(h5, key, shape, dtype):
@@ -216,4 +222,5 @@ def info(path) -> dict:
     lengths = np.diff(np.concatenate([[-1], ends]))
     return {"path": str(path), "name": attrs["name"], "split": attrs.get("split"), "episodes": len(ends),
             "steps": int(len(arrays["terminals"])), "mean_length": float(lengths.mean()),
-            "expert_success_rate": attrs.get("expert_success_rate"), "noise": attrs.get("noise")}
+            "expert_success_rate": attrs.get("expert_success_rate"), "noise": attrs.get("noise"),
+            "expert_version": expert_version(attrs)}

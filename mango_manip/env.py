@@ -15,8 +15,10 @@ import numpy as np
 from gymnasium.spaces import Box, Dict
 from pettingzoo import ParallelEnv
 
-from .arena import AGENT_CAMERAS, GLOBAL_CAMERA, HORIZON
+from .arena import AGENT_CAMERAS, GLOBAL_CAMERA
+from .expert import run_expert_episode
 from .light_meshes import light_model
+from .tasks import task_spec
 
 AGENTS = ("agent_0", "agent_1")
 PROPRIO_DIM = 23  # joint qpos 7, joint qvel 7, finger qpos 2, gripper-site position 3, quaternion (wxyz) 4
@@ -28,37 +30,25 @@ def _is_int(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool)  # True is an int to Python only
 
 
-def task_class(name):
-    from .tasks import TASKS
-
-    if name == "lift-barrier":
-        from .tasks.lift_barrier import LiftBarrier
-
-        return LiftBarrier
-    if name == "place-food":
-        from .tasks.place_food import PlaceFood
-
-        return PlaceFood
-    raise ValueError(f"unknown manipulation task {name!r}; choose one of {', '.join(TASKS)}")
-
-
 class BimanualEnv(ParallelEnv):
     metadata = {"name": "mango_manip", "render_modes": ["rgb_array"], "is_parallelizable": True}
 
     def __init__(self, name, image_size=64, render_size=(256, 256), proprio=False, effects=False, goals=True,
-                 max_episode_steps=HORIZON, light=True):
-        if not (_is_int(max_episode_steps) and 1 <= max_episode_steps <= HORIZON):
-            raise ValueError(f"max_episode_steps must be an integer in 1..{HORIZON}, got {max_episode_steps!r}")
+                 max_episode_steps=None, light=True):
+        spec = task_spec(name)
+        max_episode_steps = spec.horizon if max_episode_steps is None else max_episode_steps
+        if not (_is_int(max_episode_steps) and 1 <= max_episode_steps <= spec.horizon):
+            raise ValueError(f"max_episode_steps must be an integer in 1..{spec.horizon}, got {max_episode_steps!r}")
         if not (_is_int(image_size) and image_size >= 1):
             raise ValueError(f"image_size must be a positive integer (pixels per side), got {image_size!r}")
         if not (isinstance(render_size, (tuple, list)) and len(render_size) == 2
                 and all(_is_int(v) and v >= 1 for v in render_size)):
             raise ValueError(f"render_size must be (width, height), two positive integers, got {render_size!r}")
-        # the simulator keeps the full horizon: goal images come from the expert's whole run even when an
-        # episode is cut shorter
-        self.task = task_class(name)(horizon=HORIZON)
+        # the simulator keeps the task's full horizon: goal images come from the expert's whole run even when
+        # an episode is cut shorter
+        self.task = spec.task_class()
         self.task_name = name
-        self.goal_names = tuple(self.task.goal_names)
+        self.goal_names = spec.goal_names
         self.image_size, self.render_size, self.proprio, self.effects = image_size, tuple(render_size), proprio, effects
         self.compute_goals = goals  # False skips the expert snapshot rollout on reset (dataset generation)
         self.light = light  # agent cameras draw the light meshes (light_meshes.py); False: the full ones
@@ -143,19 +133,12 @@ class BimanualEnv(ParallelEnv):
         return {a: {"image": images[i], "proprio": self.proprioception(i)} for i, a in enumerate(AGENTS)}
 
     # goals -------------------------------------------------------------------------------------------
-    def _reset_task(self, seed):
-        self.task.task_rng = np.random.default_rng(seed)
-        self.task.reset()
-        self._memo = {}
-
     def expert_goal_images(self, seed):
         """Run the noise-free expert from ``seed``'s initial state; images when each goal first holds in order."""
         if seed in self._goal_cache:
             return self._goal_cache[seed]
-        from .expert_episode import run_expert_episode
-
         snaps = []
-        first, _, _ = run_expert_episode(self.task, seed, max_steps=HORIZON, settle_steps=None,
+        first, _, _ = run_expert_episode(self.task, seed, max_steps=self.task.spec.horizon, settle_steps=None,
                                          on_reached=lambda k: snaps.append(self.agent_images()))
         if None in first:
             raise RuntimeError(
@@ -210,7 +193,7 @@ class BimanualEnv(ParallelEnv):
         self.set_goal(options.get("goal", 0))  # checked before the goal images' expert rollout
         want_goals = options.get("goals", self.compute_goals)
         self.goal_images = self.expert_goal_images(self.seed_value) if want_goals else None
-        self._reset_task(self.seed_value)
+        self.task.reset(seed=self.seed_value)
         self.start_goal = self.active_goal
         self.sequential = bool(options.get("sequential", True))
         self.reached = [False] * len(self.goal_names)
@@ -240,7 +223,7 @@ class BimanualEnv(ParallelEnv):
             raise ValueError("step() called on a finished episode; call reset() first")
         self.task.control_step(self.task_action(actions))
         self.steps += 1
-        holds = self.task.goal_checks(self._memo)
+        holds = self.task.goals_held()
         k = self.active_goal
         if not self.success and holds[k]:
             self.reached[k] = True

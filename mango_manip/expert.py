@@ -1,10 +1,11 @@
 """Scripted experts: per-arm damped-least-squares IK that drives each gripper through a task's waypoints.
 
 An ``ArmIK`` turns a desired gripper pose into the 7 joint deltas of robosuite's JOINT_POSITION
-controller (dq = J^T (J J^T + lambda^2 I)^-1 e, on MuJoCo's site Jacobian). A task script
-(``LiftBarrierScript``, ``PlaceFoodScript``) is a list of stages; each stage gives every arm a target
-pose and a gripper command, and says when the arm is done with it. Both scripts read privileged
-simulator state (object poses); the learned agents see only their cameras.
+controller (dq = J^T (J J^T + lambda^2 I)^-1 e, on MuJoCo's site Jacobian). A task script, declared in
+the task's own file (``tasks/lift_barrier.py``'s ``LiftBarrierScript``, ``tasks/place_food.py``'s
+``PlaceFoodScript``), is a list of stages; each stage gives every arm a target pose and a gripper command,
+and says when the arm is done with it. The scripts read privileged simulator state (object poses); the
+learned agents see only their cameras. ``run_expert_episode`` runs one expert episode on a raw task.
 """
 
 from __future__ import annotations
@@ -140,106 +141,44 @@ class ScriptedExpert:
         self.extra[i] = int(self.rng.integers(0, self.jitter + 1))
 
 
-class LiftBarrierScript:
-    """Both arms: above the end, down onto it, close, lift together, hold."""
-
-    num_stages = 5
-    approach_height = 0.08
-    lift_height = 0.16
-
-    def reset(self, env, arms):
-        self.rot = [rot_z(env.bar_yaw()) @ arm.rot() for arm in arms]  # top-down, fingers across the bar
-        self.grasp_at = [None, None]
-
-    def on_stage_end(self, env, arms, i, stage):
-        if stage == 2:
-            self.grasp_at[i] = arms[i].pos()
-
-    def stage(self, env, i, s):
-        end = env.end_pos(i)
-        if s == 0:
-            return Stage(end + [0, 0, self.approach_height], self.rot[i], OPEN, tol=0.012, dwell=2)
-        if s == 1:
-            return Stage(end + [0, 0, 0.004], self.rot[i], OPEN, tol=0.006, dwell=3)
-        if s == 2:
-            return Stage(end + [0, 0, 0.004], self.rot[i], CLOSE, tol=1.0, dwell=10)
-        base = self.grasp_at[i] if self.grasp_at[i] is not None else end
-        if s == 3:
-            return Stage(base + [0, 0, self.lift_height], self.rot[i], CLOSE, tol=0.015, dwell=2, max_steps=150)
-        return Stage(base + [0, 0, self.lift_height], self.rot[i], CLOSE, tol=1.0, dwell=30)
-
-
-SCRIPTS = {"lift-barrier": LiftBarrierScript}
-
-
 def make_expert(env, **kwargs):
-    """The scripted expert of a ``mango_manip`` env (the ParallelEnv or the raw robosuite task)."""
+    """The scripted expert of a ``mango_manip`` env (the ParallelEnv or the raw robosuite task): the script its
+    task registered (``spec.expert_script``)."""
     task = getattr(env, "task", env)
-    name = getattr(env, "task_name", None) or task.task_name
-    return ScriptedExpert(task, SCRIPTS[name](), **kwargs)
+    return ScriptedExpert(task, task.spec.expert_script(), **kwargs)
 
 
-class PlaceFoodScript:
-    """Lid-arm: grab the knob, lift, carry the lid aside, set it down. Food-arm: grab the food, lift, wait
-    until the lid is clear of the pot, carry the food over the pot, lower it in, let go."""
+def run_expert_episode(task, seed, noise=0.0, jitter=0, frozen=None, max_steps=None, settle_steps=20,
+                       on_reached=None):
+    """Run the scripted expert on a raw task from ``seed``: the goal images of ``mango_manip.env`` and the
+    success counts of ``mango expert-success`` both come from here.
 
-    num_stages = 8
-    approach_height = 0.08
-    carry_height = 0.16  # above the rim while carrying
-
-    def reset(self, env, arms):
-        yaws = (env.yaw_of(env.lid_body), env.yaw_of(env.food_body))
-        # a cube is symmetric every 90 degrees: turn the hand by the smallest equivalent angle
-        food_yaw = (yaws[1] + np.pi / 4) % (np.pi / 2) - np.pi / 4
-        self.rot = [rot_z(yaws[0]) @ arms[0].rot(), rot_z(food_yaw) @ arms[1].rot()]
-        self.grasp_at = [None, None]
-        self.carry = [None, None]
-
-    def target(self, env, i):
-        return env.knob_pos() + [0, 0, 0.008] if i == 0 else env.food_pos() + [0, 0, 0.003]
-
-    def on_stage_end(self, env, arms, i, stage):
-        if stage == 2:
-            self.grasp_at[i] = arms[i].pos()
-            if i == 0:
-                self.lid_offset = arms[0].pos() - env.lid_pos()
-
-    def stage(self, env, i, s):
-        rot = self.rot[i]
-        if s <= 2:
-            tgt = self.target(env, i)
-            if s == 0:
-                return Stage(tgt + [0, 0, self.approach_height], rot, OPEN, tol=0.012, dwell=2)
-            return Stage(tgt, rot, OPEN if s == 1 else CLOSE, tol=0.006 if s == 1 else 1.0, dwell=3 if s == 1 else 10)
-        g = self.grasp_at[i]
-        rim = env.rim_z()
-        up = rim + self.carry_height
-        pot = env.pot_pos()
-        if i == 0:  # the lid-arm: carry the lid so that its centre ends over ``env.aside``
-            off = self.lid_offset
-            aside = env.aside[:2] + off[:2]
-            if s == 3:
-                return Stage([g[0], g[1], up], rot, CLOSE, tol=0.015, dwell=1)
-            if s == 4:
-                return Stage([aside[0], aside[1], up], rot, CLOSE, tol=0.02, dwell=1, max_steps=150, speed=0.02)
-            down = env.lid_rest_z + off[2] + 0.01  # lid plate just above the table
-            if s == 5:
-                return Stage([aside[0], aside[1], down], rot, CLOSE, tol=0.012, dwell=2, max_steps=120)
-            if s == 6:
-                return Stage([aside[0], aside[1], down], rot, OPEN, tol=1.0, dwell=8)
-            return Stage([aside[0], aside[1], down + 0.1], rot, OPEN, tol=0.02, dwell=1)
-        # the food-arm
-        if s == 3:
-            return Stage([g[0], g[1], up], rot, CLOSE, tol=0.015, dwell=1)
-        if s == 4:
-            if not env.lid_clear():  # the pot is still covered: wait beside it, on this arm's side
-                return Stage([pot[0], pot[1] + 0.2, up], rot, CLOSE, tol=0.0, dwell=1, max_steps=400, speed=0.02)
-            return Stage([pot[0], pot[1], up], rot, CLOSE, tol=0.015, dwell=2, max_steps=150, speed=0.02)
-        if s == 5:
-            return Stage([pot[0], pot[1], rim + 0.02], rot, CLOSE, tol=0.01, dwell=2, max_steps=120)
-        if s == 6:
-            return Stage([pot[0], pot[1], rim + 0.02], rot, OPEN, tol=1.0, dwell=8)
-        return Stage([pot[0], pot[1], up], rot, OPEN, tol=0.02, dwell=1)
-
-
-SCRIPTS["place-food"] = PlaceFoodScript
+    Returns ``(first, ever, extra)``: the step at which each goal was first reached in order, whether each
+    goal's predicate held at any step regardless of order, and the greatest rise of each of the task's
+    ``rise_heights()`` (lift-barrier: ``end_rise``, each bar end above its rest height). ``on_reached(k)`` is
+    called as goal ``k`` is first reached in order. The run stops when every goal is reached, or
+    ``settle_steps`` after the script ran out (objects settle; None: at ``max_steps``, default the horizon).
+    """
+    task.reset(seed=seed)
+    expert = make_expert(task, seed=seed, noise=noise, jitter=jitter, frozen=frozen)
+    n = len(task.spec.goal_names)
+    first, ever, k, done_at = [None] * n, [False] * n, 0, None
+    rest = task.rise_heights()
+    rise = {name: [0.0] * len(h) for name, h in rest.items()}
+    for step in range(max_steps or task.spec.horizon):
+        a = expert.act()
+        task.control_step(np.concatenate([a["agent_0"], a["agent_1"]]))
+        holds = task.goals_held()
+        ever = [e or h for e, h in zip(ever, holds)]
+        for name, heights in task.rise_heights().items():
+            rise[name] = [max(r, h - h0) for r, h, h0 in zip(rise[name], heights, rest[name])]
+        while k < n and holds[k]:
+            first[k] = step + 1
+            if on_reached is not None:
+                on_reached(k)
+            k += 1
+        if done_at is None and expert.done:
+            done_at = step
+        if k == n or (settle_steps is not None and done_at is not None and step >= done_at + settle_steps):
+            break
+    return first, ever, rise

@@ -10,7 +10,8 @@ import multiprocessing as mp
 
 import numpy as np
 
-from .expert_episode import run_expert_episode
+from .expert import run_expert_episode
+from .tasks import task_spec
 
 
 _TASK = None
@@ -18,9 +19,7 @@ _TASK = None
 
 def _init(name):
     global _TASK
-    from .env import task_class
-
-    _TASK = task_class(name)()
+    _TASK = task_spec(name).task_class()
 
 
 def _worker(args):
@@ -34,6 +33,7 @@ def expert_success(name, seeds=100, noise=0.0, jitter=0, frozen=None, workers=2,
 
     if frozen is not None and (isinstance(frozen, bool) or frozen not in (0, 1)):  # else no arm is frozen, silently
         raise ValueError(f"frozen must be an arm, 0 or 1, or None; got {frozen!r}")
+    names = task_spec(name).goal_names  # an unknown task fails here, not in every worker
     results = {}
     # one task per worker process (building one takes ~10 s), seeds handed out one at a time
     with mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(name,)) as pool:
@@ -42,9 +42,6 @@ def expert_success(name, seeds=100, noise=0.0, jitter=0, frozen=None, workers=2,
             results[s] = r
     firsts = [results[s][0] for s in range(seeds)]
     evers = [results[s][1] for s in range(seeds)]
-    from .env import task_class
-
-    names = task_class(name).goal_names
     rates = {g: float(np.mean([f[k] is not None for f in firsts])) for k, g in enumerate(names)}
     ever = {g: float(np.mean([e[k] for e in evers])) for k, g in enumerate(names)}
     out = {"task": name, "seeds": seeds, "noise": noise, "jitter": jitter, "frozen": frozen,

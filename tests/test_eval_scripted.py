@@ -59,8 +59,8 @@ def script(pool, monkeypatch):
             env = slot.env
             if goal_images is not None:
                 monkeypatch.setattr(env, "expert_goal_images", lambda seed: goal_images)
-            monkeypatch.setattr(env.task, "goal_checks", lambda memo, env=env: [
-                k in plans[env.seed_value].get(env.steps, ()) for k in range(N_GOALS)])
+            monkeypatch.setattr(env.task, "goal_checks", lambda env=env: {
+                name: k in plans[env.seed_value].get(env.steps, ()) for k, name in enumerate(env.goal_names)})
 
     return apply
 

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import mango_manip
-from mango_manip.expert_episode import run_expert_episode
+from mango_manip.expert import run_expert_episode
+from mango_manip.tasks import task_spec
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +53,7 @@ def test_agents_see_different_images(env, reset0):
 
 def test_predicates_false_at_reset_true_along_the_expert(env):
     env.reset(seed=2, options={"goals": False})
-    assert env.task.goal_checks({}) == [False] * 5
+    assert env.task.goal_checks() == dict.fromkeys(("descend", "dock", "grab", "lift", "hold"), False)
     first, _, extra = run_expert_episode(env.task, seed=2)
     assert all(f is not None for f in first), first
     assert min(extra["end_rise"]) > 0.1  # both ends really went up
@@ -124,23 +125,23 @@ def test_lift_barrier_predicates_on_both_sides_of_their_tolerances(env, hand_set
 
     tilt(0.08)
     assert task.level() and abs(task.end_pos(0)[2] - task.end_pos(1)[2]) > 0.03
-    memo = {}
-    assert not any(task.goal_checks(memo)[4] for _ in range(lb.HOLD_STEPS - 1))
+    assert task.hold_steps == 0  # the task's own counter, cleared by reset
+    assert not any(task.goal_checks()["hold"] for _ in range(lb.HOLD_STEPS - 1))
     tilt(0.12)  # still lifted, no longer level: the hold counter starts again
-    checks = task.goal_checks(memo)
-    assert checks[3] and not task.level() and not checks[4] and memo["hold"] == 0
+    checks = task.goal_checks()
+    assert checks["lift"] and not task.level() and not checks["hold"] and task.hold_steps == 0
     tilt(0.0)
-    held = [task.goal_checks(memo)[4] for _ in range(lb.HOLD_STEPS)]
+    held = [task.goal_checks()["hold"] for _ in range(lb.HOLD_STEPS)]
     assert held == [False] * (lb.HOLD_STEPS - 1) + [True]
+    task.reset(seed=0)
+    assert task.hold_steps == 0
 
 
 def test_place_food_placed_needs_the_food_let_go_in_the_uncovered_pot(hand_set_arms):
-    from mango_manip.env import task_class
     from mango_manip.tasks import place_food as pf
 
-    task = task_class("place-food")()
-    task.task_rng = np.random.default_rng(0)
-    task.reset()
+    task = task_spec("place-food").task_class()
+    task.reset(seed=0)
     arms = hand_set_arms(task)
     pot = task.pot_pos()
     _pose(task, task.lid, [pot[0] + pf.LID_CLEAR + 0.05, pot[1], task.lid_rest_z])
@@ -258,13 +259,10 @@ def test_state_restores_the_picture(env):
 
 @pytest.mark.slow
 def test_place_food_expert_reaches_every_goal():
-    from mango_manip.env import task_class
-
-    task = task_class("place-food")()
+    task = task_spec("place-food").task_class()
     assert task.sim.model.nq + task.sim.model.nv == mango_manip.task_dims("place-food")["state_dim"]
-    task.task_rng = np.random.default_rng(0)
-    task.reset()
-    assert task.goal_checks({}) == [False] * 5
+    task.reset(seed=0)
+    assert task.goals_held() == [False] * 5
     first, ever, _ = run_expert_episode(task, seed=0)
     assert all(f is not None for f in first), first
     task.close()

@@ -10,7 +10,9 @@ from __future__ import annotations
 import numpy as np
 from robosuite.models.objects import CompositeObject
 
-from ..arena import TABLE_TOP_Z, TwoPandaTable
+from ..arena import HORIZON, TABLE_TOP_Z, TwoPandaTable
+from ..expert import CLOSE, OPEN, Stage, rot_z
+from . import register_task
 
 BAR_HALF = (0.018, 0.30, 0.02)  # half sizes (m): 3.6 cm wide (fits the 8 cm gripper), 0.6 m long
 GRASP_OFFSET = 0.22  # grasp regions' centres along the bar (m from its centre)
@@ -53,10 +55,39 @@ def make_bar():
     )
 
 
-class LiftBarrier(TwoPandaTable):
-    task_name = "lift-barrier"
-    goal_names = GOALS
+class LiftBarrierScript:
+    """The expert: both arms above their end, down onto it, close, lift together, hold."""
 
+    num_stages = 5
+    approach_height = 0.08
+    lift_height = 0.16
+
+    def reset(self, env, arms):
+        self.rot = [rot_z(env.bar_yaw()) @ arm.rot() for arm in arms]  # top-down, fingers across the bar
+        self.grasp_at = [None, None]
+
+    def on_stage_end(self, env, arms, i, stage):
+        if stage == 2:
+            self.grasp_at[i] = arms[i].pos()
+
+    def stage(self, env, i, s):
+        end = env.end_pos(i)
+        if s == 0:
+            return Stage(end + [0, 0, self.approach_height], self.rot[i], OPEN, tol=0.012, dwell=2)
+        if s == 1:
+            return Stage(end + [0, 0, 0.004], self.rot[i], OPEN, tol=0.006, dwell=3)
+        if s == 2:
+            return Stage(end + [0, 0, 0.004], self.rot[i], CLOSE, tol=1.0, dwell=10)
+        base = self.grasp_at[i] if self.grasp_at[i] is not None else end
+        if s == 3:
+            return Stage(base + [0, 0, self.lift_height], self.rot[i], CLOSE, tol=0.015, dwell=2, max_steps=150)
+        return Stage(base + [0, 0, self.lift_height], self.rot[i], CLOSE, tol=1.0, dwell=30)
+
+
+@register_task(name="lift-barrier", goal_names=GOALS, horizon=HORIZON,
+               state_dim=25 + 24,  # qpos || qvel: two 9-dof Pandas (7 joints, 2 fingers) + the bar's free joint
+               expert_script=LiftBarrierScript, expert_version=1)
+class LiftBarrier(TwoPandaTable):
     def objects(self):
         self.bar = make_bar()
         return [self.bar]
@@ -85,7 +116,10 @@ class LiftBarrier(TwoPandaTable):
     def grasp_geoms(self):
         return self.bar.contact_geoms
 
-    # goal predicates, in order; ``memo`` carries the hold counter between steps -------------------
+    def rise_heights(self):
+        return {"end_rise": [self.end_pos(i)[2] for i in (0, 1)]}  # one arm alone raises only its own end
+
+    # goal predicates, in order ---------------------------------------------------------------------
     def descend(self, i):
         d = self.grip_pos(i) - self.end_pos(i)
         return np.hypot(d[0], d[1]) < XY_TOL and DESCEND_HEIGHT[0] < d[2] < DESCEND_HEIGHT[1] and (
@@ -106,14 +140,17 @@ class LiftBarrier(TwoPandaTable):
     def level(self):
         return abs(self.end_pos(0)[2] - self.end_pos(1)[2]) < LEVEL_TOL
 
-    def goal_checks(self, memo):
+    def reset_goal_counters(self):
+        self.hold_steps = 0  # consecutive lifted-and-level steps so far
+
+    def goal_checks(self):
         """Which of the five goals hold now. Call once per control step: *hold* counts steps."""
         lifted = self.lifted()
-        memo["hold"] = memo.get("hold", 0) + 1 if (lifted and self.level()) else 0
-        return [
-            self.descend(0) and self.descend(1),
-            self.dock(0) and self.dock(1),
-            self.grab(0) and self.grab(1),
-            lifted,
-            memo["hold"] >= HOLD_STEPS,
-        ]
+        self.hold_steps = self.hold_steps + 1 if (lifted and self.level()) else 0
+        return {
+            "descend": bool(self.descend(0) and self.descend(1)),
+            "dock": bool(self.dock(0) and self.dock(1)),
+            "grab": bool(self.grab(0) and self.grab(1)),
+            "lift": lifted,
+            "hold": self.hold_steps >= HOLD_STEPS,
+        }

@@ -9,7 +9,9 @@ from __future__ import annotations
 import numpy as np
 from robosuite.models.objects import BoxObject, CompositeObject
 
-from ..arena import TABLE_TOP_Z, TwoPandaTable
+from ..arena import HORIZON, TABLE_TOP_Z, TwoPandaTable
+from ..expert import CLOSE, OPEN, Stage, rot_z
+from . import register_task
 
 POT_RADIUS = 0.085  # outer radius of the wall (m)
 POT_WALL = 0.01
@@ -72,10 +74,78 @@ def make_lid():
     )
 
 
-class PlaceFood(TwoPandaTable):
-    task_name = "place-food"
-    goal_names = GOALS
+class PlaceFoodScript:
+    """The expert. Lid-arm: grab the knob, lift, carry the lid aside, set it down. Food-arm: grab the food,
+    lift, wait until the lid is clear of the pot, carry the food over the pot, lower it in, let go."""
 
+    num_stages = 8
+    approach_height = 0.08
+    carry_height = 0.16  # above the rim while carrying
+
+    def reset(self, env, arms):
+        yaws = (env.yaw_of(env.lid_body), env.yaw_of(env.food_body))
+        # a cube is symmetric every 90 degrees: turn the hand by the smallest equivalent angle
+        food_yaw = (yaws[1] + np.pi / 4) % (np.pi / 2) - np.pi / 4
+        self.rot = [rot_z(yaws[0]) @ arms[0].rot(), rot_z(food_yaw) @ arms[1].rot()]
+        self.grasp_at = [None, None]
+        self.carry = [None, None]
+
+    def target(self, env, i):
+        return env.knob_pos() + [0, 0, 0.008] if i == 0 else env.food_pos() + [0, 0, 0.003]
+
+    def on_stage_end(self, env, arms, i, stage):
+        if stage == 2:
+            self.grasp_at[i] = arms[i].pos()
+            if i == 0:
+                self.lid_offset = arms[0].pos() - env.lid_pos()
+
+    def stage(self, env, i, s):
+        rot = self.rot[i]
+        if s <= 2:
+            tgt = self.target(env, i)
+            if s == 0:
+                return Stage(tgt + [0, 0, self.approach_height], rot, OPEN, tol=0.012, dwell=2)
+            return Stage(tgt, rot, OPEN if s == 1 else CLOSE, tol=0.006 if s == 1 else 1.0, dwell=3 if s == 1 else 10)
+        return self.lid_stage(env, s) if i == 0 else self.food_stage(env, s)
+
+    def lid_stage(self, env, s):
+        """The lid-arm after its grasp: carry the lid so that its centre ends over ``env.aside``."""
+        g, rot, off = self.grasp_at[0], self.rot[0], self.lid_offset
+        up = env.rim_z() + self.carry_height
+        aside = env.aside[:2] + off[:2]
+        if s == 3:
+            return Stage([g[0], g[1], up], rot, CLOSE, tol=0.015, dwell=1)
+        if s == 4:
+            return Stage([aside[0], aside[1], up], rot, CLOSE, tol=0.02, dwell=1, max_steps=150, speed=0.02)
+        down = env.lid_rest_z + off[2] + 0.01  # lid plate just above the table
+        if s == 5:
+            return Stage([aside[0], aside[1], down], rot, CLOSE, tol=0.012, dwell=2, max_steps=120)
+        if s == 6:
+            return Stage([aside[0], aside[1], down], rot, OPEN, tol=1.0, dwell=8)
+        return Stage([aside[0], aside[1], down + 0.1], rot, OPEN, tol=0.02, dwell=1)
+
+    def food_stage(self, env, s):
+        """The food-arm after its grasp: up, over the pot once the lid is clear, down to the rim, let go."""
+        g, rot = self.grasp_at[1], self.rot[1]
+        rim = env.rim_z()
+        up, pot = rim + self.carry_height, env.pot_pos()
+        if s == 3:
+            return Stage([g[0], g[1], up], rot, CLOSE, tol=0.015, dwell=1)
+        if s == 4:
+            if not env.lid_clear():  # the pot is still covered: wait beside it, on this arm's side
+                return Stage([pot[0], pot[1] + 0.2, up], rot, CLOSE, tol=0.0, dwell=1, max_steps=400, speed=0.02)
+            return Stage([pot[0], pot[1], up], rot, CLOSE, tol=0.015, dwell=2, max_steps=150, speed=0.02)
+        if s == 5:
+            return Stage([pot[0], pot[1], rim + 0.02], rot, CLOSE, tol=0.01, dwell=2, max_steps=120)
+        if s == 6:
+            return Stage([pot[0], pot[1], rim + 0.02], rot, OPEN, tol=1.0, dwell=8)
+        return Stage([pot[0], pot[1], up], rot, OPEN, tol=0.02, dwell=1)
+
+
+@register_task(name="place-food", goal_names=GOALS, horizon=HORIZON,
+               state_dim=39 + 36,  # qpos || qvel: two 9-dof Pandas + the pot's, the lid's and the food's free joints
+               expert_script=PlaceFoodScript, expert_version=1)
+class PlaceFood(TwoPandaTable):
     def objects(self):
         self.pot, self.lid = make_pot(), make_lid()
         self.food = BoxObject(
@@ -157,5 +227,7 @@ class PlaceFood(TwoPandaTable):
         food_in = self.food_over_pot() and self.food_pos()[2] < self.rim_z()
         return food_in and self.lid_clear() and not self.grasping(1, self.food.contact_geoms)
 
-    def goal_checks(self, memo):
-        return [self.descend(), self.grab(), self.lifted(), self.moved(), self.placed()]
+    def goal_checks(self):
+        """Which of the five goals hold now."""
+        return {"descend": bool(self.descend()), "grab": self.grab(), "lift": bool(self.lifted()),
+                "move": bool(self.moved()), "place": bool(self.placed())}
