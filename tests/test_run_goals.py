@@ -61,7 +61,8 @@ def test_a_dataset_s_episode_seed_is_never_an_evaluation_seed(tiny_run, tmp_path
     seed among the dataset seeds of a copy of the run's checkpoint and evaluate that checkpoint."""
     import torch
 
-    from eval.evaluator import eval_seeds, main
+    from eval.evaluator import eval_seeds
+    from mangobench.commands.evaluate import main
 
     first, second, third = eval_seeds(3, 0)
     ckpt = torch.load(tiny_run / "checkpoint.pt", weights_only=True)
