@@ -11,12 +11,13 @@ The default task is the ant one when the ant expert checkpoint exists, else poin
 """
 
 import argparse
-import os
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from mango_core.process_setup import prepare_process
+
+prepare_process()  # before anything imports mujoco
 
 import numpy as np
 

@@ -7,10 +7,11 @@ timings alternate between the two so machine noise hits both alike. Prints the w
 """
 
 import argparse
-import os
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from mango_core.process_setup import prepare_process
+
+prepare_process()  # before anything imports mujoco
 
 import numpy as np
 

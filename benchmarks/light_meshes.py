@@ -9,10 +9,11 @@ either model measured in the same run; the PNG shows a few states side by side (
 """
 
 import argparse
-import os
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from mango_core.process_setup import prepare_process
+
+prepare_process()  # before anything imports mujoco
 
 import numpy as np
 

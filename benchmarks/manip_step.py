@@ -15,7 +15,9 @@ import os
 import platform
 import time
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from mango_core.process_setup import prepare_process
+
+prepare_process()  # before anything imports mujoco
 
 import mujoco
 import numpy as np

@@ -21,6 +21,8 @@ import time
 import traceback
 from dataclasses import dataclass
 
+from mango_core.process_setup import quiet_third_party_logs, use_offscreen_gl
+
 # A process that sleeps in a blocking read between lockstep steps came back to its next step at half speed
 # on the shared 2-core VM (an env step took 23 ms in a worker where it takes 12 ms in a loop), and the
 # parent's forward pass likewise; polling, yielding the core to anyone runnable, keeps them warm. Past
@@ -126,6 +128,7 @@ def _reraise(w, kind, message, tb):
 
 
 def _serve(conn, task, agent_conf, count, max_steps):
+    quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up
     try:
         slots = LocalEnvs(task, agent_conf, count, max_steps)
         conn.send(("ok", slots.info))
@@ -153,7 +156,7 @@ class WorkerEnvs:
 
     def __init__(self, task, agent_conf, count, workers, max_steps=None):
         ctx = mp.get_context("spawn")
-        os.environ.setdefault("MUJOCO_GL", "egl")  # spawned children copy the environment at start
+        use_offscreen_gl()  # spawned children copy the environment at start
         self.workers, self.size = min(workers, count), count
         self._conns, self._procs = [], []
         for w in range(self.workers):

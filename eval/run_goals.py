@@ -22,7 +22,6 @@ import contextlib
 import csv
 import io
 import json
-import os
 import sys
 from dataclasses import dataclass, field
 from functools import partial
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from eval.env_pool import family_of, make_pool
+from mango_core.process_setup import prepare_process
 from mangobench.io import check_folder_path, check_writable_file
 
 EVAL_SPLIT_ID = 2  # manipulation datagen's streams: train 0, val 1; evaluation draws from stream 2
@@ -367,7 +367,7 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    prepare_process()
     from mangobench.cli import OneLineErrorParser
 
     p = OneLineErrorParser(prog="run_goals.py", description=__doc__.split("\n\n")[0])

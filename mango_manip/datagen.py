@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mango_core.process_setup import quiet_third_party_logs
 from mangobench.paths import split_path, task_file
 
 DEFAULT_NOISE = 0.1  # std of the Gaussian noise on the joint-delta actions (action units)
@@ -37,6 +38,7 @@ def _env(name):
     if name not in _ENVS:  # one env per worker process: building the model takes ~10 s
         from .env import make_env
 
+        quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up
         _ENVS[name] = make_env(name, goals=False)
     return _ENVS[name]
 

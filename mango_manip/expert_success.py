@@ -10,6 +10,8 @@ import multiprocessing as mp
 
 import numpy as np
 
+from mango_core.process_setup import quiet_third_party_logs
+
 from .expert_episode import run_expert_episode
 
 
@@ -20,6 +22,7 @@ def _init(name):
     global _TASK
     from .env import task_class
 
+    quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up
     _TASK = task_class(name)()
 
 

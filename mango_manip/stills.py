@@ -9,10 +9,7 @@ five goals), both scaled 3x for the docs.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 

@@ -12,6 +12,8 @@ import importlib
 import os
 import sys
 
+from mango_core.process_setup import prepare_process
+
 # subcommand -> module; later issues add their line here.
 COMMANDS = {
     "envs": "mangobench.commands.envs",
@@ -48,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering; must precede any mujoco import
+    prepare_process()  # offscreen GL and quiet robosuite logs; must precede any mujoco import
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # argparse has printed its one line (or --help); callers get the exit code

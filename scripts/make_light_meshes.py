@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import sys
 from pathlib import Path
 from xml.etree import ElementTree
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from mango_core.process_setup import prepare_process
+
+prepare_process()  # before anything imports mujoco
 
 import numpy as np
 

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("mangobench", "mango_loco", "mango_manip", "baselines", "eval")
+PACKAGES = ("mangobench", "mango_core", "mango_loco", "mango_manip", "baselines", "eval")
 
 
 def modules() -> dict:

@@ -21,13 +21,15 @@ import traceback
 from functools import lru_cache, partial
 from pathlib import Path
 
+from mango_core.process_setup import prepare_process
+
 STATUS = "sweep_cell.json"
 EVALUATION = "goals.json"
 LOG = "cell.log"
 LOCK = ".sweep_cell.lock"
 # what a cell's code version covers: the packages that train and evaluate it, less the modules that only
 # parse commands, schedule cells or write reports (editing those does not make two cells incomparable)
-CODE_PACKAGES = ("baselines", "eval", "mangobench", "mango_loco", "mango_manip")
+CODE_PACKAGES = ("baselines", "eval", "mangobench", "mango_core", "mango_loco", "mango_manip")
 NOT_CODE = ("eval/report", "mangobench/cli.py", "mangobench/commands/", "mangobench/sweep/driver.py",
             "mangobench/sweep/progress.py")
 
@@ -170,7 +172,7 @@ def run_cell(name: str, identity: dict, dataset: str, run_dir: str, attempt: str
     """Train and evaluate one cell in ``run_dir``, resuming whatever an earlier attempt left; returns
     ``{"state": "done", ...result}`` or ``{"state": "failed", "error": one line}`` (never raises for the cell's
     own errors: they are the cell's record, and the sweep goes on)."""
-    os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
+    prepare_process()  # a Ray worker is a fresh process: before anything imports mujoco
     run_dir = Path(run_dir)
     sweep_dir = run_dir.parent
     if not sweep_dir.is_dir():  # a cluster node that does not share the driver's storage

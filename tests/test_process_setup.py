@@ -1,0 +1,62 @@
+"""Process-wide state is set by entry points only: importing the packages changes no logging, and MUJOCO_GL is
+set by one function."""
+
+import ast
+import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from mango_core.process_setup import ROBOSUITE_LOGGER, quiet_third_party_logs
+
+ROOT = Path(__file__).resolve().parents[1]
+SOURCES = ("mangobench", "mango_core", "mango_loco", "mango_manip", "baselines", "eval", "benchmarks", "scripts")
+
+
+def _python_files():
+    return [f for d in SOURCES for f in sorted((ROOT / d).rglob("*.py"))]
+
+
+def test_importing_mango_manip_and_robosuite_leaves_logging_alone():
+    code = ("import logging, mango_manip, mango_manip.env, robosuite\n"
+            f"print(len(logging.getLogger({ROBOSUITE_LOGGER!r}).filters))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "MUJOCO_GL": "egl"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "0"
+
+
+def test_quiet_third_party_logs_keeps_errors_and_installs_once():
+    logger = logging.getLogger(ROBOSUITE_LOGGER)
+    before = list(logger.filters)
+    try:
+        quiet_third_party_logs()
+        installed = list(logger.filters)
+        quiet_third_party_logs()
+        assert logger.filters == installed and len(installed) <= len(before) + 1
+        record = lambda level: logging.LogRecord(ROBOSUITE_LOGGER, level, __file__, 1, "m", None, None)  # noqa: E731
+        assert not logger.filter(record(logging.WARNING)) and logger.filter(record(logging.ERROR))
+    finally:
+        logger.filters[:] = before
+
+
+def _calls(tree, attr_chain):
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and ast.unparse(node.func) == attr_chain:
+            yield node
+
+
+def test_mujoco_gl_is_set_in_one_place():
+    setters = []
+    for f in _python_files():
+        tree = ast.parse(f.read_text(), str(f))
+        for node in ast.walk(tree):
+            writes = isinstance(node, ast.Call) and ast.unparse(node.func).endswith(("environ.setdefault", "putenv"))
+            if writes and any(isinstance(a, ast.Constant) and a.value == "MUJOCO_GL" for a in node.args):
+                setters.append(f.relative_to(ROOT).as_posix())
+            if isinstance(node, ast.Subscript) and "environ" in ast.unparse(node.value) \
+                    and isinstance(node.ctx, ast.Store) and ast.unparse(node.slice) == "'MUJOCO_GL'":
+                setters.append(f.relative_to(ROOT).as_posix())
+    assert setters == ["mango_core/process_setup.py"]
+
