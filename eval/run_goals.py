@@ -5,12 +5,13 @@
         [--workers W] [--out FILE.json] [--threads T] [--max-steps T] [--device D]
 
 Goals are numbered 1..5 in both families.
-  * Locomotion: OGBench's five goals, each from a fresh reset (episode ``ep`` of goal ``k`` uses seed
-    ``seed + 1000 k + ep``); ``--episodes`` per goal; the mean over goals is Table 8's metric.
+  * Locomotion: OGBench's five goals, each from a fresh reset (episode ``ep`` of goal ``k`` has the seed
+    ``mango_core.seeds.loco_eval_seed(seed, k, ep)``, a stream of its own); ``--episodes`` per goal; the
+    mean over goals is Table 8's metric.
   * Manipulation: one episode gives the five goals in order (goal k+1 once goal k's predicate holds);
     ``--episodes`` episodes; per goal the fraction of episodes that reached it, the mean number of goals
-    reached, and whole-task success (goal 5). Episode seeds come from their own stream, never one of the
-    dataset's episode seeds.
+    reached, and whole-task success (goal 5). Episode seeds come from their own stream
+    (``mango_core.seeds.eval_seeds``), never one of the dataset's episode seeds.
 K envs run in lockstep with one batched policy call per step, in W worker processes (one per core by
 default; eval/env_pool.py); an episode's outcome does not depend on K or W. ``mango eval`` is this command, and the
 trainer's periodic evaluation calls ``evaluate_agent``. Bad input exits with code 2 and one line.
@@ -31,9 +32,8 @@ import numpy as np
 
 from eval.env_pool import family_of, make_pool
 from mango_core.process_setup import prepare_process
+from mango_core.seeds import eval_seeds, loco_eval_seed
 from mangobench.io import check_folder_path, check_writable_file
-
-EVAL_SPLIT_ID = 2  # manipulation datagen's streams: train 0, val 1; evaluation draws from stream 2
 
 
 @dataclass
@@ -137,17 +137,6 @@ def run_episodes(pool, policy, resets, record: int = 0, frame=None, bar=None):
     return outcomes, videos
 
 
-def eval_seeds(episodes: int, seed: int, exclude=()) -> list[int]:
-    """Manipulation evaluation seeds: stream ``EVAL_SPLIT_ID`` of the datagen seeding, skipping ``exclude``."""
-    exclude, out, i = set(int(s) for s in exclude), [], 0
-    while len(out) < episodes:
-        s = int(np.random.SeedSequence([seed, EVAL_SPLIT_ID, i]).generate_state(1)[0] >> 1)
-        if s not in exclude:
-            out.append(s)
-        i += 1
-    return out
-
-
 def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None):
     """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
     from eval.video import manip_frame
@@ -165,7 +154,7 @@ def evaluate_loco_goal(pool, policy, goal: int, episodes: int, seed: int, video_
     """One OGBench goal of a locomotion task, each episode from a fresh reset: (successes, videos)."""
     from eval.video import loco_goal_frame
 
-    resets = [(seed + 1000 * goal + ep, {"task_id": goal}) for ep in range(episodes)]
+    resets = [(loco_eval_seed(seed, goal, ep), {"task_id": goal}) for ep in range(episodes)]
     outcomes, videos = run_episodes(pool, policy, resets, video_episodes, partial(loco_goal_frame, goal), bar)
     return [success for success, _ in outcomes], videos
 

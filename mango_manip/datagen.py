@@ -1,8 +1,8 @@
 """Manipulation datasets from the scripted experts: ``mango datagen lift-barrier|place-food``.
 
 Episodes are *attempts* numbered 0, 1, 2, ... within a split's random stream; attempt ``k`` is reset
-with seed ``SeedSequence([seed, split, k])`` and runs the noisy expert until its script ends (at most
-500 steps). Failed attempts are dropped (unless ``keep_failed``) and more attempts are planned until the
+with seed ``mango_core.seeds.episode_seed(seed, split, k)`` and runs the noisy expert until its script
+ends (at most 500 steps). Failed attempts are dropped (unless ``keep_failed``) and more attempts are planned until the
 split has its episodes; the expert's success rate before filtering is stored in the file. Jobs of a few
 attempts each run in worker processes and write part files (``mangobench.h5store.run_jobs``); a rerun of
 the same command resumes from the finished parts, and the parts are merged, in attempt order, atomically.
@@ -20,18 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from mango_core.process_setup import quiet_third_party_logs
+from mango_core.seeds import episode_seed
 from mangobench.paths import split_path, task_file
 
 DEFAULT_NOISE = 0.1  # std of the Gaussian noise on the joint-delta actions (action units)
 DEFAULT_JITTER = 3  # up to this many extra dwell steps per arm and stage
 CHUNK_ATTEMPTS = 5
-SPLIT_IDS = {"train": 0, "val": 1}
 
 _ENVS = {}
-
-
-def episode_seed(seed: int, split: str, attempt: int) -> int:
-    return int(np.random.SeedSequence([seed, SPLIT_IDS[split], attempt]).generate_state(1)[0] >> 1)
 
 
 def _env(name):

@@ -55,12 +55,14 @@ def test_random_policy_moves_but_does_not_reach_a_far_goal():
     from eval.env_pool import LocalEnvs
     from eval.policies import scripted_policy
     from eval.run_goals import run_episodes
+    from mango_core.seeds import loco_eval_seed
 
     res = mango("rollout", "pointmaze-medium-navigate-v0", "--agent-conf", "2x1", "--policy", "random", "--goals", "1")
     assert res.returncode == 0 and "goal 1: success   0.0%" in res.stdout
     pool = LocalEnvs("pointmaze-medium-navigate-v0", "2x1", 1)
-    try:  # the command's episode: seed 0 + 1000 * goal + episode 0
-        (outcome,), (xy,) = run_episodes(pool, scripted_policy("random", "loco"), [(1000, {"task_id": 1})], record=1,
+    episode = (loco_eval_seed(0, 1, 0), {"task_id": 1})  # the command's: episode 0 of goal 1 under seed 0
+    try:
+        (outcome,), (xy,) = run_episodes(pool, scripted_policy("random", "loco"), [episode], record=1,
                                          frame=lambda env, obs, infos: (env.state(), np.array(env.maze.cur_goal_xy)))
     finally:
         pool.close()

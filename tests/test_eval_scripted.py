@@ -22,6 +22,7 @@ import torch
 from eval.env_pool import LocalEnvs
 from eval.policies import policy_for
 from eval.run_goals import GoalReport, eval_seeds, evaluate, evaluate_manip, run_episodes, write_outputs
+from mango_core.seeds import loco_eval_seed
 
 MAX_STEPS = 10
 N_GOALS = 5
@@ -223,17 +224,16 @@ def test_a_trained_agent_is_given_the_env_s_uint8_images_unchanged(pool, script,
 
 class GoalAtStep:
     """A scripted locomotion policy: puts the point on its goal (at rest) just before step ``when[(goal, ep)]``
-    of the episode, zero actions otherwise. Episode ``ep`` of goal ``k`` has seed ``base + 1000 k + ep``."""
+    of the episode, zero actions otherwise; it knows the episode by its seed (``loco_eval_seed(base, k, ep)``)."""
 
     runs_beside_env = True
     name = "teleport"
 
     def __init__(self, base, when):
-        self.base, self.when = base, when
+        self.when = {loco_eval_seed(base, k, ep): at for (k, ep), at in when.items()}
 
     def controller(self, env, seed):
-        k, ep = divmod(seed - self.base, 1000)
-        return _Teleport(env, self.when.get((k, ep)))
+        return _Teleport(env, self.when.get(seed))
 
 
 class _Teleport:
