@@ -35,10 +35,10 @@ def raw_rate(env, steps: int) -> float:
 
 
 def policy_rate(episode_fn, env, guide, controller, kind: str, steps: int, noise: float) -> float:
-    rng = datagen._seed_episode(env, 0, "train", 0)
+    draws = datagen.episode_randomness(0, "train", 0)
     t = time.perf_counter()
     with single_threaded_blas():
-        episode_fn(env, guide, controller, kind, steps, noise, rng)
+        episode_fn(env, guide, controller, kind, steps, noise, draws)
     return steps / (time.perf_counter() - t)
 
 

@@ -11,7 +11,8 @@ Recipes (OGBench's ``generate_locomaze.py`` / ``generate_antsoccer.py``):
 
 Determinism: episode ``k`` of a split draws every random number (numpy's global RNG, which ogbench uses for
 start/goal noise and teleports; the gymnasium env RNG; the action-space RNG; our own noise) from
-``SeedSequence([seed, split, k])``, so its content does not depend on the worker, the chunking or the order.
+``mango_core.seeds.stream(seed, split, k)`` (``EpisodeRandomness``), so its content does not depend on the
+worker, the chunking or the order.
 """
 
 from __future__ import annotations
@@ -24,17 +25,21 @@ import sys
 import time
 from pathlib import Path
 
+from dataclasses import dataclass
+
 import numpy as np
+
+from mango_core.seeds import stream
 
 from . import tasks
 from .navigation import subgoal_direction, subgoal_target, unit
+from .ogbench_seeding import ResetSeeds, seeded_reset
 from .oracle import controller_for, dribbler_checkpoint, expert_checkpoint
 
 STITCH_DISTANCE = 4  # BFS cells from start to goal in 'stitch'
 EXPLORE_INTERVAL = 10  # steps between direction changes in 'explore'
 SMALL_EPISODES = 100  # the quickstart dataset made on first use
 CHUNK_STEPS = 20_000  # about this many steps per part file: short enough to lose little on interrupt
-SPLITS = {"train": 0, "val": 1}
 
 # (episodes, steps per episode, action noise) of the full-size datasets.
 _OGBENCH_SIZES = {
@@ -141,13 +146,20 @@ class Guide:
         return [tuple(int(v) for v in c) for c in np.argwhere(bfs == distance)]
 
 
-def _seed_episode(env, seed: int, split: str, episode: int) -> np.random.Generator:
-    ss = np.random.SeedSequence([seed, SPLITS[split], episode])
+@dataclass(frozen=True)
+class EpisodeRandomness:
+    """Everything random in one episode: the seeds of ogbench's reset and the generator of our own draws."""
+
+    reset: ResetSeeds
+    rng: np.random.Generator  # start and goal cells, action noise, explore directions, redrawn goals
+
+
+def episode_randomness(seed: int, split: str, episode: int) -> EpisodeRandomness:
+    """Episode ``episode`` of ``split``, all from one SeedSequence (three words for ogbench, a child for us)."""
+    ss = stream(seed, split, episode)
     words = ss.generate_state(3)
-    np.random.seed(int(words[0]))  # ogbench draws start/goal noise and teleport exits from the global RNG
-    env.action_space.seed(int(words[2]))  # the settling steps inside ogbench's reset
-    env._mango_reset_seed = int(words[1])
-    return np.random.default_rng(ss.spawn(1)[0])
+    reset = ResetSeeds(global_numpy=int(words[0]), action_space=int(words[2]), env=int(words[1]))
+    return EpisodeRandomness(reset, np.random.default_rng(ss.spawn(1)[0]))
 
 
 class _Recorder:
@@ -168,15 +180,16 @@ class _Recorder:
                 "infos/direction": self.direction}
 
 
-def maze_episode(env, guide: Guide, controller, kind: str, steps: int, noise: float, rng) -> dict:
+def maze_episode(env, guide: Guide, controller, kind: str, steps: int, noise: float, draws: EpisodeRandomness) -> dict:
     """One antmaze/pointmaze episode of recipe ``kind``; arrays of ``steps`` rows."""
+    rng = draws.rng
     start = guide.free_cells[rng.integers(len(guide.free_cells))]
     if kind == "stitch":
         candidates = guide.cells_at_distance(start, STITCH_DISTANCE)
         goal = candidates[rng.integers(len(candidates))] if candidates else start
     else:
         goal = guide.vertex_cells[rng.integers(len(guide.vertex_cells))]
-    ob, _ = env.reset(seed=env._mango_reset_seed, options={"task_info": {"init_ij": start, "goal_ij": goal}})
+    ob, _ = seeded_reset(env, draws.reset, options={"task_info": {"init_ij": start, "goal_ij": goal}})
     model = env.model
     rec = _Recorder(steps, len(ob), model.nu, model.nq, model.nv)
     direction = None
@@ -198,9 +211,11 @@ def maze_episode(env, guide: Guide, controller, kind: str, steps: int, noise: fl
     return rec.arrays()
 
 
-def soccer_episode(env, guide: Guide, controllers, kind: str, steps: int, noise: float, rng) -> dict:
+def soccer_episode(env, guide: Guide, controllers, kind: str, steps: int, noise: float,
+                   draws: EpisodeRandomness) -> dict:
     """One antsoccer episode: 'navigate' walks to the ball and dribbles it to redrawn goals; 'stitch' only
     walks to the goal or only dribbles (the ball then starts at the ant's cell)."""
+    rng = draws.rng
     walk, dribble = controllers
     arena = env.unwrapped._maze_type == "arena"
     cells = guide.free_cells
@@ -208,7 +223,7 @@ def soccer_episode(env, guide: Guide, controllers, kind: str, steps: int, noise:
     mode = "both" if kind == "navigate" else ("walk" if rng.integers(2) == 0 else "dribble")
     ball_start = cells[a] if mode == "dribble" else cells[b]
     info = {"agent_init_ij": cells[a], "ball_init_ij": ball_start, "goal_ij": cells[g]}
-    ob, _ = env.reset(seed=env._mango_reset_seed, options={"task_info": info})
+    ob, _ = seeded_reset(env, draws.reset, options={"task_info": info})
     model = env.model
     rec = _Recorder(steps, len(ob), model.nu, model.nq, model.nv)
     detour = None  # a random cell to walk to after being stuck, as OGBench does
@@ -264,8 +279,7 @@ def generate_chunk(report, name: str, split: str, first: int, last: int, steps: 
     episode_fn = soccer_episode if tasks.family(name) == "antsoccer" else maze_episode
     blocks = []
     for k in range(first, last):
-        rng = _seed_episode(env, seed, split, k)
-        blocks.append(episode_fn(env, guide, controller, kind, steps, noise, rng))
+        blocks.append(episode_fn(env, guide, controller, kind, steps, noise, episode_randomness(seed, split, k)))
         report(steps)
     arrays = {key: np.concatenate([b[key] for b in blocks]) for key in blocks[0]}
     arrays["episode_ends"] = np.arange(1, last - first + 1, dtype=np.int64) * steps - 1

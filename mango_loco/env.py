@@ -15,6 +15,7 @@ from gymnasium.spaces import Box
 from pettingzoo import ParallelEnv
 
 from . import partitions, tasks
+from .ogbench_seeding import ResetSeeds, seeded_reset
 
 RESET_OPTIONS = ("task_id", "task_info", "render_goal")  # what ogbench's maze reset reads
 _warned_options = set()  # unknown reset options already warned about (once each per process)
@@ -89,12 +90,8 @@ class MultiAgentMazeEnv(ParallelEnv):
             raise ValueError(f"task_id must be an integer in 1..{self.num_tasks} for {self.task_name}, got {task_id!r}")
         if seed is not None and not (_is_int(seed) and seed >= 0):
             raise ValueError(f"seed must be a non-negative integer or None, got {seed!r}")
-        if seed is not None:
-            # ogbench draws start/goal noise from the global numpy RNG and its settling steps from the action
-            # space's RNG; seed both so a seeded reset is reproducible.
-            np.random.seed(seed)
-            self.maze.action_space.seed(seed)
-        ob, info = self._env.reset(seed=seed, options=options)
+        # a seeded reset seeds every RNG ogbench draws from, not only the env's (mango_loco/ogbench_seeding.py)
+        ob, info = seeded_reset(self._env, None if seed is None else ResetSeeds.same(seed), options)
         self.agents = list(self.possible_agents)
         self.global_obs = ob
         self.global_goal = info["goal"]

@@ -63,8 +63,8 @@ def test_workers_do_not_change_the_data(tmp_path):
 
 def test_navigate_resamples_the_goal_on_arrival(point_env):
     env, guide = point_env
-    rng = datagen._seed_episode(env, 0, "train", 0)
-    ep = maze_episode(env, guide, point_controller, "navigate", 600, 0.5, rng)
+    draws = datagen.episode_randomness(0, "train", 0)
+    ep = maze_episode(env, guide, point_controller, "navigate", 600, 0.5, draws)
     goal, success = ep["infos/goal_xy"], ep["infos/success"].astype(bool)
     changed = np.any(goal[1:] != goal[:-1], axis=1)
     assert success.sum() >= 2, "the oracle should reach several goals in 600 steps"
@@ -79,8 +79,8 @@ def test_navigate_resamples_the_goal_on_arrival(point_env):
 def test_stitch_goal_is_four_bfs_cells_from_the_start(point_env):
     env, guide = point_env
     for k in range(12):
-        rng = datagen._seed_episode(env, 0, "train", k)
-        ep = maze_episode(env, guide, point_controller, "stitch", 30, 0.2, rng)
+        draws = datagen.episode_randomness(0, "train", k)
+        ep = maze_episode(env, guide, point_controller, "stitch", 30, 0.2, draws)
         start_ij = env.xy_to_ij(ep["observations"][0, :2])
         goal = ep["infos/goal_xy"]
         assert np.all(goal == goal[0]), "stitch never resamples its goal"
@@ -90,8 +90,8 @@ def test_stitch_goal_is_four_bfs_cells_from_the_start(point_env):
 
 def test_explore_direction_changes_every_ten_steps(point_env):
     env, guide = point_env
-    rng = datagen._seed_episode(env, 0, "train", 0)
-    ep = maze_episode(env, guide, point_controller, "explore", 95, 1.0, rng)
+    draws = datagen.episode_randomness(0, "train", 0)
+    ep = maze_episode(env, guide, point_controller, "explore", 95, 1.0, draws)
     d = ep["infos/direction"]
     np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-5)
     changed = np.any(d[1:] != d[:-1], axis=1)
@@ -236,8 +236,8 @@ def test_soccer_stitch_episodes_either_walk_or_dribble(expert_ckpt):
     ball = env.model.joint("ball_root").qposadr[0]
     modes = []
     for k in range(16):
-        rng = datagen._seed_episode(env, 0, "train", k)
-        ep = datagen.soccer_episode(env, guide, controllers, "stitch", 3, 0.2, rng)
+        draws = datagen.episode_randomness(0, "train", k)
+        ep = datagen.soccer_episode(env, guide, controllers, "stitch", 3, 0.2, draws)
         ant_ij = env.xy_to_ij(ep["qpos"][0, :2])
         ball_ij = env.xy_to_ij(ep["qpos"][0, ball:ball + 2])
         goal_ij = env.xy_to_ij(ep["infos/goal_xy"][0])

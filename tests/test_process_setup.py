@@ -1,5 +1,5 @@
-"""Process-wide state is set by entry points only: importing the packages changes no logging, and MUJOCO_GL is
-set by one function."""
+"""Process-wide state is set by entry points only: importing the packages changes no logging, MUJOCO_GL is
+set by one function, and numpy's global RNG is seeded by one module (ogbench needs it)."""
 
 import ast
 import logging
@@ -60,3 +60,12 @@ def test_mujoco_gl_is_set_in_one_place():
                 setters.append(f.relative_to(ROOT).as_posix())
     assert setters == ["mango_core/process_setup.py"]
 
+
+def test_numpy_global_rng_is_touched_by_one_module():
+    users = set()
+    for f in _python_files():
+        tree = ast.parse(f.read_text(), str(f))
+        for call in ("np.random.seed", "np.random.set_state", "np.random.get_state"):
+            if any(_calls(tree, call)):
+                users.add(f.relative_to(ROOT).as_posix())
+    assert users == {"mango_loco/ogbench_seeding.py"}

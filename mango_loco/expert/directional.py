@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..ogbench_seeding import seed_global_numpy
+
 DT = 0.1  # seconds per control step (timestep 0.02 x frame_skip 5, as in the maze ant)
 
 
@@ -50,7 +52,7 @@ def evaluate_speed(policy, episodes: int = 10, seed: int = 0, max_steps: int = 1
     from tqdm import tqdm
 
     env = make_direction_env()
-    np.random.seed(seed)  # ogbench's wrapper draws directions from the global numpy RNG
+    seed_global_numpy(seed)  # ogbench's wrapper draws the directions from numpy's global RNG
     speeds, falls = [], 0
     for ep in tqdm(range(episodes), desc="speed eval", disable=not progress, leave=False):
         obs, _ = env.reset(seed=seed + ep)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..ogbench_seeding import seed_global_numpy
 from .geometry import qmul, qz, rot, unit, yaw_of
 
 DRIBBLE_OBS_DIM = 27 + 2 + 2 + 2 + 2
@@ -127,7 +128,7 @@ def make_dribble_env(episode_steps: int = EPISODE_STEPS):
         def reset(self, *, seed=None, options=None):
             if seed is not None:
                 self.rng = np.random.default_rng(seed)
-                np.random.seed(seed % 2**32)  # ogbench places its own start from the global numpy RNG
+                seed_global_numpy(seed % 2**32)  # ogbench places its own start from numpy's global RNG
             self.env.reset(seed=seed, options=options)
             base = self.env.unwrapped
             ant, _ = base.get_agent_ball_xy()

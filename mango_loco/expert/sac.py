@@ -26,6 +26,7 @@ import torch.nn.functional as F
 
 from mangobench.io import atomic_path
 
+from ..ogbench_seeding import global_numpy_state, seed_global_numpy, set_global_numpy_state
 from .directional import DT, evaluate_speed, make_direction_env
 from .policy import ACT_DIM, Actor, NumpyPolicy, load_actor, policy_payload
 
@@ -229,8 +230,9 @@ class SAC:
 
 
 def _rng_state(np_rng: np.random.Generator) -> dict:
-    # numpy's global state as a tensor, so the checkpoint loads with torch.load(weights_only=True) like any other
-    name, keys, pos, has_gauss, cached = np.random.get_state()
+    # numpy's global state (ogbench's direction wrapper draws from it) as a tensor, so the checkpoint loads with
+    # torch.load(weights_only=True) like any other
+    name, keys, pos, has_gauss, cached = global_numpy_state()
     return {
         "torch": torch.get_rng_state(), "python": random.getstate(), "np_rng": np_rng.bit_generator.state,
         "numpy_global": (name, torch.from_numpy(keys.astype(np.int64)), pos, has_gauss, cached),
@@ -240,7 +242,7 @@ def _rng_state(np_rng: np.random.Generator) -> dict:
 def _set_rng_state(state: dict, np_rng: np.random.Generator) -> None:
     torch.set_rng_state(state["torch"])
     name, keys, pos, has_gauss, cached = state["numpy_global"]
-    np.random.set_state((name, np.asarray(keys, dtype=np.uint32), pos, has_gauss, cached))
+    set_global_numpy_state((name, np.asarray(keys, dtype=np.uint32), pos, has_gauss, cached))
     random.setstate(state["python"])
     np_rng.bit_generator.state = state["np_rng"]
 
@@ -275,7 +277,7 @@ def _start(cfg: SACConfig, out: Path, resume: bool, np_rng: np.random.Generator)
     keeps its learning settings; only the budget and the device may change."""
     if not resume:
         random.seed(cfg.seed)
-        np.random.seed(cfg.seed)
+        seed_global_numpy(cfg.seed)  # the training env's commanded directions
         torch.manual_seed(cfg.seed)
         (out / "log.csv").unlink(missing_ok=True)
         return cfg, SAC(cfg), _Progress()
