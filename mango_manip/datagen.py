@@ -32,9 +32,9 @@ _ENVS = {}
 
 def _env(name):
     if name not in _ENVS:  # one env per worker process: building the model takes ~10 s
+        quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up; before robosuite
         from .env import make_env
 
-        quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up
         _ENVS[name] = make_env(name, goals=False)
     return _ENVS[name]
 

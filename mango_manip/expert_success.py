@@ -12,21 +12,23 @@ import numpy as np
 
 from mango_core.process_setup import quiet_third_party_logs
 
-from .expert_episode import run_expert_episode
-
 
 _TASK = None
 
 
 def _init(name):
     global _TASK
+    quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up; before robosuite
     from .env import task_class
 
-    quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up
     _TASK = task_class(name)()
 
 
 def _worker(args):
+    # imported here, not at the top: a spawned worker imports this module before ``_init`` runs, and
+    # expert_episode imports robosuite, whose import-time advice must find the logs already quieted
+    from .expert_episode import run_expert_episode
+
     seed, noise, jitter, frozen = args
     return run_expert_episode(_TASK, seed, noise, jitter, frozen)
 
