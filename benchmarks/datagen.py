@@ -11,12 +11,13 @@ The default task is the ant one when the ant expert checkpoint exists, else poin
 """
 
 import argparse
-import os
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from mango_core.process_setup import prepare_process
+
+prepare_process()  # before anything imports mujoco
 
 import numpy as np
 
@@ -34,10 +35,10 @@ def raw_rate(env, steps: int) -> float:
 
 
 def policy_rate(episode_fn, env, guide, controller, kind: str, steps: int, noise: float) -> float:
-    rng = datagen._seed_episode(env, 0, "train", 0)
+    draws = datagen.episode_randomness(0, "train", 0)
     t = time.perf_counter()
     with single_threaded_blas():
-        episode_fn(env, guide, controller, kind, steps, noise, rng)
+        episode_fn(env, guide, controller, kind, steps, noise, draws)
     return steps / (time.perf_counter() - t)
 
 

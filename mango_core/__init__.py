@@ -1,2 +1,3 @@
-"""The ground: storage (io, hdf5), the job pool (jobs), paths, task names, seeds and the multi-agent dataset
-view. It imports no family, baselines or CLI; everything else may import it."""
+"""The ground: storage (io, hdf5), the job pool (jobs), paths, task names, seeds (named streams), process setup
+(offscreen GL, quiet third-party logs) and the multi-agent dataset view. It imports no family, baselines or CLI;
+everything else may import it."""

@@ -10,7 +10,8 @@ import multiprocessing as mp
 
 import numpy as np
 
-from .expert import run_expert_episode
+from mango_core.process_setup import quiet_third_party_logs
+
 from .tasks import task_spec
 
 
@@ -19,10 +20,15 @@ _TASK = None
 
 def _init(name):
     global _TASK
+    quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up; before robosuite
     _TASK = task_spec(name).task_class()
 
 
 def _worker(args):
+    # imported here, not at the top: a spawned worker imports this module before ``_init`` runs, and
+    # the expert imports robosuite, whose import-time advice must find the logs already quieted
+    from .expert import run_expert_episode
+
     seed, noise, jitter, frozen = args
     return run_expert_episode(_TASK, seed, noise, jitter, frozen)
 

@@ -8,10 +8,10 @@ work). The two take the same options and write the same output; bad input exits 
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
+from mango_core.process_setup import prepare_process
 from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
 
 HELP = ("evaluate a trained run, a checkpoint or a scripted policy on a task's five goals: per-goal success, "
@@ -111,7 +111,7 @@ def run(args) -> int:
 
 def main(argv=None) -> int:
     """``python eval/run_goals.py``: this command outside ``mango``, with its own one-line errors."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    prepare_process()
     from mangobench.cli import OneLineErrorParser
 
     p = OneLineErrorParser(prog="run_goals.py", description=HELP)
