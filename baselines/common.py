@@ -11,7 +11,6 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from .encoders import make_encoder
 from .networks import gaussian_log_prob
 
 
@@ -75,11 +74,6 @@ def goal_transitions(s, batch_size: int, cfg) -> dict:
             "rewards": rewards, "masks": masks, "idxs": t}
 
 
-def make_obs_encoder(cfg: EncoderConfig, stack: int, shape: tuple):
-    """A fresh encoder of the config's kind for ``stack`` copies of inputs of ``shape``."""
-    return make_encoder(cfg.encoder, stack, shape, cfg.encoder_dim, cfg.encoder_layer_norm)
-
-
 def expectile_loss(adv: torch.Tensor, diff: torch.Tensor, expectile: float) -> torch.Tensor:
     """L^2_tau: asymmetric squared error; the weight tau applies where the advantage is >= 0."""
     weight = torch.where(adv >= 0, expectile, 1.0 - expectile)
@@ -131,7 +125,8 @@ def check_precision(precision: str) -> str:
     return precision
 
 
-def hidden(cfg) -> tuple[int, ...]:
+def hidden_sizes(cfg) -> tuple[int, ...]:
+    """The hidden layers' widths of the config's MLPs: ``cfg.layers`` layers of ``cfg.hidden`` units."""
     return (cfg.hidden,) * cfg.layers
 
 

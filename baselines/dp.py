@@ -34,7 +34,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .common import Agent, EncoderConfig, make_obs_encoder
+from .common import Agent, EncoderConfig
+from .encoders import make_encoder
 from .networks import StackedLinear
 
 
@@ -209,7 +210,7 @@ class DP(Agent):
         from diffusers.schedulers import DDIMScheduler, DDPMScheduler
 
         n, a = spec.num_agents, spec.action_dim
-        encoder = make_obs_encoder(cfg, n, spec.obs_shape)
+        encoder = make_encoder(cfg, n, spec.obs_shape)
         cond_dim = encoder.out_dim * (cfg.n_obs_steps + int(cfg.goal_conditioned))
         unet = ConditionalUnet1D(n, a, cond_dim, tuple(cfg.down_dims), cfg.kernel_size, cfg.n_groups, cfg.step_embed_dim)
         self.model = ChunkDenoiser(encoder, unet)

@@ -1,5 +1,6 @@
 """Observation encoders, handed to every network that reads an observation or a goal (OGBench's
-``utils/encoders.py``): a registry of encoder modules (``ENCODERS``, chosen by the config's ``encoder``) and
+``utils/encoders.py``): a registry of encoder modules (``ENCODERS``, chosen by the config's ``encoder``: the
+state-vector ``mlp`` input and the ``impala_small`` CNN), ``make_encoder``, which builds the config's kind, and
 ``GCEncoder``, which joins a state, a goal and a concat encoder into one feature vector.
 
 Inputs are stacked over agents: state vectors (S, B, d) float, or images (S, B, H, W, C) uint8 that become
@@ -16,12 +17,29 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .networks import StackedLayerNorm, StackedLinear, VectorInput, fuse
+from .networks import StackedLayerNorm, StackedLinear, fuse
 
 
 def fused_shape(shape: tuple) -> tuple:
     """Shape of ``fuse(obs, goal)`` for observations of ``shape``."""
     return tuple(shape[:-1]) + (2 * shape[-1],)
+
+
+class VectorInput(nn.Module):
+    """The ``mlp`` encoder: the MLPs read a state vector (S, B, d) as it is, so its ``out_dim`` is d.
+
+    It takes the image encoders' ``out_dim`` and ``layer_norm`` settings, so that every registered encoder is
+    built alike, and ignores them: a vector has no features to compress or normalize."""
+
+    def __init__(self, stack: int, shape: tuple, out_dim: int | None = None, layer_norm: bool = False):
+        super().__init__()
+        if len(shape) != 1:
+            raise ValueError(f"encoder 'mlp' reads state vectors, got observations of shape {tuple(shape)}; "
+                             "use --set encoder=impala_small for images")
+        self.out_dim = int(shape[0])
+
+    def forward(self, x):
+        return x
 
 
 def _xavier_conv_(conv: nn.Conv2d) -> nn.Conv2d:
@@ -93,14 +111,12 @@ class ImpalaEncoder(nn.Module):
 ENCODERS = {"mlp": VectorInput, "impala_small": ImpalaEncoder}
 
 
-def make_encoder(name: str, stack: int, shape: tuple, out_dim: int = 512, layer_norm: bool = False) -> nn.Module:
-    """Encoder ``name`` for ``stack`` copies of inputs of ``shape``; it has an ``out_dim`` attribute.
-    ``layer_norm``: a LayerNorm on an image encoder's output features (state vectors pass through as they are)."""
-    if name not in ENCODERS:
-        raise ValueError(f"unknown encoder {name!r}; choose one of {', '.join(ENCODERS)}")
-    if name == "mlp":
-        return VectorInput(stack, tuple(shape), out_dim=out_dim)
-    return ENCODERS[name](stack, tuple(shape), out_dim=out_dim, layer_norm=layer_norm)
+def make_encoder(cfg, stack: int, shape: tuple) -> nn.Module:
+    """A fresh encoder of ``cfg.encoder``'s kind (with ``cfg.encoder_dim`` outputs and ``cfg.encoder_layer_norm``,
+    the fields of ``EncoderConfig``) for ``stack`` copies of inputs of ``shape``; it has an ``out_dim`` attribute."""
+    if cfg.encoder not in ENCODERS:
+        raise ValueError(f"unknown encoder {cfg.encoder!r}; choose one of {', '.join(ENCODERS)}")
+    return ENCODERS[cfg.encoder](stack, tuple(shape), out_dim=cfg.encoder_dim, layer_norm=cfg.encoder_layer_norm)
 
 
 class GCEncoder(nn.Module):

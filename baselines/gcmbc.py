@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, EncoderConfig, hidden, make_obs_encoder
-from .encoders import GCEncoder, fused_shape
+from .common import Agent, EncoderConfig, hidden_sizes
+from .encoders import GCEncoder, fused_shape, make_encoder
 from .networks import GaussianActor
 
 
@@ -36,8 +36,8 @@ class GCMBC(Agent):
     def __init__(self, spec, cfg: GCMBCConfig):
         super().__init__(spec, cfg)
         n = spec.num_agents
-        self.actor_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(spec.obs_shape)))
-        self.actor = GaussianActor(n, self.actor_encoder.out_dim, hidden(cfg), spec.action_dim,
+        self.actor_encoder = GCEncoder(concat=make_encoder(cfg, n, fused_shape(spec.obs_shape)))
+        self.actor = GaussianActor(n, self.actor_encoder.out_dim, hidden_sizes(cfg), spec.action_dim,
                                    cfg.const_std, cfg.actor_layer_norm)
 
     def sample(self, s, batch_size):

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, EncoderConfig, ValueGoalConfig, goal_transitions, hidden, make_obs_encoder
-from .encoders import GCEncoder, fused_shape
+from .common import Agent, EncoderConfig, ValueGoalConfig, goal_transitions, hidden_sizes
+from .encoders import GCEncoder, fused_shape, make_encoder
 from .networks import StackedMLP, repeat_stack
 
 
@@ -61,10 +61,10 @@ class TwinCritic(torch.nn.Module):
     def __init__(self, cfg, spec, ensemble=2):
         super().__init__()
         n = spec.num_agents
-        self.encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(spec.obs_shape)))
+        self.encoder = GCEncoder(concat=make_encoder(cfg, n, fused_shape(spec.obs_shape)))
         # Q^1 on its own (it alone drives the actor and the rectification), the other members stacked
-        self.first = StackedMLP(n, self.encoder.out_dim + spec.action_dim, hidden(cfg), 1)
-        self.rest = StackedMLP(n * (ensemble - 1), self.encoder.out_dim + spec.action_dim, hidden(cfg), 1)
+        self.first = StackedMLP(n, self.encoder.out_dim + spec.action_dim, hidden_sizes(cfg), 1)
+        self.rest = StackedMLP(n * (ensemble - 1), self.encoder.out_dim + spec.action_dim, hidden_sizes(cfg), 1)
         self.stack, self.ensemble = n, ensemble
 
     def _inputs(self, obs, goals, actions, feats):
@@ -120,8 +120,8 @@ class GCOMAR(Agent):
         n = spec.num_agents
         self.critic = TwinCritic(cfg, spec)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(spec.obs_shape)))
-        self.actor = StackedMLP(n, self.actor_encoder.out_dim, hidden(cfg), spec.action_dim, layer_norm=False,
+        self.actor_encoder = GCEncoder(concat=make_encoder(cfg, n, fused_shape(spec.obs_shape)))
+        self.actor = StackedMLP(n, self.actor_encoder.out_dim, hidden_sizes(cfg), spec.action_dim, layer_norm=False,
                                 final_init_scale=1e-2)
 
     def policy(self, obs, goals):

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, EncoderConfig, ValueGoalConfig, goal_transitions, hidden, make_obs_encoder
-from .encoders import GCEncoder, fused_shape
+from .common import Agent, EncoderConfig, ValueGoalConfig, goal_transitions, hidden_sizes
+from .encoders import GCEncoder, fused_shape, make_encoder
 from .networks import GaussianActor, StackedMLP
 
 
@@ -55,8 +55,8 @@ class LocalCritic(torch.nn.Module):
     def __init__(self, cfg, spec, action_dim: int):
         super().__init__()
         n = spec.num_agents
-        self.encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(spec.obs_shape)))
-        self.mlp = StackedMLP(n, self.encoder.out_dim + action_dim, hidden(cfg), 1)
+        self.encoder = GCEncoder(concat=make_encoder(cfg, n, fused_shape(spec.obs_shape)))
+        self.mlp = StackedMLP(n, self.encoder.out_dim + action_dim, hidden_sizes(cfg), 1)
 
     def forward(self, obs, goals, actions=None):
         x = self.encoder(obs, goals)
@@ -70,7 +70,7 @@ class Mixer(torch.nn.Module):
 
     def __init__(self, cfg, spec):
         super().__init__()
-        self.encoder = make_obs_encoder(cfg, 1, spec.global_obs_shape)
+        self.encoder = make_encoder(cfg, 1, spec.global_obs_shape)
         self.mlp = StackedMLP(1, self.encoder.out_dim, (cfg.mix_hidden,), spec.num_agents + 1)
         self.num_agents = spec.num_agents
 
@@ -107,8 +107,8 @@ class GCOMIGA(Agent):
         self.v = LocalCritic(cfg, spec, 0)
         self.mixer = Mixer(cfg, spec)
         self.target_mixer = copy.deepcopy(self.mixer).requires_grad_(False)
-        self.actor_encoder = GCEncoder(concat=make_obs_encoder(cfg, spec.num_agents, fused_shape(spec.obs_shape)))
-        self.actor = GaussianActor(spec.num_agents, self.actor_encoder.out_dim, hidden(cfg), spec.action_dim,
+        self.actor_encoder = GCEncoder(concat=make_encoder(cfg, spec.num_agents, fused_shape(spec.obs_shape)))
+        self.actor = GaussianActor(spec.num_agents, self.actor_encoder.out_dim, hidden_sizes(cfg), spec.action_dim,
                                    cfg.const_std, cfg.actor_layer_norm)
 
     def sample(self, s, batch_size):

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, hidden, make_obs_encoder
-from .encoders import fused_shape
+from .common import Agent, hidden_sizes
+from .encoders import fused_shape, make_encoder
 from .ihiql import IHIQL, IMAGE_KEYS, IHIQLConfig, add_hierarchical_actors, goal_value
 from .networks import GoalRep
 
@@ -48,10 +48,10 @@ class HIQLCTDE(Agent):
 
     def __init__(self, spec, cfg: HIQLCTDEConfig):
         super().__init__(spec, cfg)
-        n, d, r, shape = spec.num_agents, spec.obs_dim, cfg.rep_dim, spec.obs_shape
-        self.value = goal_value(cfg, 1, spec.global_obs_dim, spec.global_obs_shape)  # V(o, phi^global(o, g))
+        n, r, shape = spec.num_agents, cfg.rep_dim, spec.obs_shape
+        self.value = goal_value(cfg, 1, spec.global_obs_shape)  # V(o, phi^global(o, g))
         self.target_value = copy.deepcopy(self.value).requires_grad_(False)
-        self.local_rep = GoalRep(n, d, hidden(cfg), r, encoder=make_obs_encoder(cfg, n, fused_shape(shape)))
+        self.local_rep = GoalRep(n, hidden_sizes(cfg), r, encoder=make_encoder(cfg, n, fused_shape(shape)))
         add_hierarchical_actors(self, spec, cfg)
 
     def sample(self, s, batch_size):

@@ -24,8 +24,8 @@ import torch
 import torch.nn.functional as F
 from torch.func import functional_call
 
-from .common import Agent, EncoderConfig, awr_diagnostics, awr_weights, hidden, make_obs_encoder
-from .encoders import GCEncoder, fused_shape
+from .common import Agent, EncoderConfig, awr_diagnostics, awr_weights, hidden_sizes
+from .encoders import GCEncoder, fused_shape, make_encoder
 from .networks import BilinearCritic, GaussianActor, gaussian_log_prob
 
 
@@ -66,16 +66,16 @@ class ICRL(Agent):
         if cfg.actor_loss not in ("ddpgbc", "awr"):
             raise ValueError(f"ICRL actor_loss must be 'ddpgbc' or 'awr', got {cfg.actor_loss!r}")
         super().__init__(spec, cfg)
-        n, d, a, shape = spec.num_agents, spec.obs_dim, spec.action_dim, spec.obs_shape
+        n, a, shape = spec.num_agents, spec.action_dim, spec.obs_shape
 
         def critic(action_dim, ensemble):
-            return BilinearCritic(n, d, action_dim, hidden(cfg), cfg.latent_dim, ensemble=ensemble,
-                                  state_encoder=make_obs_encoder(cfg, n, shape), goal_encoder=make_obs_encoder(cfg, n, shape))
+            return BilinearCritic(n, action_dim, hidden_sizes(cfg), cfg.latent_dim, ensemble=ensemble,
+                                  state_encoder=make_encoder(cfg, n, shape), goal_encoder=make_encoder(cfg, n, shape))
 
         self.critic = critic(a, 2)
         self.value = critic(0, 1) if cfg.actor_loss == "awr" else None
-        self.actor_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(shape)))
-        self.actor = GaussianActor(n, self.actor_encoder.out_dim, hidden(cfg), a, cfg.const_std, cfg.actor_layer_norm)
+        self.actor_encoder = GCEncoder(concat=make_encoder(cfg, n, fused_shape(shape)))
+        self.actor = GaussianActor(n, self.actor_encoder.out_dim, hidden_sizes(cfg), a, cfg.const_std, cfg.actor_layer_norm)
 
     def sample(self, s, batch_size):
         c = self.cfg

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, EncoderConfig, expectile_loss, hidden, hierarchical_actor_losses, make_obs_encoder
-from .encoders import GCEncoder, fused_shape
+from .common import Agent, EncoderConfig, expectile_loss, hidden_sizes, hierarchical_actor_losses
+from .encoders import GCEncoder, fused_shape, make_encoder
 from .networks import GaussianActor, GoalValue, length_normalize
 
 
@@ -61,7 +61,7 @@ class IHIQL(Agent):
 
     def __init__(self, spec, cfg: IHIQLConfig):
         super().__init__(spec, cfg)
-        self.value = goal_value(cfg, spec.num_agents, spec.obs_dim, spec.obs_shape)
+        self.value = goal_value(cfg, spec.num_agents, spec.obs_shape)
         self.target_value = copy.deepcopy(self.value).requires_grad_(False)
         add_hierarchical_actors(self, spec, cfg)
 
@@ -140,18 +140,19 @@ def add_hierarchical_actors(agent, spec, cfg):
     """HIQL's decentralized policies, per agent: pi^l on [s^l(o), phi] (the subgoal's phi comes from the
     agent's representation) and pi^h on the early-fused o ‖ g, predicting a rep_dim subgoal representation."""
     n, r, shape = spec.num_agents, cfg.rep_dim, spec.obs_shape
-    agent.low_encoder = make_obs_encoder(cfg, n, shape)
-    agent.low_actor = GaussianActor(n, agent.low_encoder.out_dim + r, hidden(cfg), spec.action_dim, cfg.const_std,
+    agent.low_encoder = make_encoder(cfg, n, shape)
+    agent.low_actor = GaussianActor(n, agent.low_encoder.out_dim + r, hidden_sizes(cfg), spec.action_dim, cfg.const_std,
                                     cfg.actor_layer_norm)
-    agent.high_encoder = GCEncoder(concat=make_obs_encoder(cfg, n, fused_shape(shape)))
-    agent.high_actor = GaussianActor(n, agent.high_encoder.out_dim, hidden(cfg), r, cfg.const_std, cfg.actor_layer_norm)
+    agent.high_encoder = GCEncoder(concat=make_encoder(cfg, n, fused_shape(shape)))
+    agent.high_actor = GaussianActor(n, agent.high_encoder.out_dim, hidden_sizes(cfg), r, cfg.const_std, cfg.actor_layer_norm)
 
 
 IMAGE_KEYS = ("obs", "next_obs", "value_goals", "low_goals", "high_goals", "high_targets")
 
 
-def goal_value(cfg, stack, obs_dim, shape):
-    """V(s^V(o), phi(o, g)) with the config's encoders: IHIQL's per-agent value, HIQL-CTDE's global one."""
-    return GoalValue(stack, obs_dim, hidden(cfg), cfg.rep_dim, ensemble=2,
-                     state_encoder=make_obs_encoder(cfg, stack, shape),
-                     rep_encoder=make_obs_encoder(cfg, stack, fused_shape(shape)))
+def goal_value(cfg, stack, shape):
+    """V(s^V(o), phi(o, g)) with the config's encoders for inputs of ``shape``: IHIQL's per-agent value,
+    HIQL-CTDE's global one."""
+    return GoalValue(stack, hidden_sizes(cfg), cfg.rep_dim, ensemble=2,
+                     state_encoder=make_encoder(cfg, stack, shape),
+                     rep_encoder=make_encoder(cfg, stack, fused_shape(shape)))

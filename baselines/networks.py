@@ -176,28 +176,14 @@ def fuse(obs: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
     return torch.cat([obs, goals], -1)
 
 
-class VectorInput(nn.Module):
-    """The ``mlp`` encoder: MLPs read a state vector (S, B, d) as it is."""
-
-    def __init__(self, stack: int, shape: tuple, out_dim: int | None = None):
-        super().__init__()
-        if len(shape) != 1:
-            raise ValueError(f"encoder 'mlp' reads state vectors, got observations of shape {tuple(shape)}; "
-                             "use --set encoder=impala_small for images")
-        self.out_dim = int(shape[0])
-
-    def forward(self, x):
-        return x
-
-
 class GoalRep(nn.Module):
     """phi(o, g) = normalize(MLP(encoder(o ‖ g))): HIQL's subgoal representation, length-normalized to ``rep_dim``.
 
-    ``encoder`` reads the early-fused pair (default: the raw vector ``[o, g]`` of 2 x ``obs_dim``)."""
+    ``encoder`` (from ``encoders.make_encoder``) reads the early-fused pair: for state vectors the raw ``[o, g]``."""
 
-    def __init__(self, stack, obs_dim, hidden_dims, rep_dim, layer_norm=True, encoder=None):
+    def __init__(self, stack, hidden_dims, rep_dim, *, encoder, layer_norm=True):
         super().__init__()
-        self.encoder = encoder if encoder is not None else VectorInput(stack, (2 * obs_dim,))
+        self.encoder = encoder
         self.mlp = StackedMLP(stack, self.encoder.out_dim, hidden_dims, rep_dim, layer_norm=layer_norm)
 
     def forward(self, obs, goals):
@@ -207,16 +193,15 @@ class GoalRep(nn.Module):
 class GoalValue(nn.Module):
     """V(s(o), phi(o, g)) with an ensemble of ``ensemble`` heads sharing one goal representation.
 
-    ``state_encoder`` s (default: the observation vector itself) and the goal representation's encoder come
-    from the algorithm's config. ``forward`` returns values (S, E, B) and the representation (S, B, rep_dim),
+    ``state_encoder`` s (of o) and ``rep_encoder`` (of the fused o ‖ g, for the goal representation) come from
+    the algorithm's config. ``forward`` returns values (S, E, B) and the representation (S, B, rep_dim),
     so callers can reuse it; ``state`` passes features ``s(o)`` computed earlier in the step.
     """
 
-    def __init__(self, stack, obs_dim, hidden_dims, rep_dim, ensemble=2, layer_norm=True, state_encoder=None,
-                 rep_encoder=None):
+    def __init__(self, stack, hidden_dims, rep_dim, *, state_encoder, rep_encoder, ensemble=2, layer_norm=True):
         super().__init__()
-        self.state_encoder = state_encoder if state_encoder is not None else VectorInput(stack, (obs_dim,))
-        self.goal_rep = GoalRep(stack, obs_dim, hidden_dims, rep_dim, layer_norm, encoder=rep_encoder)
+        self.state_encoder = state_encoder
+        self.goal_rep = GoalRep(stack, hidden_dims, rep_dim, encoder=rep_encoder, layer_norm=layer_norm)
         self.heads = StackedMLP(stack * ensemble, self.state_encoder.out_dim + rep_dim, hidden_dims, 1,
                                 layer_norm=layer_norm)
         self.stack, self.ensemble = stack, ensemble
@@ -235,16 +220,15 @@ class GoalValue(nn.Module):
 class BilinearCritic(nn.Module):
     """Contrastive critic f(o, [a], g) = phi(s(o), a)^T psi(e(g)) / sqrt(d), an ensemble per agent (CRL, eq. 3).
 
-    The state encoder s and goal encoder e (default: the vectors themselves) are shared by the ensemble's
-    members, as in OGBench's CRL; observation and goal are encoded apart. ``phi_psi`` returns phi and psi
-    (S, E, B, d); ``logits`` all B x B pairs (S, E, B, B); ``state`` passes ``s(o)`` computed earlier.
+    The state encoder s and goal encoder e are shared by the ensemble's members, as in OGBench's CRL;
+    observation and goal are encoded apart. ``phi_psi`` returns phi and psi (S, E, B, d); ``logits`` all
+    B x B pairs (S, E, B, B); ``state`` passes ``s(o)`` computed earlier.
     """
 
-    def __init__(self, stack, obs_dim, action_dim, hidden_dims, latent_dim, ensemble=2, layer_norm=True,
-                 state_encoder=None, goal_encoder=None):
+    def __init__(self, stack, action_dim, hidden_dims, latent_dim, *, state_encoder, goal_encoder, ensemble=2,
+                 layer_norm=True):
         super().__init__()
-        self.state_encoder = state_encoder if state_encoder is not None else VectorInput(stack, (obs_dim,))
-        self.goal_encoder = goal_encoder if goal_encoder is not None else VectorInput(stack, (obs_dim,))
+        self.state_encoder, self.goal_encoder = state_encoder, goal_encoder
         self.phi = StackedMLP(stack * ensemble, self.state_encoder.out_dim + action_dim, hidden_dims, latent_dim,
                               layer_norm=layer_norm)
         self.psi = StackedMLP(stack * ensemble, self.goal_encoder.out_dim, hidden_dims, latent_dim, layer_norm=layer_norm)

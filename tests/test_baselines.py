@@ -13,7 +13,7 @@ from baselines.gcomiga import GCOMIGA, GCOMIGAConfig
 from baselines.hiql_ctde import HIQLCTDE, HIQLCTDEConfig
 from baselines.icrl import ICRL, ICRLConfig, contrastive_loss
 from baselines.ihiql import IHIQL, IHIQLConfig
-from baselines.encoders import ImpalaEncoder
+from baselines.encoders import ImpalaEncoder, VectorInput
 from baselines.networks import GoalValue, StackedMLP
 from baselines.sampler import GoalSampler
 from mangobench.multiagent_dataset import MultiAgentDataset
@@ -234,7 +234,7 @@ def test_bf16_autocast_losses_match_fp32_and_keep_float32_state(cls, cfg):
     agent.precision = "bf16"
     with agent.autocast():
         loss16, _ = agent.losses(batch)
-        v, rep = GoalValue(2, 3, (64,), 10)(torch.randn(2, 8, 3), torch.randn(2, 8, 3))
+        v, rep = state_goal_value(2, 3, (64,), 10)(torch.randn(2, 8, 3), torch.randn(2, 8, 3))
         assert torch.is_autocast_enabled("cpu")
     assert loss16.dtype == torch.float32 and v.dtype == rep.dtype == torch.float32
     assert not torch.equal(loss16, loss32)  # the matmuls did run in bfloat16
@@ -286,8 +286,14 @@ def test_stacked_mlp_fold_equals_layer_by_layer(layer_norm, out_dim):
         assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
 
 
+def state_goal_value(stack, obs_dim, hidden_dims, rep_dim):
+    """A two-head GoalValue over state vectors: the ``mlp`` encoders of o and of the fused o ‖ g."""
+    return GoalValue(stack, hidden_dims, rep_dim, state_encoder=VectorInput(stack, (obs_dim,)),
+                     rep_encoder=VectorInput(stack, (2 * obs_dim,)), ensemble=2)
+
+
 def test_goal_value_ensemble_shapes():
-    v, rep = GoalValue(2, 3, (8,), 10, ensemble=2)(torch.randn(2, 6, 3), torch.randn(2, 6, 3))
+    v, rep = state_goal_value(2, 3, (8,), 10)(torch.randn(2, 6, 3), torch.randn(2, 6, 3))
     assert v.shape == (2, 2, 6) and rep.shape == (2, 6, 10)
     assert torch.allclose(rep.norm(dim=-1), torch.full((2, 6), math.sqrt(10)), atol=1e-4)
 
