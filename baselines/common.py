@@ -131,7 +131,7 @@ def hidden_sizes(cfg) -> tuple[int, ...]:
 
 
 class Agent(nn.Module):
-    """Base class: subclasses build networks in ``__init__``, then define ``sample``, ``losses`` and ``act``.
+    """Base class: subclasses build networks in ``__init__``, then define ``make_batch``, ``losses`` and ``act``.
 
     ``update`` runs one gradient step over all agents at once (their losses are summed; parameters are
     disjoint per agent, so each agent's gradient is that of its own loss).
@@ -186,7 +186,8 @@ class Agent(nn.Module):
     def prepare(self, sampler, total_steps: int):
         """Called once the dataset is known, before training or resuming (e.g. DP's action normalizer)."""
 
-    def sample(self, sampler, batch_size: int) -> dict:
+    def make_batch(self, sampler, batch_size: int) -> dict:
+        """One training batch drawn from ``sampler`` (a ``GoalSampler``): the tensors ``losses`` reads."""
         raise NotImplementedError
 
     def losses(self, batch: dict) -> tuple[torch.Tensor, dict]:

@@ -241,7 +241,7 @@ class DP(Agent):
     def unnormalize(self, x):
         return (x + 1.0) * 0.5 * (self.action_high - self.action_low) + self.action_low
 
-    def sample(self, s, batch_size):
+    def make_batch(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
         before = c.n_obs_steps - 1

@@ -40,7 +40,7 @@ class GCMBC(Agent):
         self.actor = GaussianActor(n, self.actor_encoder.out_dim, hidden_sizes(cfg), spec.action_dim,
                                    cfg.const_std, cfg.actor_layer_norm)
 
-    def sample(self, s, batch_size):
+    def make_batch(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
         g = s.goal_idxs(t, c.actor_p_curgoal, c.actor_p_trajgoal, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)

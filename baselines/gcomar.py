@@ -127,7 +127,7 @@ class GCOMAR(Agent):
     def policy(self, obs, goals):
         return torch.tanh(self.actor(self.actor_encoder(obs, goals)).float())
 
-    def sample(self, s, batch_size):
+    def make_batch(self, s, batch_size):
         batch = goal_transitions(s, batch_size, self.cfg)
         del batch["idxs"]
         return s.augment(batch, ("obs", "next_obs", "goals"), self.cfg.p_aug)

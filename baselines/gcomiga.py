@@ -111,7 +111,7 @@ class GCOMIGA(Agent):
         self.actor = GaussianActor(spec.num_agents, self.actor_encoder.out_dim, hidden_sizes(cfg), spec.action_dim,
                                    cfg.const_std, cfg.actor_layer_norm)
 
-    def sample(self, s, batch_size):
+    def make_batch(self, s, batch_size):
         batch = goal_transitions(s, batch_size, self.cfg)
         t = batch.pop("idxs")
         batch.update(global_obs=s.global_obs(t).unsqueeze(0), global_next_obs=s.global_obs(t + 1).unsqueeze(0))  # (1, B, ...)

@@ -54,7 +54,7 @@ class HIQLCTDE(Agent):
         self.local_rep = GoalRep(n, hidden_sizes(cfg), r, encoder=make_encoder(cfg, n, fused_shape(shape)))
         add_hierarchical_actors(self, spec, cfg)
 
-    def sample(self, s, batch_size):
+    def make_batch(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
         vg = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal, c.value_geom_sample, c.discount)

@@ -77,7 +77,7 @@ class ICRL(Agent):
         self.actor_encoder = GCEncoder(concat=make_encoder(cfg, n, fused_shape(shape)))
         self.actor = GaussianActor(n, self.actor_encoder.out_dim, hidden_sizes(cfg), a, cfg.const_std, cfg.actor_layer_norm)
 
-    def sample(self, s, batch_size):
+    def make_batch(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
         vg = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal, c.value_geom_sample, c.discount)

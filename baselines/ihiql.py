@@ -65,7 +65,7 @@ class IHIQL(Agent):
         self.target_value = copy.deepcopy(self.value).requires_grad_(False)
         add_hierarchical_actors(self, spec, cfg)
 
-    def sample(self, s, batch_size):
+    def make_batch(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
         value_goal = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal,

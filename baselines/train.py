@@ -219,7 +219,7 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
 
     agent.train()
     while step < config["steps"]:
-        info = agent.update(agent.sample(sampler, config["batch_size"]))
+        info = agent.update(agent.make_batch(sampler, config["batch_size"]))
         step += 1
         bar.update(1)
         if step % config["log_every"] == 0 or step == config["steps"]:

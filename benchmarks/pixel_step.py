@@ -78,7 +78,7 @@ def record_encoder_calls(agent, sampler, batch_size):
 
     encoders.ImpalaEncoder.forward = spy
     try:
-        agent.update(agent.sample(sampler, batch_size))
+        agent.update(agent.make_batch(sampler, batch_size))
     finally:
         encoders.ImpalaEncoder.forward = original
     return calls
@@ -134,7 +134,7 @@ def run(args, device, sync):
             sync()
             t = time.perf_counter()
             for _ in range(args.steps):
-                agent.update(agent.sample(sampler, batch))
+                agent.update(agent.make_batch(sampler, batch))
             sync()
             times[k].append((time.perf_counter() - t) / args.steps)
             floors[k].append(floor_seconds(calls, precision, device, sync, rounds=1))

@@ -62,8 +62,8 @@ class LoopIHIQL:
             a.precision = precision
             a.configure_optimizer()
 
-    def sample(self, sampler, batch_size):
-        return self.agents[0].sample(sampler, batch_size)
+    def make_batch(self, sampler, batch_size):
+        return self.agents[0].make_batch(sampler, batch_size)
 
     def update(self, batch):
         for i, a in enumerate(self.agents):
@@ -74,7 +74,7 @@ def timed(agent, sampler, batch_size, steps):
     sync()
     t = CLOCK()
     for _ in range(steps):
-        agent.update(agent.sample(sampler, batch_size))
+        agent.update(agent.make_batch(sampler, batch_size))
     sync()
     return steps / (CLOCK() - t)
 
@@ -85,7 +85,7 @@ def sync():
 
 
 def step_flops(agent, sampler, batch_size):
-    batch = agent.sample(sampler, batch_size)
+    batch = agent.make_batch(sampler, batch_size)
     with FlopCounterMode(display=False) as fc:
         agent.update(batch)
     return fc.get_total_flops()
@@ -109,7 +109,7 @@ def breakdown(agent, sampler, batch_size, steps):
     phases = {k: [] for k in ("sample", "forward", "backward", "adam", "target")}
     for _ in range(steps):
         marks = [CLOCK()]
-        batch = agent.sample(sampler, batch_size)
+        batch = agent.make_batch(sampler, batch_size)
         sync(), marks.append(CLOCK())
         with agent.autocast():
             loss, _ = agent.losses(batch)

@@ -81,7 +81,7 @@ def test_ctde_value_is_trained_on_global_observations():
     ds = toy_dataset()
     s = GoalSampler(ds, seed=0)
     agent = HIQLCTDE(Spec.from_sampler(s), HIQLCTDEConfig(hidden=16, layers=1))
-    batch = agent.sample(s, 8)
+    batch = agent.make_batch(s, 8)
     assert batch["g_obs"].shape == (1, 8, 6)  # the global observation, both agents' parts
     base, _ = agent.losses(batch)
     batch2 = dict(batch, g_obs=batch["g_obs"].clone())
@@ -94,7 +94,7 @@ def test_ddpgbc_term_hand_formula_and_frozen_critic():
     ds = toy_dataset()
     s = GoalSampler(ds, seed=0)
     agent = ICRL(Spec.from_sampler(s), ICRLConfig(hidden=16, layers=1, latent_dim=8, alpha=0.3))
-    batch = agent.sample(s, 16)
+    batch = agent.make_batch(s, 16)
     loss, info = agent.actor_loss(batch)
     x = torch.cat([batch["obs"], batch["actor_goals"]], -1)
     with torch.no_grad():
@@ -113,7 +113,7 @@ def test_icrl_awr_weights_use_q_minus_v():
     torch.manual_seed(0)
     s = GoalSampler(toy_dataset(), seed=0)
     agent = ICRL(Spec.from_sampler(s), ICRLConfig(hidden=16, layers=1, latent_dim=8, actor_loss="awr", alpha=3.0))
-    batch = agent.sample(s, 16)
+    batch = agent.make_batch(s, 16)
     loss, _ = agent.actor_loss(batch)
     with torch.no_grad():
         q = agent.critic(batch["obs"], batch["actor_goals"], batch["actions"]).min(1).values
@@ -183,7 +183,7 @@ def test_goals_are_one_state_seen_by_every_agent():
     ds = toy_dataset()
     s = GoalSampler(ds, seed=0)
     agent = HIQLCTDE(Spec.from_sampler(s), HIQLCTDEConfig(hidden=8, layers=1))
-    b = agent.sample(s, 64)
+    b = agent.make_batch(s, 64)
     # the global goal is exactly the concatenation of the agents' local goals: one relabeled state
     assert torch.equal(b["g_high_goals"][0], torch.cat([b["high_goals"][0], b["high_goals"][1]], -1))
 
@@ -229,7 +229,7 @@ def test_bf16_autocast_losses_match_fp32_and_keep_float32_state(cls, cfg):
     sampler = GoalSampler(toy_dataset(), seed=0)
     agent = cls(Spec.from_sampler(sampler), cfg)
     agent.configure_optimizer()
-    batch = agent.sample(sampler, 64)
+    batch = agent.make_batch(sampler, 64)
     loss32, _ = agent.losses(batch)
     agent.precision = "bf16"
     with agent.autocast():

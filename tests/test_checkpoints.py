@@ -49,7 +49,7 @@ def test_a_training_step_draws_nothing_from_torch_s_global_generator(pm_file):
         agent, sampler = training.build(config, ds)
         before = torch.get_rng_state()
         agent_before = agent.rng.get_state()
-        agent.update(agent.sample(sampler, 8))
+        agent.update(agent.make_batch(sampler, 8))
         assert torch.equal(torch.get_rng_state(), before), f"{algo}'s step drew from torch's global generator"
         if algo in ("dp", "gcomar"):  # the two whose losses draw noise themselves
             assert not torch.equal(agent.rng.get_state(), agent_before), algo

@@ -113,7 +113,7 @@ def test_windows_stop_at_episode_edges_and_crops_move_a_history_together():
     assert w.tolist() == [[0, 0, 1, 2], [9, 10, 11, 12], [47, 48, 49, 49], [50, 50, 51, 52], [98, 99, 99, 99]]
     agent = DP(Spec.from_sampler(s), DPConfig(**TINY, encoder="impala_small", encoder_dim=8, p_aug=1.0))
     agent.prepare(s, 10)
-    batch = agent.sample(s, 16)
+    batch = agent.make_batch(s, 16)
     assert batch["obs"].dtype == torch.uint8 and batch["obs"].shape == (2, 16, 2, 64, 64, 3)
     assert batch["actions"].shape == (2, 16, 8, 8) and batch["goals"].shape == (2, 16, 64, 64, 3)
     images = torch.randint(0, 255, (2, 5, 3, 8, 8, 1), dtype=torch.uint8)

@@ -48,7 +48,7 @@ def test_image_batches_stay_uint8_and_goals_are_the_goal_index_images():
     agent = IHIQL(Spec.from_sampler(s), IHIQLConfig(**PIXELS, subgoal_steps=10, p_aug=0.0))
     assert s.local_obs.dtype == torch.uint8 and s.local_obs.shape == (2, 250, 64, 64, 3)
     assert Spec.from_sampler(s).global_obs_shape == (64, 64, 6)
-    b = agent.sample(s, 32)
+    b = agent.make_batch(s, 32)
     for k in ("obs", "next_obs", "value_goals", "low_goals", "high_goals", "high_targets"):
         assert b[k].dtype == torch.uint8 and b[k].shape == (2, 32, 64, 64, 3), k
     # every goal image is agent i's own camera image at one dataset row, the same row for both agents
@@ -58,7 +58,7 @@ def test_image_batches_stay_uint8_and_goals_are_the_goal_index_images():
         assert torch.equal(b["value_goals"][i], s.local_obs[i, rows[i]])
         assert torch.equal(b["next_obs"][i], s.local_obs[i, b["obs"][i, :, 0, 0, 2].long() - i + 1])
     ctde = HIQLCTDE(Spec.from_sampler(s), HIQLCTDEConfig(**PIXELS, p_aug=0.0))
-    g = ctde.sample(s, 16)
+    g = ctde.make_batch(s, 16)
     assert g["g_obs"].shape == (1, 16, 64, 64, 6) and g["g_obs"].dtype == torch.uint8
     assert torch.equal(g["g_high_goals"][0], torch.cat([g["high_goals"][0], g["high_goals"][1]], -1))
 
@@ -69,7 +69,7 @@ def test_random_crop_probability_and_one_offset_per_sample():
     cropped = 0
     trials = 200
     for _ in range(trials):
-        b = agent.sample(s, 8)
+        b = agent.make_batch(s, 8)
         # uncropped images have pixel (0, 0) = (row 0, col 0); a crop shifts rows/cols by oy-4, ox-4 (clamped)
         dy = b["obs"][..., 4, 4, 0].long() // 4 - 4  # (A, B): row shift seen at pixel (4, 4)
         dx = b["obs"][..., 4, 4, 1].long() // 4 - 4
@@ -111,7 +111,7 @@ def test_every_image_in_a_batch_is_cropped_at_its_sample_s_one_offset(algo):
 
     s = GoalSampler(coded_images(), seed=3)
     agent = cls(Spec.from_sampler(s), dataclasses.replace(cfg, p_aug=1.0))
-    b = agent.sample(s, 16)
+    b = agent.make_batch(s, 16)
     images = {k: v for k, v in b.items() if v.dtype == torch.uint8 and tuple(v.shape[-3:-1]) == (64, 64)}
     assert "obs" in images and len(images) == sum(v.ndim >= 5 for v in b.values()), sorted(b)
     ref = b["obs"]
@@ -146,7 +146,7 @@ def test_pixel_agent_i_acts_on_its_own_images_only_and_trains(cls, cfg):
     assert torch.equal(moved[0], base[0]) and not torch.allclose(moved[1], base[1])
     agent.configure_optimizer()
     before = [p.detach().clone() for p in agent.parameters()]
-    info = agent.update(agent.sample(s, 8))
+    info = agent.update(agent.make_batch(s, 8))
     assert all(np.isfinite(float(v)) for v in info.values())
     assert sum(not torch.equal(a, b) for a, b in zip(before, agent.parameters())) > len(before) // 2
 
@@ -213,7 +213,7 @@ def test_low_actor_rep_grad_decides_whether_the_low_actor_trains_phi_and_its_enc
     on = IHIQL(Spec.from_sampler(s), IHIQLConfig(**PIXELS, subgoal_steps=10, p_aug=0.0, low_actor_rep_grad=True))
     off = IHIQL(Spec.from_sampler(s), IHIQLConfig(**PIXELS, subgoal_steps=10, p_aug=0.0))
     off.load_state_dict(on.state_dict())
-    b = on.sample(s, 16)
+    b = on.make_batch(s, 16)
 
     def phi_grads(agent, loss):
         agent.zero_grad()
@@ -287,7 +287,7 @@ def test_hierarchical_actor_losses_report_the_high_actor_mse_and_each_level_s_es
     s = GoalSampler(coded_images(), seed=0)
     torch.manual_seed(0)
     agent = IHIQL(Spec.from_sampler(s), IHIQLConfig(**PIXELS, subgoal_steps=10, p_aug=0.0))
-    b = agent.sample(s, 16)
+    b = agent.make_batch(s, 16)
     _, info = agent.losses(b)
     for key in ("low_actor/ess", "high_actor/ess", "low_actor/at_cap", "high_actor/at_cap", "value/v_min"):
         assert key in info and torch.isfinite(info[key]), key
