@@ -18,14 +18,13 @@ global o ‖ g (12 channels). Encoders otherwise as in IHIQL.
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, hidden_sizes
+from .common import hidden_sizes
 from .encoders import fused_shape, make_encoder
-from .ihiql import IHIQL, IMAGE_KEYS, IHIQLConfig, add_hierarchical_actors, goal_value
+from .ihiql import IMAGE_KEYS, HIQLAgent, IHIQLConfig, goal_value
 from .networks import GoalRep
 
 
@@ -37,22 +36,18 @@ class HIQLCTDEConfig(IHIQLConfig):
 GLOBAL_KEYS = ("g_obs", "g_next_obs", "g_value_goals", "g_low_goals", "g_high_goals", "g_high_targets")
 
 
-class HIQLCTDE(Agent):
+class HIQLCTDE(HIQLAgent):
+    """IHIQL's parts (``HIQLAgent``) on a centralized value: eq. 9 is eq. 6's ``value_loss`` on a stack of one
+    global value, eqs. 7-8's ``actor_loss`` takes the advantages it gives every agent, and ``act`` runs the
+    same decentralized hierarchical policies."""
+
     Config = HIQLCTDEConfig
-    target_pairs = (("value", "target_value"),)
-    training_only = ("value", "target_value")
-    value_loss = IHIQL.value_loss  # eq. 9 is eq. 6 on a stack of one global value
-    advantages = IHIQL.advantages
-    actor_loss = IHIQL.actor_loss  # eqs. 7-8 on the shared advantages
-    act = IHIQL.act  # decentralized execution: the same hierarchical policies as IHIQL
 
     def __init__(self, spec, cfg: HIQLCTDEConfig):
-        super().__init__(spec, cfg)
+        super().__init__(spec, cfg, goal_value(cfg, 1, spec.global_obs_shape))  # V(o, phi^global(o, g))
         n, r, shape = spec.num_agents, cfg.rep_dim, spec.obs_shape
-        self.value = goal_value(cfg, 1, spec.global_obs_shape)  # V(o, phi^global(o, g))
-        self.target_value = copy.deepcopy(self.value).requires_grad_(False)
         self.local_rep = GoalRep(n, hidden_sizes(cfg), r, encoder=make_encoder(cfg, n, fused_shape(shape)))
-        add_hierarchical_actors(self, spec, cfg)
+        self.add_hierarchical_actors()
 
     def make_batch(self, s, batch_size):
         c = self.cfg

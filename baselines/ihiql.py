@@ -14,6 +14,7 @@ Encoders (OGBench HIQL): V reads a state encoder s^V(o) beside phi(o, g), and ph
 o ‖ g; pi^l reads its own s^l(o) beside phi(o, o^{t+k}); pi^h reads the early-fused o ‖ g. Within a step
 each network encodes each image once: s^V's features of o serve the value loss and (detached) the
 advantages, and phi's no-gradient pairs (advantages, z^{t+k}) go through in one call.
+``HIQLAgent`` holds the value loss, the advantages and the hierarchical actors; HIQL-CTDE inherits them.
 """
 
 from __future__ import annotations
@@ -54,31 +55,31 @@ class IHIQLConfig(EncoderConfig):
     actor_geom_sample: bool = False
 
 
-class IHIQL(Agent):
-    Config = IHIQLConfig
+class HIQLAgent(Agent):
+    """What IHIQL and HIQL-CTDE share: a goal value ``value`` with its target ``target_value`` (eq. 6's loss and
+    eqs. 7-8's advantages, on whatever stack the value has: one per agent, or one global), and the per-agent
+    hierarchical actors (their losses and acting). A subclass passes its value in and then, after any networks
+    of its own, calls ``add_hierarchical_actors``; it defines ``make_batch`` and ``losses``."""
+
     target_pairs = (("value", "target_value"),)
     training_only = ("value", "target_value")
 
-    def __init__(self, spec, cfg: IHIQLConfig):
+    def __init__(self, spec, cfg: IHIQLConfig, value: GoalValue):
         super().__init__(spec, cfg)
-        self.value = goal_value(cfg, spec.num_agents, spec.obs_shape)
-        self.target_value = copy.deepcopy(self.value).requires_grad_(False)
-        add_hierarchical_actors(self, spec, cfg)
+        self.value = value
+        self.target_value = copy.deepcopy(value).requires_grad_(False)
 
-    def make_batch(self, s, batch_size):
-        c = self.cfg
-        t = s.transition_idxs(batch_size)
-        value_goal = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal,
-                                 c.value_geom_sample, c.discount)
-        rewards, masks = s.reward_mask(t, value_goal)
-        high_goal, high_target = s.high_idxs(t, c.subgoal_steps, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
-        batch = {
-            "obs": s.local(t), "next_obs": s.local(t + 1), "actions": s.actions(t),
-            "value_goals": s.local(value_goal), "rewards": rewards, "masks": masks,
-            "low_goals": s.local(s.subgoal_idxs(t, c.subgoal_steps)),
-            "high_goals": s.local(high_goal), "high_targets": s.local(high_target),
-        }
-        return s.augment(batch, IMAGE_KEYS, c.p_aug)
+    def add_hierarchical_actors(self):
+        """HIQL's decentralized policies, per agent: pi^l on [s^l(o), phi] (the subgoal's phi comes from the
+        agent's representation) and pi^h on the early-fused o ‖ g, predicting a rep_dim subgoal representation."""
+        spec, cfg = self.spec, self.cfg
+        n, r, shape = spec.num_agents, cfg.rep_dim, spec.obs_shape
+        self.low_encoder = make_encoder(cfg, n, shape)
+        self.low_actor = GaussianActor(n, self.low_encoder.out_dim + r, hidden_sizes(cfg), spec.action_dim,
+                                       cfg.const_std, cfg.actor_layer_norm)
+        self.high_encoder = GCEncoder(concat=make_encoder(cfg, n, fused_shape(shape)))
+        self.high_actor = GaussianActor(n, self.high_encoder.out_dim, hidden_sizes(cfg), r, cfg.const_std,
+                                        cfg.actor_layer_norm)
 
     def value_loss(self, value, target_value, obs, next_obs, goals, rewards, masks, state=None):
         """Eq. 6 for stacked values (S, E, B); shared with HIQL-CTDE, whose stack is the one global value.
@@ -109,19 +110,6 @@ class IHIQL(Agent):
         v_lo, nv_lo, v_hi, nv_hi = value.head_values(state, rep[:, : 4 * b]).mean(1).split(b, -1)
         return nv_lo - v_lo, nv_hi - v_hi, rep[:, :b], rep[:, 4 * b:] if with_z else None
 
-    def losses(self, batch):
-        obs, next_obs = batch["obs"], batch["next_obs"]
-        obs_state = self.value.state_encoder(obs)
-        value_loss, info = self.value_loss(self.value, self.target_value, obs, next_obs, batch["value_goals"],
-                                           batch["rewards"], batch["masks"], state=obs_state)
-        adv_low, adv_high, low_rep, high_target = self.advantages(
-            self.value, obs, next_obs, batch["low_goals"], batch["high_goals"], batch["high_targets"], obs_state.detach())
-        if self.cfg.low_actor_rep_grad:  # the same phi(o, o^{t+k}), now with the low actor's gradient
-            low_rep = self.value.goal_rep(obs, batch["low_goals"])
-        actor_loss, actor_info = self.actor_loss(batch, low_rep, high_target, adv_low, adv_high)
-        info.update(actor_info)
-        return value_loss + actor_loss, info
-
     def actor_loss(self, batch, low_rep, high_target, adv_low, adv_high):
         """Eqs. 7-8 for the per-agent hierarchical actors, given phi(o, o^{t+k}), the target z and the advantages."""
         c, obs = self.cfg, batch["obs"]
@@ -136,15 +124,40 @@ class IHIQL(Agent):
         return self.low_actor.sample(torch.cat([self.low_encoder(obs), z], -1), temperature, generator).clamp(-1.0, 1.0)
 
 
-def add_hierarchical_actors(agent, spec, cfg):
-    """HIQL's decentralized policies, per agent: pi^l on [s^l(o), phi] (the subgoal's phi comes from the
-    agent's representation) and pi^h on the early-fused o ‖ g, predicting a rep_dim subgoal representation."""
-    n, r, shape = spec.num_agents, cfg.rep_dim, spec.obs_shape
-    agent.low_encoder = make_encoder(cfg, n, shape)
-    agent.low_actor = GaussianActor(n, agent.low_encoder.out_dim + r, hidden_sizes(cfg), spec.action_dim, cfg.const_std,
-                                    cfg.actor_layer_norm)
-    agent.high_encoder = GCEncoder(concat=make_encoder(cfg, n, fused_shape(shape)))
-    agent.high_actor = GaussianActor(n, agent.high_encoder.out_dim, hidden_sizes(cfg), r, cfg.const_std, cfg.actor_layer_norm)
+class IHIQL(HIQLAgent):
+    Config = IHIQLConfig
+
+    def __init__(self, spec, cfg: IHIQLConfig):
+        super().__init__(spec, cfg, goal_value(cfg, spec.num_agents, spec.obs_shape))
+        self.add_hierarchical_actors()
+
+    def make_batch(self, s, batch_size):
+        c = self.cfg
+        t = s.transition_idxs(batch_size)
+        value_goal = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal,
+                                 c.value_geom_sample, c.discount)
+        rewards, masks = s.reward_mask(t, value_goal)
+        high_goal, high_target = s.high_idxs(t, c.subgoal_steps, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
+        batch = {
+            "obs": s.local(t), "next_obs": s.local(t + 1), "actions": s.actions(t),
+            "value_goals": s.local(value_goal), "rewards": rewards, "masks": masks,
+            "low_goals": s.local(s.subgoal_idxs(t, c.subgoal_steps)),
+            "high_goals": s.local(high_goal), "high_targets": s.local(high_target),
+        }
+        return s.augment(batch, IMAGE_KEYS, c.p_aug)
+
+    def losses(self, batch):
+        obs, next_obs = batch["obs"], batch["next_obs"]
+        obs_state = self.value.state_encoder(obs)
+        value_loss, info = self.value_loss(self.value, self.target_value, obs, next_obs, batch["value_goals"],
+                                           batch["rewards"], batch["masks"], state=obs_state)
+        adv_low, adv_high, low_rep, high_target = self.advantages(
+            self.value, obs, next_obs, batch["low_goals"], batch["high_goals"], batch["high_targets"], obs_state.detach())
+        if self.cfg.low_actor_rep_grad:  # the same phi(o, o^{t+k}), now with the low actor's gradient
+            low_rep = self.value.goal_rep(obs, batch["low_goals"])
+        actor_loss, actor_info = self.actor_loss(batch, low_rep, high_target, adv_low, adv_high)
+        info.update(actor_info)
+        return value_loss + actor_loss, info
 
 
 IMAGE_KEYS = ("obs", "next_obs", "value_goals", "low_goals", "high_goals", "high_targets")
