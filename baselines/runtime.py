@@ -1,5 +1,5 @@
 """How a training process runs on its machine, applied once by the trainer (``train.build``): the device
-check, glibc's allocator on CPU, bfloat16's availability and ``--deterministic``."""
+check, torch's thread count, glibc's allocator on CPU, bfloat16's availability and ``--deterministic``."""
 
 from __future__ import annotations
 
@@ -18,13 +18,19 @@ def check_device(device) -> torch.device:
     return device
 
 
-def prepare_process(device, deterministic: bool = False):
-    """The process-wide settings a training run on ``device`` wants, before its first step."""
+def prepare_process(device, deterministic: bool = False, threads: int = 0, precision: str = "fp32"):
+    """The process-wide settings a training run on ``device`` wants, before its first step; ``threads``: torch's
+    intra-op threads (0 keeps torch's default; a bit-exact resume on CPU needs the run's count). ``precision``
+    ``"bf16"`` warns where bfloat16 would be emulated."""
     device = check_device(device)
+    if threads:
+        torch.set_num_threads(int(threads))
     if device.type == "cpu":
         keep_freed_memory()  # no page faults on the step's large activations
     if deterministic:
         use_deterministic_algorithms()
+    if precision == "bf16":
+        warn_if_bf16_emulated(device)
     return device
 
 

@@ -29,7 +29,7 @@ from .checkpoints import (  # noqa: F401  (the run API)
 )
 from .common import Spec, check_precision, check_setting_range, config_from_dict
 from .presets import preset
-from .runtime import prepare_process, warn_if_bf16_emulated
+from .runtime import prepare_process
 from .sampler import GoalSampler
 
 TRAIN_DEFAULTS = {
@@ -69,15 +69,14 @@ def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, override
 
 def build(config: dict, ds):
     """(agent with optimizer, sampler) for a resolved config; the seed fixes initialization and sampling."""
-    device = prepare_process(config["device"], config.get("deterministic", False))
+    precision = check_precision(config.get("precision", "fp32"))  # runs from before the option: fp32
+    device = prepare_process(config["device"], config.get("deterministic", False), config.get("threads", 0), precision)
     torch.manual_seed(config["seed"])
     sampler = GoalSampler(ds, device=device, seed=config["seed"])
     cls = agent_class(config["algo"])
     agent = cls(Spec.from_sampler(sampler), agent_config(cls, config["agent"])).to(device)
     agent.seed_rng(config["seed"] ^ AGENT_RNG_STREAM)
-    agent.precision = check_precision(config.get("precision", "fp32"))  # runs from before the option: fp32
-    if agent.precision == "bf16":
-        warn_if_bf16_emulated(device)
+    agent.precision = precision
     agent.prepare(sampler, config["steps"])
     agent.configure_optimizer()
     return agent, sampler
@@ -165,8 +164,6 @@ def train(config: dict, run_dir, resume: bool = False, progress: bool = True, ds
             return {**json.loads(done.read_text()), "already_finished": True}
     elif ckpt_path.exists():
         raise ValueError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
-    if config["threads"]:
-        torch.set_num_threads(int(config["threads"]))
     if ds is None:
         from mangobench.loading import load_dataset
 
