@@ -15,9 +15,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from mango_core.process_setup import prepare_process
+from mango_core.process_setup import prepare_entry_point
 
-prepare_process()  # before anything imports mujoco
+prepare_entry_point()  # before anything imports mujoco
 
 import numpy as np
 

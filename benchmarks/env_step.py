@@ -9,9 +9,9 @@ timings alternate between the two so machine noise hits both alike. Prints the w
 import argparse
 import time
 
-from mango_core.process_setup import prepare_process
+from mango_core.process_setup import prepare_entry_point
 
-prepare_process()  # before anything imports mujoco
+prepare_entry_point()  # before anything imports mujoco
 
 import numpy as np
 

@@ -11,9 +11,9 @@ either model measured in the same run; the PNG shows a few states side by side (
 import argparse
 import time
 
-from mango_core.process_setup import prepare_process
+from mango_core.process_setup import prepare_entry_point
 
-prepare_process()  # before anything imports mujoco
+prepare_entry_point()  # before anything imports mujoco
 
 import numpy as np
 

@@ -15,9 +15,9 @@ import os
 import platform
 import time
 
-from mango_core.process_setup import prepare_process
+from mango_core.process_setup import prepare_entry_point
 
-prepare_process()  # before anything imports mujoco
+prepare_entry_point()  # before anything imports mujoco
 
 import mujoco
 import numpy as np

@@ -1,7 +1,7 @@
 """What an entry point sets for its whole process, before anything imports the simulators.
 
 Entry points (the ``mango`` CLI, ``eval/run_goals.py``, a sweep cell, the scripts, and the first thing a
-spawned worker runs) call ``prepare_process()``; library modules never change process-wide state on import.
+spawned worker runs) call ``prepare_entry_point()``; library modules never change process-wide state on import.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def quiet_third_party_logs() -> None:
         logger.addFilter(_errors_only)
 
 
-def prepare_process() -> None:
+def prepare_entry_point() -> None:
     """Everything an entry point sets for its process: offscreen GL and quiet third-party logs."""
     use_offscreen_gl()
     quiet_third_party_logs()

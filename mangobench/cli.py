@@ -12,7 +12,7 @@ import importlib
 import os
 import sys
 
-from mango_core.process_setup import prepare_process
+from mango_core.process_setup import prepare_entry_point
 
 # subcommand -> module; later issues add their line here.
 COMMANDS = {
@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    prepare_process()  # offscreen GL and quiet robosuite logs; must precede any mujoco import
+    prepare_entry_point()  # offscreen GL and quiet robosuite logs; must precede any mujoco import
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # argparse has printed its one line (or --help); callers get the exit code

@@ -20,9 +20,9 @@ import sys
 from pathlib import Path
 from xml.etree import ElementTree
 
-from mango_core.process_setup import prepare_process
+from mango_core.process_setup import prepare_entry_point
 
-prepare_process()  # before anything imports mujoco
+prepare_entry_point()  # before anything imports mujoco
 
 import numpy as np
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from mango_core.process_setup import prepare_process
+from mango_core.process_setup import prepare_entry_point
 from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
 
 HELP = ("evaluate a trained run, a checkpoint or a scripted policy on a task's five goals: per-goal success, "
@@ -111,7 +111,7 @@ def run(args) -> int:
 
 def main(argv=None) -> int:
     """``python eval/run_goals.py``: this command outside ``mango``, with its own one-line errors."""
-    prepare_process()
+    prepare_entry_point()
     from mangobench.cli import OneLineErrorParser
 
     p = OneLineErrorParser(prog="run_goals.py", description=HELP)

@@ -21,7 +21,7 @@ import traceback
 from functools import lru_cache, partial
 from pathlib import Path
 
-from mango_core.process_setup import prepare_process
+from mango_core.process_setup import prepare_entry_point
 
 STATUS = "sweep_cell.json"
 EVALUATION = "goals.json"
@@ -173,7 +173,7 @@ def run_cell(name: str, identity: dict, dataset: str, run_dir: str, attempt: str
     """Train and evaluate one cell in ``run_dir``, resuming whatever an earlier attempt left; returns
     ``{"state": "done", ...result}`` or ``{"state": "failed", "error": one line}`` (never raises for the cell's
     own errors: they are the cell's record, and the sweep goes on)."""
-    prepare_process()  # a Ray worker is a fresh process: before anything imports mujoco
+    prepare_entry_point()  # a Ray worker is a fresh process: before anything imports mujoco
     run_dir = Path(run_dir)
     sweep_dir = run_dir.parent
     if not sweep_dir.is_dir():  # a cluster node that does not share the driver's storage
