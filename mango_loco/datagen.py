@@ -23,15 +23,18 @@ import os
 import shutil
 import sys
 import time
-from pathlib import Path
-
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from mango_core.hdf5 import merge_parts
+from mango_core.jobs import check_other_parts, run_jobs
+from mango_core.paths import split_path
 from mango_core.seeds import stream
 
 from . import tasks
+from .dataset_files import FORMAT, default_path, find_file, load_dataset
 from .navigation import subgoal_direction, subgoal_target, unit
 from .ogbench_seeding import ResetSeeds, seeded_reset
 from .oracle import controller_for, dribbler_checkpoint, expert_checkpoint
@@ -315,24 +318,8 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
     Returns ``{"paths": [...], "steps": total steps, "wall_s", "steps_per_s", "reused_parts"}``. An
     interrupted call leaves its finished parts in ``<out>.parts-<hash>/``; the same call again resumes.
     """
-    from mango_core.hdf5 import merge_parts
-    from mango_core.jobs import check_other_parts, run_jobs
-    from mango_core.paths import split_path
-
-    from .dataset_files import FORMAT, default_path
-
     fam, maze_name, kind = tasks.parse(name)
-    full = recipe(name)
-    episodes = full["episodes"] if episodes is None else int(episodes)
-    steps = full["steps"] if steps is None else int(steps)
-    noise = full["noise"] if noise is None else float(noise)
-    val_episodes = episodes // 10 if val_episodes is None else int(val_episodes)
-    for flag, value, low in (("--episodes", episodes, 1), ("--steps", steps, 2), ("--workers", workers, 1),
-                             ("--val-episodes", val_episodes, 0)):
-        if value < low:
-            raise ValueError(f"{flag} must be >= {low}, got {value}")
-    if not (0.0 <= noise < 10.0):
-        raise ValueError(f"--noise must be in [0, 10), got {noise}")
+    episodes, steps, noise, val_episodes = _sizes(name, episodes, steps, noise, val_episodes, workers)
     chunk_episodes = int(chunk_episodes or max(1, CHUNK_STEPS // steps))
     out = Path(out).expanduser() if out is not None else default_path(name)
     if out.suffix not in (".hdf5", ".h5"):
@@ -349,19 +336,9 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
     splits = [("train", episodes)] + ([("val", val_episodes)] if val_episodes else [])
     jobs = [j for split, n in splits for j in plan_jobs(split, n, steps, chunk_episodes, **common)]
     check_other_parts(out, parts_dir)
-    try:
-        result = run_jobs(generate_chunk, jobs, parts_dir, workers=workers, desc=f"datagen {name}", progress=progress)
-    except BaseException:
-        done = len([p for p in parts_dir.glob("*.hdf5") if ".tmp-" not in p.name]) if parts_dir.is_dir() else 0
-        if done:
-            print(f"datagen {name}: stopped; {done}/{len(jobs)} finished parts kept in {parts_dir}, "
-                  "the same command resumes from them", file=sys.stderr)
-        else:  # nothing to resume: no folder left behind
-            shutil.rmtree(parts_dir, ignore_errors=True)
-        raise
-
-    paths = []
+    result = _run_parts(jobs, parts_dir, workers, name, progress)
     created = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    paths = []
     for split, n in splits:
         parts = [p for j, p in zip(jobs, result["parts"]) if j.kwargs["split"] == split]
         attrs = {
@@ -373,9 +350,7 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
             "small_default": bool(small_default), "created_utc": created, "versions": _versions(),
             "command": " ".join(sys.argv), **ctrl,
         }
-        path = split_path(out, split)
-        merge_parts(parts, path, attrs, offset_keys={"episode_ends": "terminals"})
-        paths.append(path)
+        paths.append(merge_parts(parts, split_path(out, split), attrs, offset_keys={"episode_ends": "terminals"}))
     if not val_episodes:  # a -val file left from an earlier run would no longer match this train file
         split_path(out, "val").unlink(missing_ok=True)
     if not keep_parts:
@@ -385,11 +360,40 @@ def generate(name: str, episodes=None, steps=None, noise=None, seed: int = 0, wo
             "reused_parts": result["reused"], "steps_per_s": result["size_run"] / max(result["wall_s"], 1e-9)}
 
 
+def _sizes(name, episodes, steps, noise, val_episodes, workers) -> tuple[int, int, float, int]:
+    """(episodes, steps, noise, val_episodes): the given ones, checked, and OGBench's recipe for the rest."""
+    full = recipe(name)
+    episodes = full["episodes"] if episodes is None else int(episodes)
+    steps = full["steps"] if steps is None else int(steps)
+    noise = full["noise"] if noise is None else float(noise)
+    val_episodes = episodes // 10 if val_episodes is None else int(val_episodes)
+    for flag, value, low in (("--episodes", episodes, 1), ("--steps", steps, 2), ("--workers", workers, 1),
+                             ("--val-episodes", val_episodes, 0)):
+        if value < low:
+            raise ValueError(f"{flag} must be >= {low}, got {value}")
+    if not (0.0 <= noise < 10.0):
+        raise ValueError(f"--noise must be in [0, 10), got {noise}")
+    return episodes, steps, noise, val_episodes
+
+
+def _run_parts(jobs, parts_dir: Path, workers: int, name: str, progress: bool) -> dict:
+    """``run_jobs`` over the generation's jobs; a stopped run keeps its finished parts (the same command
+    resumes from them) or, with none, leaves no folder behind."""
+    try:
+        return run_jobs(generate_chunk, jobs, parts_dir, workers=workers, desc=f"datagen {name}", progress=progress)
+    except BaseException:
+        done = len([p for p in parts_dir.glob("*.hdf5") if ".tmp-" not in p.name]) if parts_dir.is_dir() else 0
+        if done:
+            print(f"datagen {name}: stopped; {done}/{len(jobs)} finished parts kept in {parts_dir}, "
+                  "the same command resumes from them", file=sys.stderr)
+        else:
+            shutil.rmtree(parts_dir, ignore_errors=True)
+        raise
+
+
 def load_or_generate(name: str, agent_conf: str, split: str = "train"):
     """``load_dataset(name, agent_conf, split)``, first generating the quickstart dataset (``generate_small``)
     when the task has no dataset yet."""
-    from .dataset_files import find_file, load_dataset
-
     try:
         find_file(name, split)
     except FileNotFoundError:
@@ -399,8 +403,6 @@ def load_or_generate(name: str, agent_conf: str, split: str = "train"):
 
 def generate_small(name: str, workers: int | None = None) -> Path:
     """The quickstart dataset of a task at its default path (``SMALL_EPISODES`` episodes, 10% validation)."""
-    from .dataset_files import default_path
-
     print(f"{name}: no dataset yet; generating the {SMALL_EPISODES}-episode quickstart dataset at "
           f"{default_path(name)} (run `mango datagen {name}` for the full one)", file=sys.stderr)
     workers = min(2, os.cpu_count() or 1) if workers is None else workers

@@ -323,6 +323,29 @@ def _log_row(done: _Progress, recent: list, evaluation, stats: dict, updates_per
     }
 
 
+class _Rollout:
+    """The env side of training: the current observation, the running episode's return and length, and the
+    last 20 episodes' scores (walking: mean speed along the direction, m/s; dribbling: the shaped return)."""
+
+    def __init__(self, env, cfg: SACConfig, np_rng):
+        self.env, self.cfg, self.np_rng = env, cfg, np_rng
+        self.obs, _ = env.reset(seed=int(np_rng.integers(2**31)))
+        self.ret, self.len, self.recent = 0.0, 0, []
+
+    def step(self, action, buffer, done) -> None:
+        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        # Time-limit truncation is not a terminal state: bootstrap through it.
+        buffer.add(self.obs, action, reward / DT if self.cfg.task == "direction" else reward, next_obs, float(terminated))
+        self.obs, self.ret, self.len = next_obs, self.ret + reward, self.len + 1
+        done.step += 1
+        if terminated or truncated:
+            done.episodes += 1
+            score = self.ret / (self.len * DT) if self.cfg.task == "direction" else self.ret
+            self.recent = (self.recent + [score])[-20:]
+            self.obs, _ = self.env.reset(seed=int(self.np_rng.integers(2**31)))
+            self.ret, self.len = 0.0, 0
+
+
 def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) -> dict:
     """Train (or continue) the expert; returns a summary dict. Stops at ``cfg.total_steps`` env steps.
 
@@ -337,15 +360,10 @@ def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) 
     # After a resume the buffer is empty: refill it with the current policy before updating again.
     warmup_until = done.step + (cfg.learning_starts if resume else 0)
     env = make_task_env(cfg)
-    obs, _ = env.reset(seed=int(np_rng.integers(2**31)))
-    ep_ret, ep_len, recent, stats = 0.0, 0, [], {}
+    rollout = _Rollout(env, cfg, np_rng)
+    stats, n_updates = {}, 0
     t0 = t_updates = time.time()
-    n_updates = 0
-    new_log = not (out / "log.csv").exists()
-    log_file = open(out / "log.csv", "a", newline="")
-    writer = csv.DictWriter(log_file, LOG_FIELDS)
-    if new_log:
-        writer.writeheader()
+    log_file, writer = _open_log(out / "log.csv")
 
     def on_term(signum, frame):  # `kill PID` of a background run: checkpoint, then stop
         raise KeyboardInterrupt
@@ -357,19 +375,9 @@ def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) 
             if done.step < cfg.learning_starts and cfg.random_warmup:
                 action = np_rng.uniform(-1.0, 1.0, ACT_DIM)
             else:
-                action = agent.act(obs)
-            next_obs, reward, terminated, truncated, _ = env.step(action)
-            # Time-limit truncation is not a terminal state: bootstrap through it.
-            buffer.add(obs, action, reward / DT if cfg.task == "direction" else reward, next_obs, float(terminated))
-            obs, ep_ret, ep_len = next_obs, ep_ret + reward, ep_len + 1
-            done.step += 1
+                action = agent.act(rollout.obs)
+            rollout.step(action, buffer, done)
             last = done.step == cfg.total_steps
-            if terminated or truncated:
-                done.episodes += 1
-                # walking: mean speed along the direction (m/s); dribbling: the episode's shaped return
-                recent = (recent + [ep_ret / (ep_len * DT) if cfg.task == "direction" else ep_ret])[-20:]
-                obs, _ = env.reset(seed=int(np_rng.integers(2**31)))
-                ep_ret, ep_len = 0.0, 0
             if done.step > cfg.learning_starts and done.step > warmup_until:
                 stats = agent.update(buffer.sample(cfg.batch_size, agent.device))
                 n_updates += 1
@@ -377,7 +385,7 @@ def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) 
             if evaluate or done.step % cfg.log_every == 0:
                 evaluation = _evaluate_and_keep_best(out, cfg, agent, done) if evaluate else None
                 now = time.time()
-                row = _log_row(done, recent, evaluation, stats, n_updates / max(now - t_updates, 1e-9),
+                row = _log_row(done, rollout.recent, evaluation, stats, n_updates / max(now - t_updates, 1e-9),
                                done.wall_before + now - t0)
                 n_updates, t_updates = 0, now
                 writer.writerow(row)
@@ -396,3 +404,13 @@ def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) 
         env.close()
     return {"step": done.step, "episodes": done.episodes, "best_speed": done.best_speed,
             "wall_s": done.wall_before + time.time() - t0, "out_dir": str(out)}
+
+
+def _open_log(path: Path):
+    """(file, csv writer) appending to the run's log, with the header if the file is new."""
+    new_log = not path.exists()
+    log_file = open(path, "a", newline="")
+    writer = csv.DictWriter(log_file, LOG_FIELDS)
+    if new_log:
+        writer.writeheader()
+    return log_file, writer
