@@ -13,10 +13,10 @@ $(BIN)/mango: pyproject.toml
 
 setup: $(BIN)/mango
 
-# The main job: the committed pixel GCMBC agents on lift-barrier's five sequential goals (table, JSON/CSV, mp4).
+# The main job: the committed pixel IHIQL agents on lift-barrier's five sequential goals (table, JSON/CSV, mp4).
 demo: $(BIN)/mango
-	$(BIN)/python eval/run_goals.py --checkpoint assets/manip/lift-barrier-gcmbc.pt --episodes 10 --max-steps 250 \
-		--video-dir runs/demo --out runs/demo/lift-barrier-gcmbc.json
+	$(BIN)/python eval/run_goals.py --checkpoint assets/manip/lift-barrier-ihiql.pt --episodes 10 --max-steps 250 \
+		--video-dir runs/demo --out runs/demo/lift-barrier-ihiql.json
 
 # The maze oracle on pointmaze's five goals (no learning involved).
 demo-pointmaze: $(BIN)/mango
