@@ -10,8 +10,6 @@ float16. Both load through ``load_agent``; anything else gets a one-line error n
 
 from __future__ import annotations
 
-import dataclasses
-
 import pickle
 import zipfile
 from pathlib import Path
@@ -21,7 +19,8 @@ import torch
 from mangobench.io import atomic_path
 
 from .algos import agent_class
-from .common import Spec, config_from_dict
+from .common import Spec
+from .config import config_from_dict, field_names
 from .runtime import check_device
 
 CHECKPOINT = "checkpoint.pt"
@@ -106,8 +105,7 @@ LEGACY_SETTINGS = {"encoder_layer_norm": True}
 
 def agent_config(cls, values: dict):
     """``cls``'s config from a run's recorded settings."""
-    fields = {f.name for f in dataclasses.fields(cls.Config)}
-    legacy = {k: v for k, v in LEGACY_SETTINGS.items() if k in fields and k not in values}
+    legacy = {k: v for k, v in LEGACY_SETTINGS.items() if k in field_names(cls.Config) and k not in values}
     return config_from_dict(cls.Config, {**legacy, **values})
 
 

@@ -3,14 +3,13 @@ where torch supports it), target-network updates and the loss primitives the equ
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
 from torch import nn
 
+from .config import EncoderConfig
 from .encoders import make_encoder
 from .networks import gaussian_log_prob
 
@@ -42,34 +41,11 @@ class Spec:
         return len(self.obs_shape) == 3
 
 
-@dataclass
-class EncoderConfig:
-    """The encoder seam every algorithm's config inherits (OGBench: ``encoder``, ``p_aug``)."""
-
-    encoder: str = "mlp"  # "mlp": state vectors as they are; "impala_small": the IMPALA CNN for 64x64 images
-    encoder_dim: int = 512  # width of the image encoder's dense output layer
-    p_aug: float = 0.0  # probability that a batch gets random crops (pad 4; pixels only, Table 6: 0.5)
-    # a LayerNorm on the image encoder's output features: not in OGBench's impala_small; on in runs saved before
-    # the setting existed (checkpoints.LEGACY_SETTINGS), whose networks have it
-    encoder_layer_norm: bool = False
-
-
-@dataclass
-class ValueGoalConfig:
-    """OGBench's value-goal mixture (HIQL's): current 0.2, same-trajectory geometric future 0.5, random 0.3."""
-
-    value_p_curgoal: float = 0.2
-    value_p_trajgoal: float = 0.5
-    value_p_randomgoal: float = 0.3
-    value_geom_sample: bool = True
-
-
 def goal_transitions(s, batch_size: int, cfg) -> dict:
     """A batch of transitions (o, o', a) with one goal index per sample from ``cfg``'s value mixture, each
     agent's goal its own view of it, and the team reward and mask of that goal."""
     t = s.transition_idxs(batch_size)
-    g = s.goal_idxs(t, cfg.value_p_curgoal, cfg.value_p_trajgoal, cfg.value_p_randomgoal, cfg.value_geom_sample,
-                    cfg.discount)
+    g = s.goal_idxs(t, cfg.value_goals, cfg.discount)
     rewards, masks = s.reward_mask(t, g)
     return {"obs": s.local(t), "next_obs": s.local(t + 1), "actions": s.actions(t), "goals": s.local(g),
             "rewards": rewards, "masks": masks, "idxs": t}
@@ -120,15 +96,6 @@ def hierarchical_actor_losses(low_actor, high_actor, low_input, high_input, high
             "high_actor/mse": (high_mean.detach().float() - high_target).square().sum(-1).mean(),
             **awr_diagnostics(low_w, "low_actor"), **awr_diagnostics(high_w, "high_actor")}
     return low_loss + high_loss, info
-
-
-PRECISIONS = ("fp32", "bf16")
-
-
-def check_precision(precision: str) -> str:
-    if precision not in PRECISIONS:
-        raise ValueError(f"unknown precision {precision!r}; choose fp32 (default) or bf16 (bfloat16 matmuls)")
-    return precision
 
 
 def hidden(cfg) -> tuple[int, ...]:
@@ -223,77 +190,3 @@ class Agent(nn.Module):
             tp = list(getattr(self, target).parameters())
             op = list(getattr(self, online).parameters())
             torch._foreach_lerp_(tp, op, self.cfg.tau)  # target <- (1 - tau) target + tau online
-
-
-def config_from_dict(cls, values: dict):
-    """Build a config dataclass, rejecting unknown keys (with the list of valid ones) and values of the wrong
-    type for their field (``--set lr=abc``): the type is the default's (int fields take integers, float
-    fields any number, tuples a list)."""
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(values) - set(fields))
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys {unknown}; valid: {sorted(fields)}")
-    out = {}
-    for key, value in values.items():
-        f = fields[key]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        out[key] = _typed(key, value, default)
-        for v in out[key] if isinstance(out[key], tuple) else (out[key],):
-            check_setting_range(key, v)
-    cfg = cls(**out)
-    for mixture in ("value", "actor"):  # a goal mixture that is fully given must be a distribution
-        keys = [f"{mixture}_p_{k}" for k in ("curgoal", "trajgoal", "randomgoal")]
-        if all(hasattr(cfg, k) for k in keys) and abs(sum(getattr(cfg, k) for k in keys) - 1.0) > 1e-6:
-            raise ValueError(f"settings {' + '.join(keys)} must sum to 1, got "
-                             f"{' + '.join(str(getattr(cfg, k)) for k in keys)}")
-    return cfg
-
-
-PROBABILITY_SETTINGS = ("p_aug", "expectile", "tau", "discount", "ema_power", "ema_max_decay", "betas")
-ZERO_ALLOWED_SETTINGS = ("lr_warmup_steps", "eval_every", "eval_episodes", "final_eval_episodes", "threads", "seed")
-
-
-def check_setting_range(key: str, value):
-    """Counts are >= 1 (a few may be 0), amounts finite and >= 0, probabilities and rates in [0, 1], lr > 0:
-    the values that would otherwise fail deep inside a network or train silently to nothing."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return
-    if isinstance(value, int) and value < (0 if key in ZERO_ALLOWED_SETTINGS else 1):
-        raise ValueError(f"setting {key} must be >= {0 if key in ZERO_ALLOWED_SETTINGS else 1}, got {value}")
-    if isinstance(value, float):
-        if not math.isfinite(value) or value < 0 or (key == "lr" and value == 0):
-            raise ValueError(f"setting {key} must be a finite number {'> 0' if key == 'lr' else '>= 0'}, got {value}")
-        if (key in PROBABILITY_SETTINGS or "_p_" in key) and value > 1:
-            raise ValueError(f"setting {key} must be in [0, 1], got {value}")
-
-
-def _typed(key, value, default):
-    def wrong(kind):
-        return ValueError(f"setting {key} must be {kind}, got {value!r} (e.g. --set {key}={_example(default)})")
-
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise wrong("true or false")
-    elif isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise wrong("an integer")
-    elif isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
-            raise wrong("a number")
-        value = float(value)
-    elif isinstance(default, str):
-        if not isinstance(value, str):
-            raise wrong("a string")
-    elif isinstance(default, tuple):
-        if not isinstance(value, (list, tuple)) or any(isinstance(v, (list, tuple, dict)) for v in value):
-            raise wrong("a list")
-        value = tuple(value)
-    return value
-
-
-def _example(default):
-    if isinstance(default, bool):
-        return str(default).lower()
-    if isinstance(default, tuple):
-        return "[" + ",".join(str(v) for v in default) + "]"
-    return default

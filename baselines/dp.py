@@ -27,35 +27,38 @@ from __future__ import annotations
 
 import copy
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import partial
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .common import Agent, EncoderConfig, make_obs_encoder
+from .common import Agent, make_obs_encoder
+from .config import AMOUNT, COUNT, COUNT_OR_ZERO, POSITIVE, PROBABILITY, EncoderConfig, setting
 from .networks import StackedLinear
 
 
 @dataclass
 class DPConfig(EncoderConfig):
-    lr: float = 1e-4
-    weight_decay: float = 1e-6
-    betas: tuple = (0.95, 0.999)
-    lr_warmup_steps: int = 500
-    horizon: int = 16
-    n_obs_steps: int = 2
-    n_action_steps: int = 8
-    down_dims: tuple = field(default=(256, 512, 1024))
-    kernel_size: int = 5
-    n_groups: int = 8
-    step_embed_dim: int = 128
-    num_train_timesteps: int = 100
-    inference_steps: int = 10
-    ema_power: float = 0.75
-    ema_max_decay: float = 0.9999
-    goal_conditioned: bool = True
+    """Diffusion Policy's image defaults (its own, not Table 6's)."""
+
+    lr: float = setting(1e-4, "AdamW learning rate (DP's)", POSITIVE)
+    weight_decay: float = setting(1e-6, "AdamW weight decay", AMOUNT)
+    betas: tuple = setting((0.95, 0.999), "AdamW betas", PROBABILITY)
+    lr_warmup_steps: int = setting(500, "linear warm-up steps before the cosine decay", COUNT_OR_ZERO)
+    horizon: int = setting(16, "actions per denoised chunk H (a multiple of 2^(levels - 1))", COUNT)
+    n_obs_steps: int = setting(2, "camera frames the policy is conditioned on", COUNT)
+    n_action_steps: int = setting(8, "actions of each chunk executed before planning again", COUNT)
+    down_dims: tuple = setting((256, 512, 1024), "U-Net channels per level (multiples of n_groups)", COUNT)
+    kernel_size: int = setting(5, "the U-Net's Conv1d kernel size", COUNT)
+    n_groups: int = setting(8, "GroupNorm groups per agent", COUNT)
+    step_embed_dim: int = setting(128, "width of the diffusion-step embedding", COUNT)
+    num_train_timesteps: int = setting(100, "DDPM noising steps K", COUNT)
+    inference_steps: int = setting(10, "DDIM sampling steps at acting (at most num_train_timesteps)", COUNT)
+    ema_power: float = setting(0.75, "power of the EMA weights' decay schedule", PROBABILITY)
+    ema_max_decay: float = setting(0.9999, "cap of the EMA decay", PROBABILITY)
+    goal_conditioned: bool = setting(True, "condition on the goal image (false: the authors' plain DP)")
 
 
 def check_config(cfg: DPConfig):

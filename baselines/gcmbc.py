@@ -11,23 +11,15 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, EncoderConfig, hidden, make_obs_encoder
+from .common import Agent, hidden, make_obs_encoder
+from .config import ActorConfig, ActorGoalConfig, EncoderConfig, MLPConfig
 from .encoders import GCEncoder, fused_shape
 from .networks import GaussianActor
 
 
 @dataclass
-class GCMBCConfig(EncoderConfig):
-    lr: float = 3e-4
-    hidden: int = 512
-    layers: int = 3
-    discount: float = 0.99  # only used by geometric goal offsets
-    const_std: bool = True
-    actor_layer_norm: bool = False
-    actor_p_curgoal: float = 0.0
-    actor_p_trajgoal: float = 1.0
-    actor_p_randomgoal: float = 0.0
-    actor_geom_sample: bool = False
+class GCMBCConfig(ActorGoalConfig, ActorConfig, MLPConfig, EncoderConfig):
+    """The shared settings only (the discount matters only to geometric goal offsets)."""
 
 
 class GCMBC(Agent):
@@ -43,7 +35,7 @@ class GCMBC(Agent):
     def sample(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
-        g = s.goal_idxs(t, c.actor_p_curgoal, c.actor_p_trajgoal, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
+        g = s.goal_idxs(t, c.actor_goals, c.discount)
         batch = {"obs": s.local(t), "actions": s.actions(t), "actor_goals": s.local(g)}
         return s.augment(batch, ("obs", "actor_goals"), c.p_aug)
 

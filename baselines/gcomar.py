@@ -31,26 +31,24 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, EncoderConfig, ValueGoalConfig, goal_transitions, hidden, make_obs_encoder
+from .common import Agent, goal_transitions, hidden, make_obs_encoder
+from .config import AMOUNT, COUNT, EncoderConfig, MLPConfig, TargetConfig, ValueGoalConfig, setting
 from .encoders import GCEncoder, fused_shape
 from .networks import StackedMLP, repeat_stack
 
 
 @dataclass
-class GCOMARConfig(ValueGoalConfig, EncoderConfig):
-    lr: float = 3e-4
-    hidden: int = 512
-    layers: int = 3
-    discount: float = 0.99
-    tau: float = 0.005
-    beta: float = 0.5  # Table 6 actor coefficient: 0.5 antmaze-navigate, 0.7 stitch, 1.0 explore / antsoccer
-    cql_alpha: float = 5.0  # Table 6: 5.0 antmaze-navigate / antsoccer, 1.0 stitch / explore
-    cql_samples: int = 10
-    cql_sigma: float = 0.3
-    rect_iters: int = 2  # Table 6
-    rect_samples: int = 20
-    rect_elites: int = 5
-    rect_sigma: float = 1.0
+class GCOMARConfig(ValueGoalConfig, TargetConfig, MLPConfig, EncoderConfig):
+    beta: float = setting(0.5, "actor coefficient of eq. 12 (Table 6: 0.5 antmaze-navigate, 0.7 stitch, 1.0 "
+                          "explore / antsoccer)", AMOUNT)
+    cql_alpha: float = setting(5.0, "weight of the CQL term (Table 6: 5 antmaze-navigate / antsoccer, 1 stitch / "
+                               "explore)", AMOUNT)
+    cql_samples: int = setting(10, "CQL actions of each kind (uniform, policy + noise) per sample", COUNT)
+    cql_sigma: float = setting(0.3, "std of the noise on the policy's CQL actions", AMOUNT)
+    rect_iters: int = setting(2, "rounds of the actor rectification's search (Table 6: 2)", COUNT)
+    rect_samples: int = setting(20, "actions the rectification draws per round (Table 6: 20)", COUNT)
+    rect_elites: int = setting(5, "actions with the highest Q^1 it refits to (Table 6: 5)", COUNT)
+    rect_sigma: float = setting(1.0, "the search's initial std (half the action box)", AMOUNT)
 
 
 class TwinCritic(torch.nn.Module):

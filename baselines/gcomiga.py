@@ -29,24 +29,18 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, EncoderConfig, ValueGoalConfig, goal_transitions, hidden, make_obs_encoder
+from .common import Agent, goal_transitions, hidden, make_obs_encoder
+from .config import AMOUNT, COUNT, ActorConfig, EncoderConfig, MLPConfig, TargetConfig, ValueGoalConfig, setting
 from .encoders import GCEncoder, fused_shape
 from .networks import GaussianActor, StackedMLP
 
 
 @dataclass
-class GCOMIGAConfig(ValueGoalConfig, EncoderConfig):
-    lr: float = 3e-4
-    hidden: int = 512
-    layers: int = 3
-    discount: float = 0.99
-    tau: float = 0.005
-    alpha: float = 10.0  # Table 6: GCOMIGA AWR alpha
-    mix_hidden: int = 128  # Table 6: mixing network hidden size
-    max_exponent: float = 5.0  # clip of the V loss's exponent
-    max_weight: float = 100.0  # cap of eq. 11's weight
-    const_std: bool = True
-    actor_layer_norm: bool = False
+class GCOMIGAConfig(ValueGoalConfig, ActorConfig, TargetConfig, MLPConfig, EncoderConfig):
+    alpha: float = setting(10.0, "temperature alpha of the V loss and eq. 11's weights (Table 6: 10)", AMOUNT)
+    mix_hidden: int = setting(128, "hidden width of the mixing network (Table 6: 128)", COUNT)
+    max_exponent: float = setting(5.0, "clip of the V loss's exponent (ours, for numerical safety)", AMOUNT)
+    max_weight: float = setting(100.0, "cap of eq. 11's weight (OGBench's AWR cap)", AMOUNT)
 
 
 class LocalCritic(torch.nn.Module):

@@ -57,10 +57,10 @@ class HIQLCTDE(Agent):
     def sample(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
-        vg = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal, c.value_geom_sample, c.discount)
+        vg = s.goal_idxs(t, c.value_goals, c.discount)
         rewards, masks = s.reward_mask(t, vg)
         low = s.subgoal_idxs(t, c.subgoal_steps)
-        hg, ht = s.high_idxs(t, c.subgoal_steps, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
+        hg, ht = s.high_idxs(t, c.subgoal_steps, c.actor_goals, c.discount)
         g = lambda i: s.global_obs(i).unsqueeze(0)  # (1, B, ...): the global stack of one
         batch = {
             "obs": s.local(t), "actions": s.actions(t), "low_goals": s.local(low),

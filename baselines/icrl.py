@@ -24,30 +24,23 @@ import torch
 import torch.nn.functional as F
 from torch.func import functional_call
 
-from .common import Agent, EncoderConfig, awr_diagnostics, awr_weights, hidden, make_obs_encoder
+from .common import Agent, awr_diagnostics, awr_weights, hidden, make_obs_encoder
+from .config import (
+    AMOUNT, COUNT, ActorConfig, ActorGoalConfig, EncoderConfig, GoalMixture, MLPConfig, goal_settings, setting,
+)
 from .encoders import GCEncoder, fused_shape
 from .networks import BilinearCritic, GaussianActor, gaussian_log_prob
 
 
+# OGBench CRL's critic goals: same-trajectory future states at geometric offsets (the positives g+ of eq. 2)
+CRLValueGoalConfig = goal_settings("value", GoalMixture(0.0, 1.0, 0.0, True))
+
+
 @dataclass
-class ICRLConfig(EncoderConfig):
-    lr: float = 3e-4
-    hidden: int = 512
-    layers: int = 3
-    latent_dim: int = 512
-    discount: float = 0.99
-    actor_loss: str = "ddpgbc"  # "ddpgbc" (locomotion) or "awr" (manipulation)
-    alpha: float = 0.1  # DDPG+BC: BC coefficient; AWR: temperature
-    const_std: bool = True
-    actor_layer_norm: bool = False
-    value_p_curgoal: float = 0.0
-    value_p_trajgoal: float = 1.0
-    value_p_randomgoal: float = 0.0
-    value_geom_sample: bool = True
-    actor_p_curgoal: float = 0.0
-    actor_p_trajgoal: float = 1.0
-    actor_p_randomgoal: float = 0.0
-    actor_geom_sample: bool = False
+class ICRLConfig(ActorGoalConfig, CRLValueGoalConfig, ActorConfig, MLPConfig, EncoderConfig):
+    latent_dim: int = setting(512, "width d of the critics' representations phi and psi (eq. 3)", COUNT)
+    actor_loss: str = setting("ddpgbc", "ddpgbc (locomotion) or awr (manipulation)")
+    alpha: float = setting(0.1, "DDPG+BC: BC coefficient (Table 6 per dataset type); AWR: temperature", AMOUNT)
 
 
 def contrastive_loss(logits: torch.Tensor) -> torch.Tensor:
@@ -80,8 +73,8 @@ class ICRL(Agent):
     def sample(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
-        vg = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal, c.value_geom_sample, c.discount)
-        ag = s.goal_idxs(t, c.actor_p_curgoal, c.actor_p_trajgoal, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
+        vg = s.goal_idxs(t, c.value_goals, c.discount)
+        ag = s.goal_idxs(t, c.actor_goals, c.discount)
         batch = {"obs": s.local(t), "actions": s.actions(t), "value_goals": s.local(vg), "actor_goals": s.local(ag)}
         return s.augment(batch, ("obs", "value_goals", "actor_goals"), c.p_aug)
 

@@ -23,35 +23,29 @@ from dataclasses import dataclass
 
 import torch
 
-from .common import Agent, EncoderConfig, expectile_loss, hidden, hierarchical_actor_losses, make_obs_encoder
+from .common import Agent, expectile_loss, hidden, hierarchical_actor_losses, make_obs_encoder
+from .config import (
+    AMOUNT, COUNT, PROBABILITY, ActorConfig, EncoderConfig, GoalMixture, MLPConfig, TargetConfig, ValueGoalConfig,
+    goal_settings, setting,
+)
 from .encoders import GCEncoder, fused_shape
 from .networks import GaussianActor, GoalValue, length_normalize
 
 
+# OGBench HIQL's high-level goals: same-trajectory future states at uniform offsets, or random states
+HighGoalConfig = goal_settings("actor", GoalMixture(0.0, 1.0, 0.0, False), parts=("p_randomgoal", "geom_sample"))
+
+
 @dataclass
-class IHIQLConfig(EncoderConfig):
-    lr: float = 3e-4
-    hidden: int = 512  # Table 6
-    layers: int = 3
-    discount: float = 0.99
-    tau: float = 0.005  # target smoothing
-    expectile: float = 0.7  # kappa
-    low_alpha: float = 3.0  # Table 6: 3.0 (10.0 for antmaze-explore)
-    high_alpha: float = 3.0
-    subgoal_steps: int = 25  # k: 25 locomotion, 10 manipulation
-    rep_dim: int = 10
-    const_std: bool = True
-    actor_layer_norm: bool = False  # OGBench actors have none; value and goal-rep MLPs do
-    # the low actor's loss also trains phi(o, o^{t+k}) and its encoder: OGBench's low_actor_rep_grad, which its
-    # HIQL runs set for every pixel task (the manipulation presets turn it on) and leave off for state
-    low_actor_rep_grad: bool = False
-    # goal mixtures (OGBench HIQL)
-    value_p_curgoal: float = 0.2
-    value_p_trajgoal: float = 0.5
-    value_p_randomgoal: float = 0.3
-    value_geom_sample: bool = True
-    actor_p_randomgoal: float = 0.0  # high-level goals: same-trajectory future, uniform offsets
-    actor_geom_sample: bool = False
+class IHIQLConfig(HighGoalConfig, ValueGoalConfig, TargetConfig, ActorConfig, MLPConfig, EncoderConfig):
+    expectile: float = setting(0.7, "expectile kappa of the value loss (Table 6: 0.7)", PROBABILITY)
+    low_alpha: float = setting(3.0, "AWR alpha of the low-level actor (Table 6: 3, 10 on antmaze-explore)", AMOUNT)
+    high_alpha: float = setting(3.0, "AWR alpha of the high-level actor (Table 6: 3, 10 on antmaze-explore)", AMOUNT)
+    subgoal_steps: int = setting(25, "subgoal horizon k (Table 6: 25 locomotion, 10 manipulation)", COUNT)
+    rep_dim: int = setting(10, "width of the goal representation phi(o, g)", COUNT)
+    # OGBench's low_actor_rep_grad, which its HIQL runs set for every pixel task and leave off for state
+    low_actor_rep_grad: bool = setting(False, "the low actor's loss also trains phi(o, o^{t+k}) and its encoder "
+                                       "(the manipulation presets turn it on)")
 
 
 class IHIQL(Agent):
@@ -68,10 +62,9 @@ class IHIQL(Agent):
     def sample(self, s, batch_size):
         c = self.cfg
         t = s.transition_idxs(batch_size)
-        value_goal = s.goal_idxs(t, c.value_p_curgoal, c.value_p_trajgoal, c.value_p_randomgoal,
-                                 c.value_geom_sample, c.discount)
+        value_goal = s.goal_idxs(t, c.value_goals, c.discount)
         rewards, masks = s.reward_mask(t, value_goal)
-        high_goal, high_target = s.high_idxs(t, c.subgoal_steps, c.actor_p_randomgoal, c.actor_geom_sample, c.discount)
+        high_goal, high_target = s.high_idxs(t, c.subgoal_steps, c.actor_goals, c.discount)
         batch = {
             "obs": s.local(t), "next_obs": s.local(t + 1), "actions": s.actions(t),
             "value_goals": s.local(value_goal), "rewards": rewards, "masks": masks,

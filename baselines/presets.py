@@ -1,4 +1,5 @@
-"""Table 6 hyperparameters per task and algorithm (the defaults of ``mango train``; every key is overridable).
+"""Table 6 hyperparameters per task and algorithm where they differ from the configs' defaults (every key is
+overridable; ``train.resolve_config`` refuses a key the algorithm's config or ``TrainConfig`` lacks).
 
 Locomotion: 1M steps, batch 1024, hidden 512, discount 0.99 (0.995 on antmaze-giant), subgoal k = 25,
 IHIQL/HIQL-CTDE AWR alpha 3 (10 on antmaze-explore), ICRL DDPG+BC alpha 0.1 (antmaze navigate/stitch),
@@ -15,6 +16,8 @@ lift-barrier, 155 200 on place-food).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 from mangobench.task_names import split_loco_name
 
@@ -36,37 +39,89 @@ def task_kind(task: str) -> tuple[str, str, str]:
                      f"or one of {sorted(MANIPULATION)}")
 
 
+PIXELS = {"encoder": "impala_small", "p_aug": 0.5}  # every network reads the 64x64 cameras
+
+
+@dataclass(frozen=True)
+class TaskKind:
+    family: str  # "antmaze", "antsoccer", "pointmaze" or "manip"
+    maze: str  # the maze's size, or the manipulation task's name
+    dataset_type: str  # navigate, stitch, explore ("" for manipulation)
+
+    @property
+    def manip(self) -> bool:
+        return self.family == "manip"
+
+    @property
+    def antmaze_explore(self) -> bool:
+        return self.family == "antmaze" and self.dataset_type == "explore"
+
+
+def table6_train(kind: TaskKind) -> dict:
+    """Steps and batch of the five Table 6 baselines (TrainConfig's defaults are locomotion's)."""
+    return {"steps": MANIPULATION[kind.maze], "batch_size": 256} if kind.manip else {}
+
+
+def table6_discount(kind: TaskKind) -> dict:
+    return {"discount": 0.995} if kind.family == "antmaze" and kind.maze == "giant" else {}
+
+
+def shared_preset(kind: TaskKind) -> tuple[dict, dict]:
+    """GCMBC's and GCOMIGA's: Table 6 gives them nothing beyond what it gives every baseline."""
+    return table6_train(kind), table6_discount(kind)
+
+
+def icrl_preset(kind: TaskKind) -> tuple[dict, dict]:
+    if kind.manip:
+        actor = {"actor_loss": "awr", "alpha": 3.0}
+    elif kind.family == "antsoccer":
+        actor = {"alpha": 0.3}
+    else:
+        actor = {"alpha": 0.003} if kind.dataset_type == "explore" else {}  # navigate, stitch: the default 0.1
+    return table6_train(kind), {**table6_discount(kind), **actor}
+
+
+def hiql_ctde_preset(kind: TaskKind) -> tuple[dict, dict]:
+    agent = table6_discount(kind)
+    if kind.antmaze_explore:
+        agent.update(low_alpha=10.0, high_alpha=10.0)
+    if kind.manip:
+        agent["subgoal_steps"] = 10
+    return table6_train(kind), agent
+
+
+def ihiql_preset(kind: TaskKind) -> tuple[dict, dict]:
+    train, agent = hiql_ctde_preset(kind)
+    if kind.manip:  # OGBench's pixel HIQL recipe; HIQL-CTDE's local phi gets it already
+        agent["low_actor_rep_grad"] = True
+    return train, agent
+
+
+def gcomar_preset(kind: TaskKind) -> tuple[dict, dict]:
+    """Table 6 per dataset type; manipulation and pointmaze take the navigate values (the defaults)."""
+    if kind.family == "antsoccer":
+        by_type = {"beta": 1.0}
+    else:
+        by_type = {"stitch": {"beta": 0.7, "cql_alpha": 1.0}, "explore": {"beta": 1.0, "cql_alpha": 1.0}}.get(
+            kind.dataset_type, {})
+    return table6_train(kind), {**table6_discount(kind), **by_type}
+
+
+def dp_preset(kind: TaskKind) -> tuple[dict, dict]:
+    """DP trains on as many samples as the others: 4x their steps at a quarter of their batch."""
+    train = {"steps": 4 * MANIPULATION[kind.maze], "batch_size": 64} if kind.manip else {"batch_size": 64}
+    return train, {}
+
+
+PRESETS = {"gcmbc": shared_preset, "icrl": icrl_preset, "ihiql": ihiql_preset, "hiql_ctde": hiql_ctde_preset,
+           "gcomiga": shared_preset, "gcomar": gcomar_preset, "dp": dp_preset}
+
+
 def preset(task: str, algo: str) -> dict:
-    """{"train": {...}, "agent": {...}} for ``task`` and ``algo``."""
-    if algo not in ALGOS:
+    """{"train": {...}, "agent": {...}}: what Table 6 sets for ``task`` and ``algo`` beyond the defaults
+    (``config.TrainConfig``, the algorithm's ``Config``); every key is one of theirs."""
+    if algo not in PRESETS:
         raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
-    family, maze, dtype = task_kind(task)
-    manip = family == "manip"
-    pixels = {"encoder": "impala_small", "encoder_dim": 512, "p_aug": 0.5} if manip else {}
-    if algo == "dp":
-        steps = 4 * MANIPULATION[maze] if manip else 1_000_000
-        return {"train": {"steps": steps, "batch_size": 64}, "agent": pixels}
-    train = {"steps": MANIPULATION[maze] if manip else 1_000_000, "batch_size": 256 if manip else 1024}
-    agent = {"hidden": 512, "lr": 3e-4, "discount": 0.995 if (family == "antmaze" and maze == "giant") else 0.99}
-    agent.update(pixels)
-    if algo in ("ihiql", "hiql_ctde"):
-        alpha = 10.0 if (family == "antmaze" and dtype == "explore") else 3.0
-        agent.update(expectile=0.7, tau=0.005, subgoal_steps=10 if manip else 25, rep_dim=10,
-                     low_alpha=alpha, high_alpha=alpha)
-        if manip and algo == "ihiql":  # OGBench's pixel HIQL recipe; HIQL-CTDE's local phi gets it already
-            agent["low_actor_rep_grad"] = True
-    elif algo == "gcomiga":
-        agent.update(alpha=10.0, mix_hidden=128, tau=0.005)
-    elif algo == "gcomar":  # Table 6 per dataset type; manipulation and pointmaze take the navigate values
-        beta, cql = {"stitch": (0.7, 1.0), "explore": (1.0, 1.0)}.get(dtype, (0.5, 5.0))
-        if family == "antsoccer":
-            beta, cql = 1.0, 5.0
-        agent.update(beta=beta, cql_alpha=cql, rect_iters=2, rect_samples=20, rect_elites=5, tau=0.005)
-    elif algo == "icrl":
-        if manip:
-            agent.update(actor_loss="awr", alpha=3.0)
-        else:
-            alpha = {"explore": 0.003}.get(dtype, 0.1) if family != "antsoccer" else 0.3
-            agent.update(actor_loss="ddpgbc", alpha=alpha)
-        agent["latent_dim"] = 512
-    return {"train": train, "agent": agent}
+    kind = TaskKind(*task_kind(task))
+    train, agent = PRESETS[algo](kind)
+    return {"train": train, "agent": {**(PIXELS if kind.manip else {}), **agent}}

@@ -11,7 +11,7 @@ are uint8 gathers and the encoders turn them into floats. Their global observati
 on the channel axis, (H, W, A*C), built per batch from the local ones (no second copy of the dataset).
 ``augment`` is the random crop (DrQ / OGBench ``p_aug``): one offset per sample, shared by all its keys.
 
-Goal mixtures (probabilities ``p_cur + p_traj + p_rand = 1``):
+Goal mixtures (``config.GoalMixture``, probabilities ``p_cur + p_traj + p_rand = 1``):
   * current state: j = t (then reward 0, mask 0)
   * same-trajectory future: j = min(t + Geom(1 - discount), end)  or  j ~ Uniform{t+1 .. end}
   * random: j uniform over all dataset states.
@@ -23,6 +23,8 @@ import numpy as np
 import torch
 
 from mangobench.multiagent_dataset import MultiAgentDataset
+
+from .config import GoalMixture
 
 
 def pad_stack(arrays: list[np.ndarray], width: int | None = None) -> tuple[np.ndarray, list[int]]:
@@ -132,30 +134,31 @@ class GoalSampler:
         first = torch.minimum(idxs + 1, end)
         return torch.round(first * u + end * (1.0 - u)).long()
 
-    def goal_idxs(self, idxs, p_cur: float, p_traj: float, p_rand: float, geom: bool, discount: float):
-        """One relabeled goal index per sample from the current / future / random mixture."""
-        if abs(p_cur + p_traj + p_rand - 1.0) > 1e-6:
-            raise ValueError(f"goal probabilities must sum to 1, got cur={p_cur} traj={p_traj} rand={p_rand}")
+    def goal_idxs(self, idxs, goals: GoalMixture, discount: float):
+        """One relabeled goal index per sample from the current / future / random mixture ``goals``."""
         n = len(idxs)
-        traj = self.future_idxs(idxs, geom, discount)
+        traj = self.future_idxs(idxs, goals.geom_sample, discount)
         rand = self.random_idxs(n)
-        if p_cur >= 1.0:
+        if goals.p_curgoal >= 1.0:
             return idxs.clone()
-        goals = torch.where(self._rand(n) < p_traj / (1.0 - p_cur), traj, rand)
-        return torch.where(self._rand(n) < p_cur, idxs, goals)
+        future_or_random = torch.where(self._rand(n) < goals.p_trajgoal / (1.0 - goals.p_curgoal), traj, rand)
+        return torch.where(self._rand(n) < goals.p_curgoal, idxs, future_or_random)
 
     def subgoal_idxs(self, idxs, k: int) -> torch.Tensor:
         """HIQL's low-level target: the state k steps ahead, capped at the episode end."""
         return torch.minimum(idxs + k, self.episode_end[idxs])
 
-    def high_idxs(self, idxs, k: int, p_rand: float, geom: bool, discount: float):
-        """HIQL's high-level (goal, target) pair: a future (or random) goal and the state k steps toward it."""
+    def high_idxs(self, idxs, k: int, goals: GoalMixture, discount: float):
+        """HIQL's high-level (goal, target) pair: a future (or, with probability ``goals.p_randomgoal``, random)
+        goal and the state k steps toward it. HIQL draws no current-state goals here."""
+        if goals.p_curgoal:
+            raise ValueError(f"HIQL's high-level goals are future or random states; got p_curgoal {goals.p_curgoal}")
         n = len(idxs)
-        traj_goal = self.future_idxs(idxs, geom, discount)
+        traj_goal = self.future_idxs(idxs, goals.geom_sample, discount)
         traj_target = torch.minimum(idxs + k, traj_goal)
         rand_goal = self.random_idxs(n)
         rand_target = self.subgoal_idxs(idxs, k)
-        pick = self._rand(n) < p_rand
+        pick = self._rand(n) < goals.p_randomgoal
         return torch.where(pick, rand_goal, traj_goal), torch.where(pick, rand_target, traj_target)
 
     def window_idxs(self, idxs, before: int, length: int) -> torch.Tensor:

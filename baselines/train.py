@@ -27,44 +27,47 @@ from .checkpoints import (  # noqa: F401  (the run API)
     CHECKPOINT, agent_config, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, restore_generators,
     save_checkpoint,
 )
-from .common import Spec, check_precision, check_setting_range, config_from_dict
+from .common import Spec
+from .config import TrainConfig, check_precision, config_from_dict, field_names
 from .presets import preset
 from .runtime import prepare_process, warn_if_bf16_emulated
 from .sampler import GoalSampler
-
-TRAIN_DEFAULTS = {
-    "seed": 0, "device": "cpu", "log_every": 1000, "eval_every": 0, "eval_episodes": 5,
-    "final_eval_episodes": 50, "save_every": 10000, "threads": 0, "precision": "fp32",
-    "eval_max_steps": None,  # episode length of the periodic and final evaluations (None: the task's)
-    "deterministic": False,  # deterministic GPU kernels (runtime.use_deterministic_algorithms)
-}
 
 AGENT_RNG_STREAM = 0x5EED_A6E7  # the agent's generator draws a stream apart from the sampler's (same seed)
 
 
 def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, overrides: dict | None = None) -> dict:
-    """Preset for (task, algo), then ``overrides``: keys of the train section or of the algorithm's config."""
+    """Preset for (task, algo), then ``overrides``: keys of ``TrainConfig`` or of the algorithm's config.
+
+    Validated now, not after the dataset loads; every setting is recorded, so later defaults cannot change the run."""
     cls = agent_class(algo)
     p = preset(task, algo)
-    agent_fields = {f.name for f in dataclasses.fields(cls.Config)}
-    agent = {k: v for k, v in p["agent"].items() if k in agent_fields}
-    train = {**TRAIN_DEFAULTS, **p["train"]}
-    for k, v in (overrides or {}).items():
+    for section, config_cls in (("train", TrainConfig), ("agent", cls.Config)):
+        stray = sorted(set(p[section]) - field_names(config_cls))
+        if stray:  # a preset's typo or a key meant for another algorithm: a bug in presets.py, not the user's
+            raise ValueError(f"the {task} preset for {algo} sets {stray}, which {config_cls.__name__} lacks; "
+                             "fix baselines/presets.py")
+    train_over, agent_over = split_overrides(overrides or {}, cls.Config, algo)
+    train = dataclasses.asdict(config_from_dict(TrainConfig, {**p["train"], **train_over}))
+    agent = dataclasses.asdict(config_from_dict(cls.Config, {**p["agent"], **agent_over}))
+    return {"dataset": str(dataset), "agent_conf": agent_conf, "algo": algo, "task": task, **train, "agent": agent}
+
+
+def split_overrides(overrides: dict, agent_config, algo: str) -> tuple[dict, dict]:
+    """(train settings, algorithm settings) of ``overrides``, leaving out keys given as None (flags not passed)."""
+    train_keys, agent_keys = field_names(TrainConfig), field_names(agent_config)
+    train, agent = {}, {}
+    for k, v in overrides.items():
         if v is None:
             continue
-        if k in train:
+        if k in train_keys:
             train[k] = v
-        elif k in agent_fields:
+        elif k in agent_keys:
             agent[k] = v
         else:
-            raise ValueError(f"unknown setting {k!r}; train settings: {sorted(train)}, {algo} settings: {sorted(agent_fields)}")
-    # validated now, not after the dataset loads; every setting is recorded, so later defaults cannot change the run
-    agent = dataclasses.asdict(config_from_dict(cls.Config, agent))
-    for k, v in train.items():  # --set steps=0 and the like, which argparse's checks do not see
-        if k != "eval_max_steps" or v is not None:
-            check_setting_range(k, v)
-    check_precision(train["precision"])
-    return {"dataset": str(dataset), "agent_conf": agent_conf, "algo": algo, "task": task, **train, "agent": agent}
+            raise ValueError(f"unknown setting {k!r}; train settings: {sorted(train_keys)}, {algo} settings: "
+                             f"{sorted(agent_keys)}")
+    return train, agent
 
 
 def build(config: dict, ds):

@@ -23,7 +23,8 @@ import torch
 
 from baselines import encoders, runtime
 from baselines.algos import ALGOS, agent_class
-from baselines.common import Spec, config_from_dict
+from baselines.common import Spec
+from baselines.config import config_from_dict
 from baselines.sampler import GoalSampler
 from baselines.train import resolve_config
 from mangobench.multiagent_dataset import MultiAgentDataset

@@ -33,7 +33,8 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from baselines import runtime
-from baselines.common import Spec, check_precision
+from baselines.common import Spec
+from baselines.config import check_precision
 from baselines.ihiql import IHIQL, IHIQLConfig
 from baselines.sampler import GoalSampler
 from mangobench.multiagent_dataset import MultiAgentDataset
@@ -248,7 +249,7 @@ def tiny_settings(algo: str) -> dict:
 def compare_algos(algos, precisions, steps, repeats, tiny=False):
     """Steps/s of each algorithm at Table 6's locomotion config on the 2x4 ant's sizes, in one run."""
     from baselines.algos import agent_class
-    from baselines.common import config_from_dict
+    from baselines.config import config_from_dict
     from baselines.train import resolve_config
 
     sampler = GoalSampler(synthetic_dataset(*CONFS["2x4"]), device=DEVICE, seed=0)

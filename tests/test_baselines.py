@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from baselines.common import Spec, awr_weights, expectile_loss
+from baselines.config import GoalMixture
 from baselines.gcmbc import GCMBC, GCMBCConfig
 from baselines.gcomar import GCOMAR, GCOMARConfig
 from baselines.gcomiga import GCOMIGA, GCOMIGAConfig
@@ -134,7 +135,7 @@ def sampler():
 def test_goal_mixture_shares(sampler):
     n = 40000
     t = sampler.transition_idxs(n)
-    g = sampler.goal_idxs(t, 0.2, 0.5, 0.3, geom=True, discount=0.99)
+    g = sampler.goal_idxs(t, GoalMixture(0.2, 0.5, 0.3, geom_sample=True), discount=0.99)
     end = sampler.episode_end[t]
     cur = (g == t).float().mean().item()
     in_future = ((g > t) & (g <= end)).float().mean().item()
@@ -170,7 +171,7 @@ def test_uniform_future_goals(sampler):
 def test_subgoal_is_min_t_plus_k_and_episode_end(sampler):
     t = torch.tensor([0, 280, 299 - 25, 300, 499, 990])
     assert sampler.subgoal_idxs(t, 25).tolist() == [25, 299, 299, 325, 499, 999]
-    goal, target = sampler.high_idxs(t.repeat(500), 25, p_rand=0.0, geom=False, discount=0.99)
+    goal, target = sampler.high_idxs(t.repeat(500), 25, GoalMixture(0.0, 1.0, 0.0, False), discount=0.99)
     assert (target == torch.minimum(t.repeat(500) + 25, goal)).all()
 
 

@@ -251,7 +251,7 @@ def test_dp_presets_train_on_as_many_samples_as_table6():
     for task, steps in (("lift-barrier", 15000), ("place-food", 38800)):
         p = preset(task, "dp")
         assert p["train"] == {"steps": 4 * steps, "batch_size": 64}
-        assert p["agent"] == {"encoder": "impala_small", "encoder_dim": 512, "p_aug": 0.5}
+        assert p["agent"] == {"encoder": "impala_small", "p_aug": 0.5}  # encoder_dim: its default 512
     cfg = training.resolve_config("lift-barrier", "2x1arm", "dp", "lift-barrier")
     assert cfg["agent"]["lr"] == 1e-4  # DP keeps its own 1e-4, not the GC baselines' 3e-4
     with pytest.raises(ValueError, match="unknown setting 'hidden'"):

@@ -80,12 +80,14 @@ def test_resume_is_bit_exact_and_the_checkpoint_acts(pm_file, tmp_path, algo, re
 
 
 def test_presets_follow_table6():
-    from baselines.presets import preset
+    def agent(task, algo):
+        return training.resolve_config("d", "2x4", algo, task)["agent"]
 
-    assert preset("antmaze-medium-navigate-v0", "gcomar")["agent"]["beta"] == 0.5
-    assert preset("antmaze-medium-navigate-v0", "gcomar")["agent"]["cql_alpha"] == 5.0
-    assert preset("antmaze-large-stitch-v0", "gcomar")["agent"]["beta"] == 0.7
-    assert preset("antmaze-medium-explore-v0", "gcomar")["agent"]["cql_alpha"] == 1.0
-    assert preset("antsoccer-arena-navigate-v0", "gcomar")["agent"]["beta"] == 1.0
-    m = preset("antmaze-medium-navigate-v0", "gcomiga")["agent"]
+    assert agent("antmaze-medium-navigate-v0", "gcomar")["beta"] == 0.5
+    assert agent("antmaze-medium-navigate-v0", "gcomar")["cql_alpha"] == 5.0
+    assert agent("antmaze-large-stitch-v0", "gcomar")["beta"] == 0.7
+    assert agent("antmaze-medium-explore-v0", "gcomar")["cql_alpha"] == 1.0
+    assert agent("antsoccer-arena-navigate-v0", "gcomar")["beta"] == 1.0
+    assert agent("antsoccer-arena-stitch-v0", "gcomar")["cql_alpha"] == 5.0
+    m = agent("antmaze-medium-navigate-v0", "gcomiga")
     assert m["alpha"] == 10.0 and m["mix_hidden"] == 128

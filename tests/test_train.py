@@ -125,17 +125,19 @@ def test_existing_run_without_resume_is_refused(pm_file, tmp_path):
 
 
 def test_presets_follow_table6():
-    from baselines.presets import preset
+    def resolved(task, algo):
+        return training.resolve_config("d", "2x4", algo, task)
 
-    p = preset("antmaze-giant-navigate-v0", "ihiql")
-    assert p["train"] == {"steps": 1_000_000, "batch_size": 1024}
+    p = resolved("antmaze-giant-navigate-v0", "ihiql")
+    assert (p["steps"], p["batch_size"]) == (1_000_000, 1024)
     assert p["agent"]["discount"] == 0.995 and p["agent"]["subgoal_steps"] == 25 and p["agent"]["low_alpha"] == 3.0
-    assert preset("antmaze-medium-explore-v0", "hiql_ctde")["agent"]["high_alpha"] == 10.0
-    assert preset("antmaze-medium-explore-v0", "icrl")["agent"]["alpha"] == 0.003
-    assert preset("antsoccer-arena-stitch-v0", "icrl")["agent"]["alpha"] == 0.3
-    m = preset("lift-barrier", "icrl")
-    assert m["train"] == {"steps": 15000, "batch_size": 256} and m["agent"]["actor_loss"] == "awr"
-    assert preset("place-food", "ihiql")["agent"]["subgoal_steps"] == 10
+    assert resolved("antmaze-medium-explore-v0", "hiql_ctde")["agent"]["high_alpha"] == 10.0
+    assert resolved("antmaze-medium-explore-v0", "icrl")["agent"]["alpha"] == 0.003
+    assert resolved("antmaze-medium-navigate-v0", "icrl")["agent"]["alpha"] == 0.1
+    assert resolved("antsoccer-arena-stitch-v0", "icrl")["agent"]["alpha"] == 0.3
+    m = resolved("lift-barrier", "icrl")
+    assert (m["steps"], m["batch_size"]) == (15000, 256) and m["agent"]["actor_loss"] == "awr"
+    assert resolved("place-food", "ihiql")["agent"]["subgoal_steps"] == 10
 
 
 @pytest.mark.parametrize("argv,needle", [
