@@ -1,5 +1,10 @@
 """`mango train`: train a baseline on a dataset with Table 6's preset for its task (every value overridable)."""
 
+import dataclasses
+
+from baselines.config import AtLeast, MLPConfig, OneOf, TrainConfig
+from mangobench.commands import nonnegative_int, positive_int
+
 HELP = "train a baseline (gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar, dp) on a dataset; presets from Table 6"
 
 
@@ -15,42 +20,54 @@ def _kv(text):
         return key, value
 
 
-def add_arguments(parser):
-    from mangobench.commands import nonnegative_int, positive_int
+# algorithm settings with a flag of their own (every other one is --set KEY=VALUE): the MLP baselines' size
+AGENT_FLAGS = ("hidden", "layers")
 
+
+def add_arguments(parser):
     parser.add_argument("--dataset", default=None,
                         help="dataset name (lift-barrier, place-food, a locomotion task) or file path")
     parser.add_argument("--agent-conf", default=None,
                         help="factorization: 2x4, 2x4d, 4x2 (ant); 2x1 (pointmaze) and manipulation need none")
     parser.add_argument("--algo", default=None, help="gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar or dp (Diffusion Policy)")
-    parser.add_argument("--steps", type=positive_int, default=None, help="gradient steps (preset: 1M locomotion)")
-    parser.add_argument("--batch-size", type=positive_int, default=None, help="preset: 1024 locomotion, 256 manipulation")
-    parser.add_argument("--hidden", type=positive_int, default=None, help="hidden width of every MLP (preset 512)")
-    parser.add_argument("--layers", type=positive_int, default=None, help="hidden layers per MLP (default 3)")
-    parser.add_argument("--seed", type=nonnegative_int, default=None)
-    parser.add_argument("--device", default=None, help="cpu (default) or cuda")
+    add_setting_flags(parser)
     parser.add_argument("--out", default=None, help="run folder (default runs/<task>-<conf>-<algo>-s<seed>)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --out from its checkpoint (its saved config; --steps may extend it, "
                              "--threads may change; the same thread count keeps it bit-exact)")
-    parser.add_argument("--eval-every", type=nonnegative_int, default=None, help="evaluate every N steps (0: only at the end)")
-    parser.add_argument("--eval-episodes", type=positive_int, default=None, help="episodes per goal, periodic evaluations")
-    parser.add_argument("--final-eval-episodes", type=nonnegative_int, default=None, help="episodes per goal at the end (default 50)")
-    parser.add_argument("--eval-max-steps", type=positive_int, default=None,
-                        help="episode length of the trainer's evaluations (default: the task's; manipulation CPU runs: 250)")
-    parser.add_argument("--log-every", type=positive_int, default=None)
-    parser.add_argument("--save-every", type=positive_int, default=None)
-    parser.add_argument("--threads", type=nonnegative_int, default=None, help="torch intra-op threads (default: torch's)")
-    parser.add_argument("--precision", choices=["fp32", "bf16"], default=None,
-                        help="fp32 (default) or bf16: bfloat16 autocast of the hidden-layer matmuls, ~2x faster "
-                        "on GPUs and AVX512-BF16 CPUs; parameters, optimizer and losses stay float32")
-    parser.add_argument("--deterministic", action="store_true", default=None,
-                        help="deterministic GPU kernels (cuDNN without autotuning, torch's deterministic algorithms, "
-                        "a fixed cuBLAS workspace): GPU runs repeat bit-exactly, at some cost in speed (see "
-                        "docs/baselines.md); CPU runs are deterministic without it")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override any algorithm setting, e.g. --set low_alpha=10 --set actor_loss=awr")
+                        help="override any algorithm or train setting, e.g. --set low_alpha=10 --set actor_loss=awr")
     parser.add_argument("--no-progress", action="store_true")
+
+
+def setting_fields() -> list:
+    """The settings with a flag: every field of ``TrainConfig``, then ``AGENT_FLAGS`` of the MLP baselines."""
+    return [*dataclasses.fields(TrainConfig), *(f for f in dataclasses.fields(MLPConfig) if f.name in AGENT_FLAGS)]
+
+
+def add_setting_flags(parser):
+    """One flag per setting, its type, range and help from the field's declaration. Every default is None: a
+    flag not given leaves the value to the preset, or, with --resume, to the saved run."""
+    for f in setting_fields():
+        rule, kind = f.metadata["rule"], f.metadata["type"]
+        options = {"default": None, "help": f"{f.metadata['help']} (default: {_shown(f.default)})".replace("%", "%%")}
+        if kind is bool:
+            options["action"] = "store_true"
+        elif isinstance(rule, OneOf):
+            options["choices"] = list(rule.choices)
+        elif isinstance(rule, AtLeast):
+            options["type"] = {0: nonnegative_int, 1: positive_int}[rule.low]
+        elif kind is not str:
+            raise TypeError(f"setting {f.name}: no command-line flag for a {kind.__name__} setting; give it a rule")
+        parser.add_argument(f"--{f.name.replace('_', '-')}", **options)
+
+
+def _shown(default):
+    if default is None:
+        return "the task's"
+    if isinstance(default, bool):
+        return "on" if default else "off"
+    return default
 
 
 def run(args):
@@ -61,13 +78,7 @@ def run(args):
     from mangobench.commands import duration
     from mangobench.loading import load_dataset, task_of
 
-    overrides = {
-        "steps": args.steps, "batch_size": args.batch_size, "hidden": args.hidden, "layers": args.layers,
-        "seed": args.seed, "device": args.device, "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
-        "final_eval_episodes": args.final_eval_episodes, "eval_max_steps": args.eval_max_steps,
-        "log_every": args.log_every, "save_every": args.save_every,
-        "threads": args.threads, "precision": args.precision, "deterministic": args.deterministic, **dict(_kv(s) for s in args.set),
-    }
+    overrides = {**{f.name: getattr(args, f.name) for f in setting_fields()}, **dict(_kv(s) for s in args.set)}
     if args.resume:
         if not args.out:
             raise ValueError("--resume needs --out DIR (the run folder to continue)")
