@@ -2,8 +2,8 @@
 
 import dataclasses
 
-from baselines.config import AtLeast, MLPConfig, OneOf, TrainConfig
-from mangobench.commands import nonnegative_int, positive_int
+from baselines.config import Amount, AtLeast, MLPConfig, OneOf, TrainConfig
+from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
 
 HELP = "train a baseline (gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar, dp) on a dataset; presets from Table 6"
 
@@ -57,8 +57,10 @@ def add_setting_flags(parser):
             options["choices"] = list(rule.choices)
         elif isinstance(rule, AtLeast):
             options["type"] = {0: nonnegative_int, 1: positive_int}[rule.low]
+        elif isinstance(rule, Amount):  # its upper bound and > 0, if any, are config_from_dict's to check
+            options["type"] = nonnegative_float
         elif kind is not str:
-            raise TypeError(f"setting {f.name}: no command-line flag for a {kind.__name__} setting; give it a rule")
+            raise TypeError(f"setting {f.name}: a {kind.__name__} has no flag; leave it to --set {f.name}=VALUE")
         parser.add_argument(f"--{f.name.replace('_', '-')}", **options)
 
 
