@@ -9,6 +9,7 @@ and evaluation never touches it, so ``--resume`` continues bit-for-bit where an 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -158,12 +159,9 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
     not evaluated."""
     run_dir = Path(run_dir)
     ckpt_path = run_dir / CHECKPOINT
+    ckpt = None
     if resume:
-        ckpt = read_checkpoint(ckpt_path)
-        check_run_folder(ckpt_path, ckpt)
-        saved = ckpt["config"]
-        check_dims(ckpt_path, saved)
-        config = {"threads": 0, **saved, **{k: config[k] for k in CHANGEABLE_ON_RESUME if k in config}}
+        ckpt, config = _saved_run(ckpt_path, config)
         done = run_dir / "results.json"
         if int(ckpt["step"]) >= config["steps"] and done.is_file():  # finished: keep its evaluation, add none
             return {**json.loads(done.read_text()), "already_finished": True}
@@ -172,74 +170,36 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
     agent, sampler = build(config, ds)
     config = {**config, "agents": list(ds.agents), "obs_dims": sampler.obs_dims, "action_dims": sampler.action_dims,
               "spec": dataclasses.asdict(agent.spec), "dataset_seeds": list(ds.meta.get("episode_seeds", []))}
-    step, prior_wall = 0, 0.0
-    if resume:
-        for key in ("obs_dims", "action_dims"):
-            if saved.get(key) not in (None, config[key]):
-                raise ValueError(f"{config['dataset']} now gives {key} {config[key]}, the run in {run_dir} was trained "
-                                 f"with {saved[key]}; restore that dataset or start a new run")
-        prior_wall = ckpt.get("train_wall_s")
-        if prior_wall is None:  # checkpoints from before the field: the logged intervals' times
-            prior_wall = _logged_wall(run_dir / "metrics.csv", int(ckpt["step"]))
-        load_weights(agent, ckpt["agent"], ckpt_path, saved)
-        agent.optimizer.load_state_dict(ckpt["optimizer"])
-        sampler.load_state_dict(ckpt["sampler"])
-        restore_generators(ckpt, agent)
-        step = int(ckpt["step"])
+    step, prior_wall = _restore(agent, sampler, ckpt, ckpt_path, config) if resume else (0, 0.0)
     run_dir.mkdir(parents=True, exist_ok=True)
     with atomic_path(run_dir / "config.json") as tmp:
         tmp.write_text(json.dumps(config, indent=2))
-
-    from torch.utils.tensorboard import SummaryWriter
-
-    tb = SummaryWriter(str(run_dir / "tb"), purge_step=step if resume else None)
-    metrics = _CSV(run_dir / "metrics.csv", step if resume else None)
-    evals = _CSV(run_dir / "eval.csv", step if resume else None)
+    logs = _Logs(run_dir, step if resume else None)
 
     def run_eval(episodes):
         extra = {"max_steps": config["eval_max_steps"]} if config.get("eval_max_steps") else {}
         report = evaluate(agent, config, episodes, seed=config["seed"], **extra)
-        row = {"step": step, **{f"goal_{k}": report.rate(k) for k in sorted(report.per_goal)}, "mean": report.mean}
-        if report.family == "manip":
-            row["goals_reached"] = report.goals_reached
-        evals.write(row)
-        for k, v in row.items():
-            if k != "step":
-                tb.add_scalar(f"eval/{k}", v, step)
+        logs.evaluation(step, report)
         return report
 
     bar = tqdm(total=config["steps"], initial=step, desc=f"{config['algo']} {config['task']}", disable=not progress)
-    t0, last_t, last_step = time.time(), time.time(), step
-    eval_s = 0.0  # periodic evaluations do not count as training time
-
-    def train_wall():
-        return prior_wall + time.time() - t0 - eval_s
-
+    clock = _TrainClock(prior_wall, step)
     agent.train()
     while step < config["steps"]:
         info = agent.update(agent.make_batch(sampler, config["batch_size"]))
         step += 1
         bar.update(1)
         if step % config["log_every"] == 0 or step == config["steps"]:
-            now = time.time()
-            row = {"step": step, **{k: float(v) for k, v in info.items()},
-                   "steps_per_s": (step - last_step) / max(now - last_t, 1e-9), "train_wall_s": train_wall()}
-            last_t, last_step = now, step
-            metrics.write(row)
-            for k, v in row.items():
-                if k != "step":
-                    tb.add_scalar(k, v, step)
+            row = logs.step(step, info, clock)
             bar.set_postfix({k.split("/")[0]: f"{v:.3g}" for k, v in row.items() if k.endswith("loss")})
         if evaluate and config["eval_every"] and step % config["eval_every"] == 0 and step < config["steps"]:
-            te = time.time()
-            report = run_eval(config["eval_episodes"])
-            eval_s += time.time() - te
-            last_t += time.time() - te
+            with clock.paused():
+                report = run_eval(config["eval_episodes"])
             bar.write(f"step {step}: eval mean success {100 * report.mean:.1f}%")
         if step % config["save_every"] == 0 or step == config["steps"]:
-            save_checkpoint(ckpt_path, step, agent, sampler, config, train_wall_s=train_wall())
+            save_checkpoint(ckpt_path, step, agent, sampler, config, train_wall_s=clock.train_wall())
     bar.close()
-    result = {"step": step, "batch_size": config["batch_size"], "train_wall_s": train_wall(),
+    result = {"step": step, "batch_size": config["batch_size"], "train_wall_s": clock.train_wall(),
               "device": str(config["device"]), "threads": torch.get_num_threads(), "machine": machine_name(config["device"])}
     if evaluate and config["final_eval_episodes"]:
         te = time.time()
@@ -248,5 +208,90 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
         print("\n".join(report.lines()))
     with atomic_path(run_dir / "results.json") as tmp:
         tmp.write_text(json.dumps(result, indent=2))
-    tb.close()
+    logs.close()
     return result
+
+
+def _saved_run(ckpt_path: Path, config: dict) -> tuple[dict, dict]:
+    """(checkpoint, config to continue with): the saved config, with the settings a resume may change."""
+    ckpt = read_checkpoint(ckpt_path)
+    check_run_folder(ckpt_path, ckpt)
+    saved = ckpt["config"]
+    check_dims(ckpt_path, saved)
+    return ckpt, {"threads": 0, **saved, **{k: config[k] for k in CHANGEABLE_ON_RESUME if k in config}}
+
+
+def _restore(agent, sampler, ckpt: dict, ckpt_path: Path, config: dict) -> tuple[int, float]:
+    """Load a checkpoint's weights, optimizer and generators; returns (step, training wall time so far)."""
+    saved = ckpt["config"]
+    for key in ("obs_dims", "action_dims"):
+        if saved.get(key) not in (None, config[key]):
+            raise ValueError(f"{config['dataset']} now gives {key} {config[key]}, the run in {ckpt_path.parent} was "
+                             f"trained with {saved[key]}; restore that dataset or start a new run")
+    prior_wall = ckpt.get("train_wall_s")
+    if prior_wall is None:  # checkpoints from before the field: the logged intervals' times
+        prior_wall = _logged_wall(ckpt_path.parent / "metrics.csv", int(ckpt["step"]))
+    load_weights(agent, ckpt["agent"], ckpt_path, saved)
+    agent.optimizer.load_state_dict(ckpt["optimizer"])
+    sampler.load_state_dict(ckpt["sampler"])
+    restore_generators(ckpt, agent)
+    return int(ckpt["step"]), prior_wall
+
+
+class _TrainClock:
+    """Training wall time (periodic evaluations excluded) and the steps/s of each logging interval."""
+
+    def __init__(self, prior_wall: float, step: int):
+        self.prior_wall, self.eval_s = prior_wall, 0.0
+        self.t0 = self.last_t = time.time()
+        self.last_step = step
+
+    def train_wall(self) -> float:
+        return self.prior_wall + time.time() - self.t0 - self.eval_s
+
+    def steps_per_s(self, step: int) -> float:
+        now = time.time()
+        rate = (step - self.last_step) / max(now - self.last_t, 1e-9)
+        self.last_t, self.last_step = now, step
+        return rate
+
+    @contextlib.contextmanager
+    def paused(self):
+        start = time.time()
+        try:
+            yield
+        finally:
+            self.eval_s += time.time() - start
+            self.last_t += time.time() - start
+
+
+class _Logs:
+    """metrics.csv, eval.csv and TensorBoard of a run; a resume from ``step`` drops what was logged after it."""
+
+    def __init__(self, run_dir: Path, resume_step: int | None):
+        from torch.utils.tensorboard import SummaryWriter  # about 2 s to import; only a training needs it
+
+        self.tb = SummaryWriter(str(run_dir / "tb"), purge_step=resume_step)
+        self.metrics = _CSV(run_dir / "metrics.csv", resume_step)
+        self.evals = _CSV(run_dir / "eval.csv", resume_step)
+
+    def step(self, step: int, info: dict, clock: _TrainClock) -> dict:
+        row = {"step": step, **{k: float(v) for k, v in info.items()},
+               "steps_per_s": clock.steps_per_s(step), "train_wall_s": clock.train_wall()}
+        self._write(self.metrics, row, "")
+        return row
+
+    def evaluation(self, step: int, report) -> None:
+        row = {"step": step, **{f"goal_{k}": report.rate(k) for k in sorted(report.per_goal)}, "mean": report.mean}
+        if report.family == "manip":
+            row["goals_reached"] = report.goals_reached
+        self._write(self.evals, row, "eval/")
+
+    def _write(self, csv_file, row: dict, prefix: str) -> None:
+        csv_file.write(row)
+        for k, v in row.items():
+            if k != "step":
+                self.tb.add_scalar(prefix + k, v, row["step"])
+
+    def close(self) -> None:
+        self.tb.close()
