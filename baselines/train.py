@@ -28,6 +28,7 @@ from .checkpoints import (  # noqa: F401  (the run API)
     save_checkpoint,
 )
 from .common import Spec, check_precision, check_setting_range, config_from_dict
+from .compiled import use_compiled_update
 from .presets import preset
 from .runtime import prepare_process, warn_if_bf16_emulated
 from .sampler import GoalSampler
@@ -37,6 +38,7 @@ TRAIN_DEFAULTS = {
     "final_eval_episodes": 50, "save_every": 10000, "threads": 0, "precision": "fp32",
     "eval_max_steps": None,  # episode length of the periodic and final evaluations (None: the task's)
     "deterministic": False,  # deterministic GPU kernels (runtime.use_deterministic_algorithms)
+    "compile": False,  # torch.compile the losses of the training step (baselines.compiled)
 }
 
 AGENT_RNG_STREAM = 0x5EED_A6E7  # the agent's generator draws a stream apart from the sampler's (same seed)
@@ -80,6 +82,7 @@ def build(config: dict, ds):
         warn_if_bf16_emulated(device)
     agent.prepare(sampler, config["steps"])
     agent.configure_optimizer()
+    use_compiled_update(agent, config.get("compile", False))  # runs from before the option: eager
     return agent, sampler
 
 

@@ -48,6 +48,11 @@ def add_arguments(parser):
                         help="deterministic GPU kernels (cuDNN without autotuning, torch's deterministic algorithms, "
                         "a fixed cuBLAS workspace): GPU runs repeat bit-exactly, at some cost in speed (see "
                         "docs/baselines.md); CPU runs are deterministic without it")
+    parser.add_argument("--compile", action="store_true", default=None,
+                        help="torch.compile the training step's losses (forward and backward; Adam stays eager): "
+                        "faster steps after a first step that compiles for minutes on CPU; DP trains eagerly. "
+                        "Losses equal eager ones to float32 rounding, and a compiled run resumes bit-exactly "
+                        "(see docs/baselines.md, \"Compiled training step\")")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override any algorithm setting, e.g. --set low_alpha=10 --set actor_loss=awr")
     parser.add_argument("--no-progress", action="store_true")
@@ -66,7 +71,8 @@ def run(args):
         "seed": args.seed, "device": args.device, "eval_every": args.eval_every, "eval_episodes": args.eval_episodes,
         "final_eval_episodes": args.final_eval_episodes, "eval_max_steps": args.eval_max_steps,
         "log_every": args.log_every, "save_every": args.save_every,
-        "threads": args.threads, "precision": args.precision, "deterministic": args.deterministic, **dict(_kv(s) for s in args.set),
+        "threads": args.threads, "precision": args.precision, "deterministic": args.deterministic,
+        "compile": args.compile, **dict(_kv(s) for s in args.set),
     }
     if args.resume:
         if not args.out:

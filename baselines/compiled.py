@@ -1,0 +1,54 @@
+"""The opt-in compiled training step (train setting ``compile``, ``mango train --compile``).
+
+``compiled_update(agent)`` returns a drop-in for ``agent.update``: the same step as ``Agent.update`` (losses,
+backward, Adam, target update), with the losses and the optimizer step each run through ``torch.compile``.
+On CPU a small step is mostly eager per-op overhead (hundreds of small kernels, each dispatched from Python);
+inductor fuses the elementwise work around the matmuls into a few C++ loops, forward and backward. The
+matmuls themselves stay MKL's, so a large step gains little (see docs/baselines.md for the figures).
+
+Compiled losses agree with eager ones to float32 rounding (inductor reorders sums), not bit for bit; a
+compiled run is still a deterministic function of its config, so it resumes bit-exactly as a compiled run.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from .common import Agent
+
+
+def compiles(agent) -> bool:
+    """Whether ``compiled_update`` covers this agent: only agents that keep ``Agent.update`` as their step.
+    An agent with its own ``update`` (DP: learning-rate warm-up, EMA weights) trains eagerly."""
+    return type(agent).update is Agent.update
+
+
+def compiled_update(agent):
+    """``agent.update``'s step with the losses compiled, forward and backward (built lazily: the first call
+    compiles, tens of seconds to minutes on CPU). Adam stays eager: torch's fused Adam is one kernel already,
+    and dynamo does not trace it."""
+    losses = torch.compile(agent.losses, dynamic=False)
+
+    def update(batch: dict) -> dict:
+        with agent.autocast():
+            loss, info = losses(batch)
+        agent.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        agent.optimizer.step()
+        if agent.target_pairs:
+            agent.update_targets()
+        return info
+
+    return update
+
+
+def use_compiled_update(agent, asked: bool) -> bool:
+    """``train.build``'s hook for the ``compile`` setting: give ``agent`` the compiled step and return True, or,
+    for an agent ``compiled_update`` does not cover, say so in one line and keep the eager step."""
+    if not asked:
+        return False
+    if not compiles(agent):
+        print(f"note: compile: {type(agent).__name__} has its own update step (not compiled); training eagerly")
+        return False
+    agent.update = compiled_update(agent)  # an instance attribute: the class's eager update stays as it is
+    return True
