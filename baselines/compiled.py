@@ -1,10 +1,11 @@
 """The opt-in compiled training step (train setting ``compile``, ``mango train --compile``).
 
 ``compiled_update(agent)`` returns a drop-in for ``agent.update``: the same step as ``Agent.update`` (losses,
-backward, Adam, target update), with the losses and the optimizer step each run through ``torch.compile``.
-On CPU a small step is mostly eager per-op overhead (hundreds of small kernels, each dispatched from Python);
-inductor fuses the elementwise work around the matmuls into a few C++ loops, forward and backward. The
-matmuls themselves stay MKL's, so a large step gains little (see docs/baselines.md for the figures).
+backward, Adam, target update) with ``agent.losses`` run through ``torch.compile``; inductor fuses the
+elementwise work around the matmuls into generated C++ loops, forward and backward, and leaves the matmuls
+to MKL. On the 2-core CPU this measured no faster than eager (docs/baselines.md, "Compiled training step"):
+at one thread the eager per-op overhead is a few percent of the step. It is kept opt-in for machines where
+launch overhead weighs more.
 
 Compiled losses agree with eager ones to float32 rounding (inductor reorders sums), not bit for bit; a
 compiled run is still a deterministic function of its config, so it resumes bit-exactly as a compiled run.

@@ -4,7 +4,7 @@ compiled run resumes bit-exactly, DP (its own update) trains eagerly and says so
 Inductor compiles each tiny network's forward and backward in ~10-60 s on a busy 2-core CPU (its cache in
 /tmp makes later runs of this file faster), so one algorithm, IHIQL, runs the real inductor step here; the
 other algorithms' losses go through the same dynamo capture with ``aot_eager`` (no C++ codegen), which
-checks that their losses trace to the same values at a fraction of the cost."""
+checks that their losses trace to the same values (marked slow: capture alone takes 8-100 s each there)."""
 
 import pytest
 import torch
@@ -56,8 +56,11 @@ def test_inductor_losses_equal_eager_ones(pm_file):
     assert_same_losses(*losses_both_ways(tiny(pm_file, "ihiql"), "inductor"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", sorted(set(ALGOS) - {"dp", "ihiql"}))  # ihiql: the inductor test above
 def test_captured_losses_equal_eager_ones(pm_file, algo):
+    """Slow only for dynamo's capture: 8 s (GCMBC) to 100 s (GCOMAR, whose CQL sampling traces long) each on
+    the busy 2-core CPU."""
     assert_same_losses(*losses_both_ways(tiny(pm_file, algo), "aot_eager"))
 
 
@@ -78,3 +81,16 @@ def test_dp_trains_eagerly_and_says_so(pm_file, capsys):
     assert not compiled.use_compiled_update(dp, True)
     assert "training eagerly" in capsys.readouterr().out
     assert "update" not in vars(dp)
+
+
+def test_the_flag_sets_the_setting_and_it_defaults_off(pm_file):
+    import argparse
+
+    from mangobench.commands import train as command
+
+    parser = argparse.ArgumentParser()
+    command.add_arguments(parser)
+    assert parser.parse_args(["--compile"]).compile is True
+    assert parser.parse_args([]).compile is None  # None: the saved or default value stands
+    assert training.TRAIN_DEFAULTS["compile"] is False
+    assert tiny(pm_file, "ihiql", compile=True)["compile"] is True

@@ -49,10 +49,11 @@ def add_arguments(parser):
                         "a fixed cuBLAS workspace): GPU runs repeat bit-exactly, at some cost in speed (see "
                         "docs/baselines.md); CPU runs are deterministic without it")
     parser.add_argument("--compile", action="store_true", default=None,
-                        help="torch.compile the training step's losses (forward and backward; Adam stays eager): "
-                        "faster steps after a first step that compiles for minutes on CPU; DP trains eagerly. "
-                        "Losses equal eager ones to float32 rounding, and a compiled run resumes bit-exactly "
-                        "(see docs/baselines.md, \"Compiled training step\")")
+                        help="torch.compile the training step's losses, forward and backward (Adam stays eager; DP "
+                        "trains eagerly). Losses equal eager ones to float32 rounding and a compiled run resumes "
+                        "bit-exactly, but on the 2-core CPU it measured no faster (1.0x) after a first step that "
+                        "compiles for 15 s (inductor's cache warm) to minutes: see docs/baselines.md, \"Compiled "
+                        "training step\"")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override any algorithm setting, e.g. --set low_alpha=10 --set actor_loss=awr")
     parser.add_argument("--no-progress", action="store_true")
