@@ -7,6 +7,7 @@ One run prints everything with ratios, since the shared CPU's absolute speed var
     python benchmarks/train_step.py --steps 3 --device cuda
     python benchmarks/train_step.py --precision fp32     # skip the bfloat16-autocast variants
     python benchmarks/train_step.py --pixels             # the pixel baselines (and DP) beside their encoder floor
+    python benchmarks/train_step.py --compile --precision fp32 --threads 1 --cpu-time   # + the compiled 2x4 step
 
 A step = sample a batch from a GoalSampler over an ant-sized synthetic dataset (on the same device) +
 forward/backward of all IHIQL losses + fused Adam + target update. FLOPs are counted by torch's
@@ -149,6 +150,9 @@ def parse_args():
     p.add_argument("--tiny", action="store_true",
                    help="shrink every network and batch: a smoke run of the benchmark itself (gpu_check.sh --tiny "
                         "on a CPU); its figures measure nothing")
+    p.add_argument("--compile", action="store_true",
+                   help="also time the 2x4 step compiled (baselines.compiled, mango train --compile) beside the eager "
+                        "one; its first step, which compiles, is timed apart")
     p.add_argument("--glibc-default-malloc", action="store_true",
                    help="do not apply baselines.runtime.keep_freed_memory (for A/B runs in separate processes)")
     return p.parse_args()
@@ -167,8 +171,25 @@ def setup(args):
     torch.manual_seed(0)
 
 
-def build_variants(precisions) -> dict:
-    """(batch, hidden, conf, kind, precision) -> (agent, sampler, FLOPs per step); kind: stacked or loop."""
+class CompiledIHIQL:
+    """An eager-built agent whose update is ``baselines.compiled.compiled_update``; ``first_step_s`` is the wall
+    time of its first (compiling) step."""
+
+    def __init__(self, agent, sampler, batch_size):
+        from baselines.compiled import compiled_update
+
+        self.agent, self.update = agent, compiled_update(agent)
+        t = time.perf_counter()
+        self.update(agent.sample(sampler, batch_size))
+        self.first_step_s = time.perf_counter() - t
+
+    def sample(self, sampler, batch_size):
+        return self.agent.sample(sampler, batch_size)
+
+
+def build_variants(precisions, compile_2x4=False) -> dict:
+    """(batch, hidden, conf, kind, precision) -> (agent, sampler, FLOPs per step); kind: stacked, loop or
+    compiled (2x4 only)."""
     variants = {}
     datasets = {conf: synthetic_dataset(*dims) for conf, dims in CONFS.items()}
     for precision in precisions:
@@ -181,6 +202,13 @@ def build_variants(precisions) -> dict:
                 agent.configure_optimizer()
                 flops = step_flops(agent, sampler, batch_size)
                 variants[(batch_size, hidden, conf, "stacked", precision)] = (agent, sampler, flops)
+                if conf == "2x4" and compile_2x4:
+                    torch.manual_seed(0)
+                    twin = IHIQL(Spec.from_sampler(sampler), cfg).to(DEVICE)
+                    twin.precision = precision
+                    twin.configure_optimizer()
+                    variants[(batch_size, hidden, conf, "compiled", precision)] = (
+                        CompiledIHIQL(twin, sampler, batch_size), sampler, flops)
                 if conf == "4x2":
                     loop = LoopIHIQL(n, Spec.from_sampler(sampler), cfg, precision)
                     variants[(batch_size, hidden, conf, "loop", precision)] = (loop, sampler, None)
@@ -202,7 +230,12 @@ def print_variants(variants, rounds):
     for k, v in rounds.items():
         batch_size, hidden, conf, kind, precision = k
         sps, flops, spread = statistics.median(v), variants[k][2], f"[{min(v):.2f}-{max(v):.2f}]"
-        if kind == "stacked":
+        if kind == "compiled":
+            ratio = statistics.median(c / e for c, e in zip(v, rounds[(batch_size, hidden, conf, "stacked", precision)]))
+            print(f"IHIQL {conf} batch {batch_size} hidden {hidden} {precision} compiled: {sps:6.2f} steps/s {spread}, "
+                  f"{ratio:.2f}x the eager stacked step; its first step (compiling) took "
+                  f"{variants[k][0].first_step_s:.1f} s", flush=True)
+        elif kind == "stacked":
             print(f"IHIQL {conf} batch {batch_size} hidden {hidden} {precision} stacked: {sps:6.2f} steps/s {spread}, "
                   f"{flops / 1e9:6.1f} GFLOP/step, {sps * flops / 1e9:6.1f} GFLOP/s", flush=True)
         else:
@@ -297,7 +330,7 @@ def main():
     print(f"reference bmm (2x1024x512 @ 512x512) now: {peak0:.0f} GFLOP/s", flush=True)
     if "bf16" in precisions:
         print(f"same bmm in bfloat16: {matmul_peak(torch.bfloat16):.0f} GFLOP/s", flush=True)
-    variants = build_variants(precisions)
+    variants = build_variants(precisions, args.compile)
     rounds = time_rounds(variants, args.steps, args.repeats)
     print_variants(variants, rounds)
     if args.breakdown:
