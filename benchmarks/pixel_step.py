@@ -25,17 +25,22 @@ from baselines import encoders, runtime
 from baselines.algos import ALGOS, agent_class
 from baselines.common import Spec, config_from_dict
 from baselines.sampler import GoalSampler
-from baselines.train import resolve_config
+from baselines.train import machine_name, resolve_config
 from mangobench.multiagent_dataset import MultiAgentDataset
 
 
-# OGBench's own JAX pixel agents (impala_small, one agent): seconds per step, hard-coded from earlier sittings
-# on other 2-core machines, NOT measured in this run; each ratio printed below names the CPU it came from.
+# OGBench's own JAX pixel agents (impala_small, one agent, fp32): seconds per step, hard-coded from earlier
+# sittings, NOT measured in this run; each key names the CPU (and how it was timed), each printed ratio names
+# its key, and the run prints its own CPU beside them (compare with the entry of the same CPU, if any).
 # The authors ran one such process per agent.
 OGBENCH_REFERENCES = {
     "an AVX512-BF16 Intel CPU (issue 10)": {256: {"ihiql": 8.25, "icrl": 6.88, "gcmbc": 1.26},
                                            64: {"ihiql": 1.93, "gcmbc": 0.31}},
     "an AVX2 AMD EPYC (issue 24)": {256: {"ihiql": 13.6, "gcmbc": 2.54}},
+    # 2026-12-18, OGBench's agents driven on synthetic batches by a measuring aid outside the project; process
+    # CPU time per step at 1 XLA thread (median of 3), two training runs and other jobs on the cores
+    "a 2-core Intel Xeon Sapphire Rapids, AVX512-BF16/AMX (issue 24, 1 thread, CPU time)": {
+        256: {"ihiql": 15.9, "gcmbc": 2.62}},
 }
 
 
@@ -117,6 +122,8 @@ def run(args, device, sync):
     sampler = GoalSampler(synthetic_pixels(400 if args.tiny else 4000), device=device, seed=0)
     print(f"pixel steps: two agents, 64x64x3 uint8 images, device {device}, threads {torch.get_num_threads()}, "
           f"steps {args.steps} x {args.repeats} rounds (medians)")
+    print(f"this run: {machine_name(device)}; OGBench figures below are hard-coded from: "
+          + "; ".join(OGBENCH_REFERENCES))
     variants = {}
     for precision in precisions:
         for batch in batches:
