@@ -96,6 +96,11 @@ class TrainConfig:
     deterministic: bool = setting(False, "deterministic GPU kernels (cuDNN without autotuning, torch's deterministic "
                                   "algorithms, a fixed cuBLAS workspace): GPU runs repeat bit-exactly, at some cost in "
                                   "speed (see docs/baselines.md); CPU runs are deterministic without it")
+    compile: bool = setting(False, "torch.compile the training step's losses, forward and backward (Adam stays eager; "
+                            "DP trains eagerly). Losses equal eager ones to float32 rounding and a compiled run "
+                            "resumes bit-exactly, but on the 2-core CPU it measured no faster (1.0x) after a first "
+                            "step that compiles for 15 s (inductor's cache warm) to minutes: see docs/baselines.md, "
+                            "\"Compiled training step\"")
     steps: int = setting(1_000_000, "gradient steps (Table 6: 1M locomotion, 15000 lift-barrier, 38800 place-food)",
                          COUNT)
     batch_size: int = setting(1024, "samples per step (Table 6: 1024 locomotion, 256 manipulation; DP 64)", COUNT)

@@ -30,6 +30,7 @@ from .checkpoints import (  # noqa: F401  (the run API)
 )
 from .common import Spec
 from .config import TrainConfig, check_precision, config_from_dict, field_names
+from .compiled import use_compiled_update
 from .presets import preset
 from .runtime import prepare_process
 from .sampler import GoalSampler
@@ -83,6 +84,7 @@ def build(config: dict, ds):
     agent.precision = precision
     agent.prepare(sampler, config["steps"])
     agent.configure_optimizer()
+    use_compiled_update(agent, config.get("compile", False))  # runs from before the option: eager
     return agent, sampler
 
 
