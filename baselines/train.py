@@ -154,11 +154,8 @@ CHANGEABLE_ON_RESUME = ("steps", "threads")
 def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True, evaluate=None) -> dict:
     """Train (or resume) the run in ``run_dir`` on the dataset ``ds`` (a ``MultiAgentDataset``; for a resume,
     the one its checkpoint names: ``mangobench.loading.dataset_of_config``); returns {"step", "train_wall_s",
-    "final_eval"}.
-
-    ``evaluate(agent, config, episodes, seed) -> report`` runs the periodic and final evaluations
-    (``eval.evaluator.evaluate_agent``; the ``mango train`` command passes it). Without it the run is
-    not evaluated."""
+    "final_eval"}. ``evaluate(agent, config, episodes, seed) -> report`` runs the periodic and final evaluations
+    (``eval.evaluator.evaluate_agent``; the ``mango train`` command passes it); without it, none."""
     run_dir = Path(run_dir)
     ckpt_path = run_dir / CHECKPOINT
     ckpt = None

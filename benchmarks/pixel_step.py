@@ -118,7 +118,6 @@ def run(args, device, sync):
     if "bf16" in precisions and not runtime.bf16_is_native(device):
         print("warning: no native bfloat16 on this CPU (AVX512-BF16/AMX); bf16 figures are emulated")
     batches = [int(b) for b in args.pixel_batches.split(",")]
-    dp_batch = args.dp_batch
     algos = [a.strip() for a in args.algos.split(",") if a.strip()] if args.algos else list(ALGOS)
     sampler = GoalSampler(synthetic_pixels(400 if args.tiny else 4000), device=device, seed=0)
     print(f"pixel steps: two agents, 64x64x3 uint8 images, device {device}, threads {torch.get_num_threads()}, "
@@ -129,23 +128,36 @@ def run(args, device, sync):
     for precision in precisions:
         for batch in batches:
             for algo in algos:
-                if algo == "dp" and batch != dp_batch:
+                if algo == "dp" and batch != args.dp_batch:
                     continue
                 agent = build(algo, sampler, precision, device, args.tiny)
                 calls = record_encoder_calls(agent, sampler, batch)  # also the warm-up step
                 variants[(algo, batch, precision)] = (agent, calls)
+    times, floors = time_variants(variants, sampler, args.steps, args.repeats, device, sync)
+    print_table(variants, times, floors)
+    print("--- summary ---")
+    for precision in precisions:
+        print_summary(times, precision, batches, algos, args.dp_batch)
+
+
+def time_variants(variants: dict, sampler, steps: int, repeats: int, device, sync) -> tuple[dict, dict]:
+    """Seconds per step of each variant and of its encoder floor, one entry per round (interleaved rounds)."""
     times = {k: [] for k in variants}
     floors = {k: [] for k in variants}
-    for _ in range(args.repeats):
+    for _ in range(repeats):
         for k, (agent, calls) in variants.items():
             algo, batch, precision = k
             sync()
             t = time.perf_counter()
-            for _ in range(args.steps):
+            for _ in range(steps):
                 agent.update(agent.make_batch(sampler, batch))
             sync()
-            times[k].append((time.perf_counter() - t) / args.steps)
+            times[k].append((time.perf_counter() - t) / steps)
             floors[k].append(floor_seconds(calls, precision, device, sync, rounds=1))
+    return times, floors
+
+
+def print_table(variants: dict, times: dict, floors: dict) -> None:
     print(f"{'algo':10s} {'batch':>5s} {'prec':>5s} {'s/step':>8s} {'steps/s':>8s} {'floor s':>8s} "
           f"{'step/floor':>10s} {'enc calls (grad/no-grad images)':>32s}")
     for k in variants:
@@ -156,40 +168,42 @@ def run(args, device, sync):
         ng = sum(s * b for s, b, *_rest, grad, _o in calls if not grad)
         print(f"{algo:10s} {batch:5d} {precision:>5s} {t:8.2f} {1 / t:8.3f} {f:8.2f} {t / f:10.2f} "
               f"{len(calls):6d} ({g}/{ng})", flush=True)
-    print("--- summary ---")
-    for precision in precisions:
-        for batch in batches:
-            for algo in algos:
-                k = (algo, batch, precision)
-                if k not in times:
-                    continue
-                t = statistics.median(times[k])
-                line = f"{algo} batch {batch} {precision}: {t:.2f} s/step"
-                name = "ihiql" if algo == "hiql_ctde" else algo
-                for cpu, by_batch in OGBENCH_REFERENCES.items():
-                    if name in by_batch.get(batch, {}):
-                        ref = 2 * by_batch[batch][name]
-                        line += (f"; two OGBench {'HIQL' if 'hiql' in algo else algo.upper()} agents on {cpu} "
-                                 f"{ref:.2f} s -> {ref / t:.2f}x")
-                print(line)
-        print(f"preset budgets ({precision}; each method at its preset batch; DP: {dp_batch})")
-        dp_key = ("dp", dp_batch, precision)
+
+
+def print_summary(times: dict, precision: str, batches, algos, dp_batch: int) -> None:
+    """Each variant against OGBench's hard-coded figures, and each method's preset budget in hours."""
+    for batch in batches:
         for algo in algos:
-            k = (algo, dp_batch if algo == "dp" else 256, precision)
+            k = (algo, batch, precision)
             if k not in times:
                 continue
             t = statistics.median(times[k])
-            parts = []
-            for task in ("lift-barrier", "place-food"):
-                steps = budget_steps(algo, task)
-                hours = steps * t / 3600
-                part = f"{task} {steps} steps {hours:.1f} h"
-                if dp_key in times and algo != "dp":
-                    dp_hours = budget_steps("dp", task) * statistics.median(times[dp_key]) / 3600
-                    part += f" ({100 * hours / dp_hours:.0f}% of DP's)"
-                parts.append(part)
-            print(f"  {algo:10s} batch {k[1]}: " + "; ".join(parts))
-        if ("ihiql", 256, precision) in times:
-            t = statistics.median(times[("ihiql", 256, precision)])
-            print(f"target: two-agent pixel IHIQL at batch 256 <= 5.5 s in bf16; {precision}: {t:.2f} s "
-                  f"({'met' if t <= 5.5 else 'not met'})")
+            line = f"{algo} batch {batch} {precision}: {t:.2f} s/step"
+            name = "ihiql" if algo == "hiql_ctde" else algo
+            for cpu, by_batch in OGBENCH_REFERENCES.items():
+                if name in by_batch.get(batch, {}):
+                    ref = 2 * by_batch[batch][name]
+                    line += (f"; two OGBench {'HIQL' if 'hiql' in algo else algo.upper()} agents on {cpu} "
+                             f"{ref:.2f} s -> {ref / t:.2f}x")
+            print(line)
+    print(f"preset budgets ({precision}; each method at its preset batch; DP: {dp_batch})")
+    dp_key = ("dp", dp_batch, precision)
+    for algo in algos:
+        k = (algo, dp_batch if algo == "dp" else 256, precision)
+        if k not in times:
+            continue
+        t = statistics.median(times[k])
+        parts = []
+        for task in ("lift-barrier", "place-food"):
+            steps = budget_steps(algo, task)
+            hours = steps * t / 3600
+            part = f"{task} {steps} steps {hours:.1f} h"
+            if dp_key in times and algo != "dp":
+                dp_hours = budget_steps("dp", task) * statistics.median(times[dp_key]) / 3600
+                part += f" ({100 * hours / dp_hours:.0f}% of DP's)"
+            parts.append(part)
+        print(f"  {algo:10s} batch {k[1]}: " + "; ".join(parts))
+    if ("ihiql", 256, precision) in times:
+        t = statistics.median(times[("ihiql", 256, precision)])
+        print(f"target: two-agent pixel IHIQL at batch 256 <= 5.5 s in bf16; {precision}: {t:.2f} s "
+              f"({'met' if t <= 5.5 else 'not met'})")
