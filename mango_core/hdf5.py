@@ -9,11 +9,16 @@ from __future__ import annotations
 
 import contextlib
 import json
+import sys
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 
 from .io import atomic_path
+
+# h5py (0.25-0.33 s to import, measured on a loaded 2-core machine) is imported inside the functions that
+# open files: this module is read by every dataset module, so `import mango_loco` and `mango envs` would pay it.
 
 
 # ----------------------------------------------------------------------------------------------- errors
@@ -258,9 +263,6 @@ def merge_parts(parts, out_path, attrs: dict | None = None, offset_keys: dict | 
 
 def package_versions(*packages: str) -> dict:
     """Python's and the installed ``packages``' versions, for a dataset file's provenance attributes."""
-    import sys
-    from importlib import metadata
-
     out = {"python": sys.version.split()[0]}
     for pkg in packages:
         try:

@@ -9,6 +9,8 @@ import os
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 
 @contextlib.contextmanager
 def atomic_path(path):
@@ -29,8 +31,7 @@ def atomic_path(path):
 
 def write_video(path, frames, fps: int = 20) -> Path:
     """Write RGB uint8 frames (T, H, W, 3) to an mp4 atomically; H and W are padded to even sizes for H.264."""
-    import imageio.v2 as imageio
-    import numpy as np
+    import imageio.v2 as imageio  # 0.2 s (loaded 2-core machine): only the video writers need it
 
     frames = [np.asarray(f, dtype=np.uint8) for f in frames]
     if not frames:

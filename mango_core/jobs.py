@@ -9,11 +9,18 @@ parts, in job order, into the final file (again atomically).
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import glob
+import multiprocessing as mp
 import os
 import queue
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import h5py
+from tqdm import tqdm
 
 from .hdf5 import write_h5
 
@@ -32,8 +39,6 @@ _PROGRESS_QUEUE = None
 
 def _openblas_threads_api():
     """(get, set) of the OpenBLAS that numpy loaded in this process, or None (not Linux, other BLAS)."""
-    import ctypes
-
     try:
         with open("/proc/self/maps") as f:
             libs = {line.split()[-1] for line in f if "openblas" in line.lower() and line.split()[-1].startswith("/")}
@@ -89,8 +94,6 @@ def part_path(parts_dir, job: Job) -> Path:
 
 def finished_jobs(parts_dir, jobs) -> list[Job]:
     """Jobs whose part file exists and opens (writes are atomic, so existing means complete)."""
-    import h5py
-
     done = []
     for job in jobs:
         p = part_path(parts_dir, job)
@@ -106,8 +109,6 @@ def finished_jobs(parts_dir, jobs) -> list[Job]:
 def check_other_parts(out, parts_dir):
     """Refuse to start ``out`` beside the parts folder of an interrupted run with other settings (another
     digest): that run's parts would otherwise stay on disk unmentioned, never resumed nor removed."""
-    import glob
-
     out = Path(out)
     others = sorted(str(p) for p in out.parent.glob(f"{glob.escape(out.name)}.parts-*") if p.is_dir() and p != Path(parts_dir))
     if others:
@@ -124,8 +125,6 @@ def run_jobs(fn, jobs: list[Job], parts_dir, workers: int = 1, desc: str = "gene
     "reused": number of jobs found finished, "reused_ids", "size_run": progress units run now, "wall_s"}``.
     On an exception or Ctrl-C the finished parts stay, and the next call with the same ``parts_dir`` picks up from them.
     """
-    from tqdm import tqdm
-
     parts_dir = Path(parts_dir)
     parts_dir.mkdir(parents=True, exist_ok=True)
     for stale in parts_dir.glob("*.tmp-*"):  # left by a killed worker mid-write
@@ -162,9 +161,6 @@ def run_jobs(fn, jobs: list[Job], parts_dir, workers: int = 1, desc: str = "gene
 
 
 def _run_pool(fn, todo, parts_dir, workers, bar, part_compression, env_vars):
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
     # spawn, not fork: the parent may hold MuJoCo/GL/torch state that must not be duplicated into children.
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
