@@ -28,13 +28,14 @@ from pathlib import Path
 
 import numpy as np
 
-from mango_core.hdf5 import merge_parts
-from mango_core.jobs import check_other_parts, run_jobs
+from mango_core.hdf5 import merge_parts, package_versions
+from mango_core.jobs import Job, check_other_parts, run_jobs
 from mango_core.paths import split_path
 from mango_core.seeds import stream
 
 from . import tasks
 from .dataset_files import FORMAT, default_path, find_file, load_dataset
+from .expert import load_expert
 from .navigation import subgoal_direction, subgoal_target, unit
 from .ogbench_seeding import ResetSeeds, seeded_reset
 from .oracle import controller_for, dribbler_checkpoint, expert_checkpoint
@@ -91,8 +92,7 @@ def controller_info(family: str, expert=None, dribbler=None) -> dict:
         raise FileNotFoundError(
             f"{path}: no ant expert checkpoint; train one with `mango expert train` or pass --expert PATH"
         )
-    from .expert import load_expert
-    from .expert.policy import load_actor
+    from .expert.policy import load_actor  # torch (10-13 s, loaded 2-core machine): the ant families' checkpoints only
 
     load_expert(path)  # an unreadable file is refused here, not by every worker after the parts folder is made
     info = {"controller": "mango_loco.expert.load_expert", "expert_path": str(path), "expert_sha256": sha256_of(path)}
@@ -294,14 +294,10 @@ def generate_chunk(report, name: str, split: str, first: int, last: int, steps: 
 
 
 def _versions() -> dict:
-    from mango_core.hdf5 import package_versions
-
     return package_versions("mangobench", "ogbench", "mujoco", "gymnasium", "numpy", "h5py", "torch")
 
 
 def plan_jobs(split: str, episodes: int, steps: int, chunk_episodes: int, **kwargs):
-    from mango_core.jobs import Job
-
     jobs = []
     for first in range(0, episodes, chunk_episodes):
         last = min(first + chunk_episodes, episodes)

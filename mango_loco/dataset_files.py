@@ -13,15 +13,18 @@ from __future__ import annotations
 
 import functools
 import warnings
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from mango_core.hdf5 import check_episode_ends, check_finite, check_finite_unread, check_shape, fail, h5_shapes, read_h5, require_keys
 
+from mango_core.multiagent_dataset import from_global_arrays
 from mango_core.paths import split_path, task_file
 
 from . import tasks
+from .partitions import resolve
 
 FORMAT = "mangobench-loco-v1"
 REQUIRED_KEYS = ("observations", "actions", "terminals", "qpos", "qvel", "episode_ends")
@@ -93,8 +96,6 @@ def _name_of(path: Path, attrs: dict) -> str:
 
 
 def _read_npz(path: Path) -> tuple[dict, dict]:
-    import zipfile
-
     try:
         with np.load(path, allow_pickle=False) as f:
             arrays = {k: f[k] for k in f.files}
@@ -168,10 +169,6 @@ def load_dataset(name_or_path, agent_conf: str | None = None, split: str = "trai
     ``~/.ogbench/data``) or a path to an ``.hdf5``/``.npz`` file (``mango_loco.datagen.load_or_generate``
     makes the small quickstart dataset first when a task has none yet).
     """
-    from mango_core.multiagent_dataset import from_global_arrays
-
-    from .partitions import resolve
-
     arrays, attrs = load_arrays(name_or_path, split, keys=VIEW_KEYS)
     name = attrs["name"]
     saved = attrs.get("agent_conf")

@@ -10,15 +10,16 @@ drawn on arrival, Gaussian action noise; every episode is ``max_episode_steps`` 
 
 from __future__ import annotations
 
-
 import numpy as np
 from tqdm import tqdm
 
+from mango_core.io import atomic_path
+
+from .env import make_env
+from .oracle import OraclePolicy
+
 
 def generate(name: str, agent_conf: str, episodes: int, noise: float, seed: int, progress: bool = True):
-    from .env import make_env
-    from .oracle import OraclePolicy
-
     env = make_env(name, agent_conf, terminate_at_goal=False)  # goals are redrawn on arrival instead
     maze = env.maze
     rng = np.random.default_rng(seed)
@@ -46,8 +47,6 @@ def generate(name: str, agent_conf: str, episodes: int, noise: float, seed: int,
 
 def save_npz(path, name, agent_conf, observations, actions, terminals):
     """Write the arrays as the ``.npz`` the trainer reads (atomically)."""
-    from mango_core.io import atomic_path
-
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez(fh, observations=observations, actions=actions, terminals=terminals, name=name, agent_conf=agent_conf)

@@ -10,6 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .expert import DEFAULT_CHECKPOINT, expert_available, load_expert
+from .expert.learned_dribbler import DEFAULT_DRIBBLER, load_dribbler
+from .expert.soccer_controller import DribbleController
 from .navigation import subgoal_direction  # noqa: F401  (part of the oracle's API)
 
 
@@ -23,7 +26,6 @@ def random_controller(rng: np.random.Generator, action_dim: int):
 
 
 def expert_checkpoint(path=None) -> Path:
-    from .expert import DEFAULT_CHECKPOINT
 
     return Path(DEFAULT_CHECKPOINT if path is None else path).expanduser()
 
@@ -32,7 +34,6 @@ def dribbler_checkpoint(path=None) -> Path | None:
     """The learned soccer dribbler to use: ``path``, else the committed one if it exists, else None (planner only)."""
     if path is not None:
         return Path(path).expanduser()
-    from .expert.learned_dribbler import DEFAULT_DRIBBLER
 
     return DEFAULT_DRIBBLER if DEFAULT_DRIBBLER.is_file() else None
 
@@ -47,14 +48,11 @@ def controller_for(family: str, expert=None, maze=None, dribbler=None):
     """
     if family == "pointmaze":
         return point_controller
-    from .expert import load_expert
 
     model = None if maze is None else maze.model
     walk = load_expert(expert_checkpoint(expert), model=model)
     if family == "antmaze":
         return walk
-    from .expert.learned_dribbler import load_dribbler
-    from .expert.soccer_controller import DribbleController
 
     if maze is None:
         raise ValueError("antsoccer dribbling needs the maze env: controller_for('antsoccer', maze=env)")
@@ -65,7 +63,6 @@ def controller_for(family: str, expert=None, maze=None, dribbler=None):
 def default_ant_controller(env, rng: np.random.Generator):
     """The committed learned expert (in antsoccer a DribbleController over it and the committed dribbler, if any);
     random actions if no expert is committed."""
-    from mango_loco.expert import expert_available
 
     if not expert_available():
         return random_controller(rng, env.partition.global_action_dim)

@@ -11,6 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# mujoco (0.7 s, loaded 2-core machine; it reads MUJOCO_GL when first imported) is imported inside the functions
+# that are handed a model: `import mango_loco` needs the partitions but not the simulator
+
 # Joint names as the ogbench ant model spells them; leg k = hip_k + ankle_k.
 ANT_ROOT = "root"
 SOCCER_BALL = "ball_root"

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 import tempfile
 
+import gymnasium
+
 from mango_core.task_names import split_loco_name
 
 from .partitions import FAMILY_CONFS
@@ -63,7 +65,8 @@ def make_ogbench(env_id: str, **kwargs):
     ogbench's maze and ball envs write their MJCF to a new ``tempfile.mkstemp`` file on every construction
     and never delete it: a few hundred files in /tmp after one test suite. MuJoCo compiles the model in the
     constructor and does not read the file again, so it is removed here."""
-    import gymnasium
+    # ogbench (with mujoco, 0.5-1.1 s measured on a loaded 2-core machine) loads only when an env is made:
+    # `import mango_loco` stays free of the simulators, and mujoco reads MUJOCO_GL when first imported
     import ogbench.locomaze  # noqa: F401  (registers the ogbench gymnasium ids)
     import ogbench.online_locomotion  # noqa: F401
 

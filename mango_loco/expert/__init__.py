@@ -9,6 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
+from mango_loco.tasks import make_ogbench
+
+# .policy is imported inside the functions that load a checkpoint: it imports torch (10-13 s, measured on a
+# loaded 2-core machine), and this package is read for its paths and expert_available() by the oracle and datagen
+
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[2] / "assets" / "ant_expert.pt"
 
 
@@ -41,7 +46,6 @@ class ExpertController:
 
 def default_layout(obs_dim: int):
     """Expert input/output indices for ogbench's antmaze (29-d) or antsoccer (42-d) obs, resolved from its model."""
-    from mango_loco.tasks import make_ogbench
 
     from .policy import ant_state_index
 

@@ -8,16 +8,20 @@ when its torso leaves z in [0.2, 1.0] (ogbench's healthy range), so falling over
 from __future__ import annotations
 
 import numpy as np
+from tqdm import tqdm
+
+from mango_loco.tasks import make_ogbench
 
 from ..ogbench_seeding import seed_global_numpy
+
+# ogbench and mujoco (together 1.2-1.8 s, measured on a loaded 2-core machine) are imported where an env is
+# made or a model is in hand, as everywhere in mango_loco: mujoco reads MUJOCO_GL when first imported
 
 DT = 0.1  # seconds per control step (timestep 0.02 x frame_skip 5, as in the maze ant)
 
 
 def make_direction_env(resample_interval: int = 100):
     from ogbench.online_locomotion.wrappers import GymXYWrapper
-
-    from mango_loco.tasks import make_ogbench
 
     return GymXYWrapper(make_ogbench("online-ant-v0"), resample_interval=resample_interval)
 
@@ -49,8 +53,6 @@ def evaluate_speed(policy, episodes: int = 10, seed: int = 0, max_steps: int = 1
     Directions are resampled every 100 steps as in training; an episode that falls ends early and counts
     with the distance it made (so falling lowers the figure). Returns (mean speed, per-episode speeds, falls).
     """
-    from tqdm import tqdm
-
     env = make_direction_env()
     seed_global_numpy(seed)  # ogbench's wrapper draws the directions from numpy's global RNG
     speeds, falls = [], 0

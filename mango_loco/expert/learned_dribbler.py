@@ -17,10 +17,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import gymnasium
 import numpy as np
+
+from mango_loco.navigation import plan_direction
+from mango_loco.partitions import joint_slices
+from mango_loco.tasks import make_ogbench
 
 from ..ogbench_seeding import seed_global_numpy
 from .geometry import qmul, qz, rot, unit, yaw_of
+
+# .policy is imported inside the functions that need a network: it imports torch (10-13 s, loaded 2-core machine),
+# and the oracle imports this module for the dribbler's checkpoint path
 
 DRIBBLE_OBS_DIM = 27 + 2 + 2 + 2 + 2
 DEFAULT_DRIBBLER = Path(__file__).resolve().parents[2] / "assets" / "ant_expert_dribble.pt"
@@ -32,8 +40,6 @@ class DribblerInput:
     ant and the ball (ogbench's antsoccer mazes or ``online-antball-v0``), joints looked up by name."""
 
     def __init__(self, model):
-        from mango_loco.partitions import joint_slices
-
         from .policy import ant_state_index
 
         self.state_index, self.ctrl_index = ant_state_index(model)
@@ -85,8 +91,6 @@ def load_dribbler(path=None, model=None) -> LearnedDribbler:
         raise ValueError(f"{path or DEFAULT_DRIBBLER} is a {payload['obs_dim']}-input policy, not the "
                          f"{DRIBBLE_OBS_DIM}-input dribbler; train one with `mango expert train --task dribble`")
     if model is None:
-        from mango_loco.tasks import make_ogbench
-
         env = make_ogbench("antsoccer-arena-v0")
         model = env.unwrapped.model
         env.close()
@@ -99,11 +103,6 @@ def load_dribbler(path=None, model=None) -> LearnedDribbler:
 def make_dribble_env(episode_steps: int = EPISODE_STEPS):
     """The dribbling task (module docstring) as a gymnasium env whose observation is the dribbler's input and
     whose action is the policy's output order."""
-    import gymnasium
-
-    from mango_loco.navigation import plan_direction
-    from mango_loco.tasks import make_ogbench
-
     class DribbleTask(gymnasium.Wrapper):
         def __init__(self, env):
             super().__init__(env)

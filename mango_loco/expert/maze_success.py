@@ -11,6 +11,13 @@ from __future__ import annotations
 import numpy as np
 from tqdm import tqdm
 
+from mango_loco import make_env
+from mango_loco.oracle import OraclePolicy
+
+from . import load_expert
+from .learned_dribbler import DEFAULT_DRIBBLER, load_dribbler
+from .soccer_controller import DribbleController
+
 
 def _rollout(env, policy, options: dict, seed: int, max_steps: int | None) -> float:
     env.reset(seed=seed, options=options)
@@ -26,11 +33,6 @@ def _rollout(env, policy, options: dict, seed: int, max_steps: int | None) -> fl
 
 def maze_success(maze: str, checkpoint=None, episodes: int = 50, seed: int = 0, noise: float = 0.0,
                  max_steps: int | None = None, progress: bool = True) -> tuple[float, int]:
-    from mango_loco import make_env
-    from mango_loco.oracle import OraclePolicy
-
-    from . import load_expert
-
     env = make_env(f"antmaze-{maze}-navigate-v0", "2x4")
     controller = load_expert(checkpoint, model=env.maze.model)
     policy = OraclePolicy(env, controller=controller, noise=noise, seed=seed)
@@ -51,15 +53,8 @@ def soccer_success(maze: str, checkpoint=None, episodes: int = 50, seed: int = 0
 
     ``dribbler``: a dribbler checkpoint, "default" (the committed one if it exists) or None (planner only).
     """
-    from mango_loco import make_env
-    from mango_loco.oracle import OraclePolicy
-
-    from . import load_expert
-    from .soccer_controller import DribbleController
-
     env = make_env(f"antsoccer-{maze}-navigate-v0", "2x4")
     controller = load_expert(checkpoint, model=env.maze.model)
-    from .learned_dribbler import DEFAULT_DRIBBLER, load_dribbler
 
     if dribbler == "default":
         dribbler = DEFAULT_DRIBBLER if DEFAULT_DRIBBLER.is_file() else None

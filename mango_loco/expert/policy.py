@@ -15,6 +15,8 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from mango_loco.partitions import joint_slices
+
 STATE_DIM = 27  # qpos[2:] (13) + qvel (14)
 DIR_DIM = 2
 OBS_DIM = STATE_DIM + DIR_DIM
@@ -111,8 +113,7 @@ def ant_state_index(model) -> tuple[np.ndarray, np.ndarray]:
 
     Resolved by joint name so the same expert drives antmaze (29-d obs) and antsoccer (42-d, ball inside).
     """
-    from mango_loco.partitions import joint_slices
-    import mujoco
+    import mujoco  # where a model is in hand, as in mango_loco.partitions (mujoco reads MUJOCO_GL on import)
 
     sl = joint_slices(model, observes_qvel=True)
     qpos = [sl[("qpos", "root")][2:]] + [sl[("qpos", j)] for j in ANT_JOINTS[1:]]

@@ -27,8 +27,11 @@ import torch.nn.functional as F
 from mango_core.io import atomic_path
 
 from ..ogbench_seeding import global_numpy_state, seed_global_numpy, set_global_numpy_state
+from tqdm import tqdm
+
 from .directional import DT, evaluate_speed, make_direction_env
-from .policy import ACT_DIM, Actor, NumpyPolicy, load_actor, policy_payload
+from .learned_dribbler import DRIBBLE_OBS_DIM, evaluate_dribble, make_dribble_env
+from .policy import ACT_DIM, OBS_DIM, Actor, NumpyPolicy, load_actor, policy_payload
 
 LOG_FIELDS = [
     "step", "episodes", "train_speed", "eval_speed", "eval_falls", "q_loss", "actor_loss", "alpha", "entropy",
@@ -90,16 +93,11 @@ class TwinQ(nn.Module):
 
 
 def task_obs_dim(task: str) -> int:
-    from .learned_dribbler import DRIBBLE_OBS_DIM
-    from .policy import OBS_DIM
-
     return {"direction": OBS_DIM, "dribble": DRIBBLE_OBS_DIM}[task]
 
 
 def make_task_env(cfg: "SACConfig"):
     if cfg.task == "dribble":
-        from .learned_dribbler import make_dribble_env
-
         return make_dribble_env()
     return make_direction_env(cfg.resample_interval)
 
@@ -107,8 +105,6 @@ def make_task_env(cfg: "SACConfig"):
 def evaluate_task(cfg: "SACConfig", policy, seed: int):
     """The figure that picks best_policy.pt: speed (m/s) for walking, ball-to-goal success for dribbling."""
     if cfg.task == "dribble":
-        from .learned_dribbler import evaluate_dribble
-
         return evaluate_dribble(policy, cfg.eval_episodes, seed=seed)
     speed, _, falls = evaluate_speed(policy, cfg.eval_episodes, seed=seed)
     return speed, falls
@@ -350,8 +346,6 @@ def train(cfg: SACConfig, out_dir, resume: bool = False, progress: bool = True) 
     """Train (or continue) the expert; returns a summary dict. Stops at ``cfg.total_steps`` env steps.
 
     A row goes to ``log.csv`` every ``log_every`` steps and at every evaluation (every ``eval_every`` steps)."""
-    from tqdm import tqdm
-
     out = Path(out_dir)
     np_rng = np.random.default_rng(cfg.seed)
     cfg, agent, done = _start(cfg, out, resume, np_rng)

@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from mango_loco.navigation import plan_aim, plan_direction, subgoal_direction
+from mango_loco.partitions import joint_slices
 
 from .geometry import qmul, qz, rot as _rot, unit as _unit, wrap as _wrap, yaw_of
 
@@ -55,9 +56,7 @@ class SymmetricWalker:
     """
 
     def __init__(self, model, expert, quarter: bool = True):
-        import mujoco
-
-        from mango_loco.partitions import joint_slices
+        import mujoco  # where a model is in hand, as in mango_loco.partitions (mujoco reads MUJOCO_GL on import)
 
         self.expert, self.quarter = expert, quarter
         sl = joint_slices(model, observes_qvel=True)
@@ -122,8 +121,6 @@ class DribbleController:
                  enter_lat: float = 0.5, lose_lat: float = 0.8, smin: float = 0.1, lose_x: float = 0.2,
                  quarter: bool = True, body_margin: float = 0.7, backoff: float = 0.5, handover: float = 3.0,
                  **plan_kw):
-        from mango_loco.partitions import joint_slices
-
         self.maze, self.expert, self.dribbler, self.plan_kw = maze, expert, dribbler, plan_kw
         sl = joint_slices(maze.model, observes_qvel=True)
         self.ant_xy = sl[("qpos", "root")][:2]
