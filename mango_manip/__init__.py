@@ -10,6 +10,8 @@ from .tasks import TASKS, task_dims  # noqa: F401  (the public names)
 
 def make_env(name: str, **kwargs):
     """The two-agent PettingZoo ParallelEnv of a manipulation task, e.g. ``make_env("lift-barrier")``."""
+    # here, not at the top: .env imports robosuite (4.6-5.6 s, measured on a loaded 2-core machine), and
+    # `import mango_manip` serves the task names to `mango --help`
     from .env import make_env as _make_env
 
     return _make_env(name, **kwargs)

@@ -19,11 +19,18 @@ from pathlib import Path
 
 import numpy as np
 
+from mango_core.hdf5 import package_versions, read_h5
+from mango_core.jobs import Job, check_other_parts, run_jobs
 from mango_core.paths import split_path, task_file
 from mango_core.process_setup import quiet_third_party_logs
 from mango_core.seeds import episode_seed
 
+from .dataset_files import FORMAT, STEP_KEYS, read_episodes, write_episodes
 from .tasks import task_spec
+
+# .env and .expert import robosuite (4.6-5.6 s, measured on a loaded 2-core machine): a spawned worker imports
+# this module and must quiet robosuite's logs first (see _env); .light_meshes imports mujoco, which reads
+# MUJOCO_GL when first imported, and the parent process only needs its digest()
 
 DEFAULT_NOISE = 0.1  # std of the Gaussian noise on the joint-delta actions (action units)
 DEFAULT_JITTER = 3  # up to this many extra dwell steps per arm and stage
@@ -86,8 +93,6 @@ def run_episode(env, seed, noise, jitter, report=None):
 
 def generate_chunk(report, name, split, first, last, seed, noise, jitter, keep_failed):
     """Attempts ``first..last-1`` of a split (a ``run_jobs`` job); only successful ones unless ``keep_failed``."""
-    from .dataset_files import write_episodes  # noqa: F401  (imported so a broken install fails in the worker early)
-
     env = _env(name)
     kept, successes = [], 0
     for attempt in range(first, last):
@@ -103,8 +108,6 @@ def generate_chunk(report, name, split, first, last, seed, noise, jitter, keep_f
 
 
 def _stack(episodes, env):
-    from .dataset_files import STEP_KEYS
-
     if not episodes:  # an all-failure part: zero rows with the right trailing shapes
         shapes = {"images/agent_0": (0, env.image_size, env.image_size, 3), "images/agent_1": (0, env.image_size, env.image_size, 3)}
         out = {}
@@ -135,8 +138,6 @@ def _stack(episodes, env):
 
 
 def _versions() -> dict:
-    from mango_core.hdf5 import package_versions
-
     return package_versions("mangobench", "robosuite", "mujoco", "numpy", "h5py")
 
 
@@ -146,9 +147,6 @@ def generate(name, episodes=150, workers=2, out=None, seed=0, noise=DEFAULT_NOIS
 
     Expert attempts run as resumable part files in ``OUT.parts-<config digest>``, more attempts are planned
     until every split has enough successful episodes, and each split is then merged into its file."""
-    from mango_core.jobs import check_other_parts
-
-    from .dataset_files import FORMAT
     from .light_meshes import digest
 
     val_episodes = max(1, episodes // 10) if val_episodes is None else int(val_episodes)
@@ -196,9 +194,6 @@ def _check_request(name, episodes, workers, val_episodes, noise, out) -> Path:
 def _run_attempts(name, want, common, parts_dir, chunk_attempts, workers, progress):
     """Run expert attempts in chunks until every split has ``want[split]`` successes (at most 8 rounds,
     each planning 1.3x the shortfall); returns (all jobs, wall seconds, reused parts)."""
-    from mango_core.hdf5 import read_h5
-    from mango_core.jobs import Job, run_jobs
-
     planned = {s: 0 for s in want}
     jobs, wall, reused = [], 0.0, 0
     for _round in range(8):
@@ -225,8 +220,6 @@ def _run_attempts(name, want, common, parts_dir, chunk_attempts, workers, progre
 
 def _merge_split(path, split, n, jobs, parts_dir, config) -> dict:
     """Write the first ``n`` successful episodes of a split's part files to ``path``; returns its summary."""
-    from .dataset_files import read_episodes, write_episodes
-
     episodes_kept, attempts, successes = [], 0, 0
     for job in jobs:
         eps, attrs = read_episodes(parts_dir / f"{job.id}.hdf5")

@@ -29,8 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mango_core.hdf5 import check_episode_ends, check_finite, check_shape, fail, open_h5, read_h5, require_keys
+from mango_core.hdf5 import (check_episode_ends, check_finite, check_shape, create_dataset, encode_attr, fail, open_h5,
+                             read_h5, require_keys)
 from mango_core.io import atomic_path
+from mango_core.multiagent_dataset import MultiAgentDataset
+from mango_core.paths import split_path, task_file
+
+from .tasks import TASKS, task_dims
 
 FORMAT = "mangobench-manip-v2"
 FORMAT_PREFIX = "mangobench-manip-"
@@ -62,17 +67,13 @@ def expert_version(attrs) -> int | None:
 
 
 def _create(h5, key, shape, dtype):
-    from mango_core.hdf5 import create_dataset
-
     rows = IMAGE_CHUNK_ROWS if len(shape) == 4 else 4096  # image chunks of a few frames: reads gather rows
     return create_dataset(h5, key, shape=shape, dtype=dtype, chunk_rows=min(rows, shape[0]) or None)
 
 
 def write_episodes(path, episodes, attrs):
     """Write a list of episode dicts (step arrays + ``seed``/``attempt``) as one file, atomically."""
-    import h5py
-
-    from mango_core.hdf5 import encode_attr
+    import h5py  # inside, as in mango_core.hdf5: `mango envs` and the loaders import this module (h5py 0.25-0.33 s)
 
     lengths = [len(e["terminals"]) for e in episodes]
     total = sum(lengths)
@@ -149,8 +150,6 @@ def validate(path, arrays, attrs, name=None, nq=None, nv=None, image_size=64):
 
 def load(path, name=None):
     """(arrays, attrs) of a validated manipulation dataset file."""
-    from .tasks import TASKS, task_dims
-
     path = Path(path).expanduser()
     arrays, attrs = read_h5(path)
     task = name or attrs.get("name")
@@ -169,10 +168,6 @@ AGENT_CONF = "2x1arm"  # the one factorization: one Panda arm per agent
 def find_file(name_or_path, split: str = "train") -> Path:
     """A task name resolves to its file in the data folder; anything else is a path. A missing file's error
     names the command that makes it."""
-    from mango_core.paths import split_path, task_file
-
-    from .tasks import TASKS
-
     if str(name_or_path) in TASKS:
         path = task_file(str(name_or_path), split)
         if not path.is_file():
@@ -201,8 +196,6 @@ def is_manip_file(path) -> bool:
 def load_multiagent(name_or_path, split: str = "train"):
     """The ``mango_core.multiagent_dataset.MultiAgentDataset`` of a manipulation file: each agent observes its own camera,
     (T, 64, 64, 3) uint8; no separate global observation (the agents' images together are the global one)."""
-    from mango_core.multiagent_dataset import MultiAgentDataset
-
     path = find_file(name_or_path, split)
     arrays, attrs = load(path)
     return MultiAgentDataset(

@@ -11,6 +11,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping
 
+import mujoco
 import numpy as np
 from gymnasium.spaces import Box, Dict
 from pettingzoo import ParallelEnv
@@ -18,6 +19,7 @@ from pettingzoo import ParallelEnv
 from .arena import AGENT_CAMERAS, GLOBAL_CAMERA
 from .expert import run_expert_episode
 from .light_meshes import light_model
+from .render import Camera
 from .tasks import task_spec
 
 AGENTS = ("agent_0", "agent_1")
@@ -86,8 +88,6 @@ class BimanualEnv(ParallelEnv):
         return np.concatenate([self.data.qpos, self.data.qvel]).copy()
 
     def set_state(self, state):
-        import mujoco
-
         state = np.asarray(state, dtype=np.float64)
         nq, nv = self.model.nq, self.model.nv
         if state.shape != (nq + nv,):
@@ -99,8 +99,6 @@ class BimanualEnv(ParallelEnv):
         robot = self.task.robots[i]
         d = self.data
         site = robot.eef_site_id["right"]
-        import mujoco
-
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, d.site_xmat[site])
         return np.concatenate([
@@ -111,8 +109,6 @@ class BimanualEnv(ParallelEnv):
     # rendering -------------------------------------------------------------------------------------
     def agent_images(self):
         """Both agents' camera images now, (2, H, W, 3) uint8."""
-        from .render import Camera
-
         if self._agent_cam is None:
             model = light_model(self.task.sim_xml, self.model) if self.light else self.model
             self._agent_cam = Camera(model, self.image_size, self.image_size, effects=self.effects)
@@ -120,8 +116,6 @@ class BimanualEnv(ParallelEnv):
 
     def render(self):
         """The global camera at ``render_size`` (width, height), with shadows: for videos."""
-        from .render import Camera
-
         if self._global_cam is None:
             self._global_cam = Camera(self.model, *self.render_size, effects=True)
         return self._global_cam.render(self.data, GLOBAL_CAMERA)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import multiprocessing as mp
 
 import numpy as np
+from tqdm import tqdm
 
 from mango_core.process_setup import quiet_third_party_logs
 
@@ -35,8 +36,6 @@ def _worker(args):
 
 def expert_success(name, seeds=100, noise=0.0, jitter=0, frozen=None, workers=2, progress=True):
     """Fractions of seeds 0..seeds-1 on which the expert reached each goal in order, plus the per-seed steps."""
-    from tqdm import tqdm
-
     if frozen is not None and (isinstance(frozen, bool) or frozen not in (0, 1)):  # else no arm is frozen, silently
         raise ValueError(f"frozen must be an arm, 0 or 1, or None; got {frozen!r}")
     names = task_spec(name).goal_names  # an unknown task fails here, not in every worker

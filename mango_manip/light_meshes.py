@@ -35,6 +35,8 @@ def robosuite_relative(path: str) -> str:
 
 @lru_cache(maxsize=1)
 def manifest() -> dict:
+    # robosuite (4.6-5.6 s, measured on a loaded 2-core machine) only here: `mango datagen`'s parent process
+    # reads digest() and never builds a simulator
     import robosuite
 
     if not MANIFEST.is_file():

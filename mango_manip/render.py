@@ -30,6 +30,7 @@ def _close_all():
 
 
 def _context_class(name):
+    # only the chosen backend's module is imported: importing the other may fail where its library is missing
     if name == "egl":
         from mujoco.egl import GLContext
     else:

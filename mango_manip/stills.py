@@ -11,21 +11,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import imageio.v2 as imageio
 import numpy as np
+
+from mango_core.io import atomic_path
+
+from .env import make_env
 
 
 def _save(path, image):
-    import imageio.v2 as imageio
-
-    from mango_core.io import atomic_path
-
     with atomic_path(path) as tmp:
         imageio.imwrite(tmp, image)
 
 
 def stills(name, out, seed=0):
-    from .env import make_env
-
     out = Path(out)
     env = make_env(name)
     obs, _ = env.reset(seed=seed)
