@@ -21,6 +21,7 @@ import time
 import traceback
 from dataclasses import dataclass
 
+import mango_manip
 from mango_core.process_setup import quiet_third_party_logs, use_offscreen_gl
 
 # A process that sleeps in a blocking read between lockstep steps came back to its next step at half speed
@@ -41,17 +42,15 @@ def _wait(conn):
 
 
 def family_of(task: str) -> str:
-    import mango_manip
-
     return "manip" if task in mango_manip.TASKS else "loco"
 
 
 def make_envs(task: str, agent_conf: str | None, count: int, max_steps: int | None = None):
     kwargs = {"max_episode_steps": max_steps} if max_steps else {}
     if family_of(task) == "manip":
-        import mango_manip
-
         return [mango_manip.make_env(task, **kwargs) for _ in range(count)]
+    # here: mango_loco brings gymnasium and pettingzoo (about 1 s, measured on a loaded 2-core machine), which
+    # `import eval.evaluator` and a manipulation worker do without
     from mango_loco import make_env
 
     return [make_env(task, agent_conf, **kwargs) for _ in range(count)]

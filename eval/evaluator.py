@@ -25,9 +25,15 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from eval.env_pool import family_of, make_pool
+from eval.video import loco_goal_frame, manip_frame
+from mango_core.io import atomic_path, write_video
 from mango_core.seeds import eval_seeds, loco_eval_seed
+
+# torch (10-13 s, measured on a loaded 2-core machine; eval.policies imports it) is imported inside the functions
+# that act with a network: scripted evaluations (`mango rollout`) and `import eval.evaluator` do without it
 
 
 @dataclass
@@ -133,8 +139,6 @@ def run_episodes(pool, policy, resets, record: int = 0, frame=None, bar=None):
 
 def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None):
     """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
-    from eval.video import manip_frame
-
     info = pool.info
     seeds = eval_seeds(episodes, seed, exclude_seeds)
     outcomes, videos = run_episodes(pool, policy, [(s, {"goal": 0}) for s in seeds], video_episodes, manip_frame, bar)
@@ -146,8 +150,6 @@ def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episode
 
 def evaluate_loco_goal(pool, policy, goal: int, episodes: int, seed: int, video_episodes=0, bar=None):
     """One OGBench goal of a locomotion task, each episode from a fresh reset: (successes, videos)."""
-    from eval.video import loco_goal_frame
-
     resets = [(loco_eval_seed(seed, goal, ep), {"task_id": goal}) for ep in range(episodes)]
     outcomes, videos = run_episodes(pool, policy, resets, video_episodes, partial(loco_goal_frame, goal), bar)
     return [success for success, _ in outcomes], videos
@@ -177,8 +179,6 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
     episodes (of every goal, for locomotion) as mp4s under ``video_dir`` and/or as frames into ``videos``.
     ``goal_ids`` picks locomotion goals (default all five); manipulation episodes always give all in order.
     The ``envs`` envs run in ``workers`` processes (default one per core; 0: in this process)."""
-    from tqdm import tqdm
-
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     family = family_of(task)
@@ -216,8 +216,6 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
         pool.close()
     report.policy = policy_name or getattr(policy, "name", "")
     if video_dir is not None:
-        from mango_core.io import write_video
-
         for name, frames in videos.items():
             write_video(Path(video_dir) / f"{name}.mp4", frames, fps=20)
     return report
@@ -241,8 +239,6 @@ def evaluate_agent(agent, config: dict, episodes: int, seed: int = 0, progress: 
 
 def write_outputs(report: GoalReport, out, meta: dict) -> list[Path]:
     """``out`` (.json) and its .csv sibling (one row per goal), atomically."""
-    from mango_core.io import atomic_path
-
     json_path = Path(out)
     csv_path = json_path.with_suffix(".csv")
     with atomic_path(json_path) as tmp:

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from mango_core.multiagent_dataset import pad_stack
+from mango_loco.oracle import OraclePolicy
 
 
 def stack_agents(per_env: list[dict], names, obs_shape: tuple) -> np.ndarray:
@@ -146,13 +147,13 @@ class ScriptedPolicy:
             return RandomPolicy(env, seed=seed)
         if self.family == "manip":
             return _Expert(env, seed, self.noise)
-        from mango_loco.oracle import OraclePolicy
-
         return OraclePolicy(env, noise=self.noise, seed=seed)
 
 
 class _Expert:
     def __init__(self, env, seed, noise=0.0):
+        # robosuite (4.6-5.6 s, measured on a loaded 2-core machine) only for the manipulation expert, which
+        # runs in its env's worker: that worker quiets robosuite's logs before this import
         from mango_manip.expert import make_expert
 
         self.expert = make_expert(env, seed=seed, noise=noise)

@@ -8,14 +8,13 @@ current goal and the goals reached.
 from __future__ import annotations
 
 import numpy as np
+from PIL import Image, ImageDraw, ImageFont
 
 BAR = 22  # pixels of the text bar above each frame
 
 
 def with_caption(frame: np.ndarray, text: str) -> np.ndarray:
     """``frame`` under a black bar with ``text`` in white."""
-    from PIL import Image, ImageDraw, ImageFont
-
     h, w, _ = frame.shape
     canvas = Image.new("RGB", (w, h + BAR))
     canvas.paste(Image.fromarray(frame), (0, BAR))
