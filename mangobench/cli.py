@@ -1,7 +1,9 @@
 """The `mango` command: one subcommand per module under ``mangobench/commands``.
 
 Each command module defines ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``, and
-imports its heavy dependencies (torch, simulators) inside ``run`` so ``mango --help`` stays instant.
+imports its heavy dependencies (torch, simulators) inside ``run`` so ``mango --help`` stays instant: building the
+parser imports every command module, and needs nothing beyond the standard library and ``mango_manip``'s task
+names (measured on a loaded 2-core machine: numpy alone adds about 0.5 s, mango_loco about 1.2 s, torch 10-13 s).
 Bad user input is raised as ``ValueError``/``FileNotFoundError`` and printed as one line, exit code 2.
 """
 

@@ -8,13 +8,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import mango_manip
+from mango_loco import load_dataset as load_loco
+from mango_loco.tasks import LOCO_TASKS
+from mango_manip import dataset_files as manip_files
+
 
 def load_dataset(name_or_path, agent_conf: str | None = None):
     """The dataset ``--dataset`` names (a task, or an ``.hdf5``/``.npz`` path) under ``agent_conf``
     (``None``: the only factorization of a manipulation task, a pointmaze task or a `mango devdata` file)."""
-    import mango_manip
-    from mango_manip import dataset_files as manip_files
-
     path = Path(name_or_path)
     if path.suffix in (".pt", ".pth") and path.is_file():  # a run's checkpoint, given where its data goes
         raise ValueError(f"--dataset {path} is a checkpoint, not a dataset; --dataset wants a task name or a dataset "
@@ -24,9 +26,6 @@ def load_dataset(name_or_path, agent_conf: str | None = None):
             raise ValueError(f"manipulation datasets have one factorization, {manip_files.AGENT_CONF} (one arm per "
                              f"agent), not {agent_conf!r}; leave --agent-conf out")
         return manip_files.load_multiagent(name_or_path)
-    from mango_loco import load_dataset as load_loco
-    from mango_loco.tasks import LOCO_TASKS
-
     if not path.exists() and str(name_or_path) not in LOCO_TASKS and not path.suffix:
         raise ValueError(f"unknown dataset {name_or_path!r}: not a file, nor a task "
                          f"({', '.join(mango_manip.TASKS)}, or a locomotion task from `mango envs`)")

@@ -16,6 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# scipy.stats (4.3-5.0 s to import, measured on a loaded 2-core machine) inside the two functions that use it:
+# `mango report` refuses a wrong folder, and reads and checks every run, before any statistic is computed
+
 CONFIDENCE = 0.95
 RESAMPLES = 9999  # scipy's default
 SEED = 0

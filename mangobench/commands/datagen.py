@@ -1,11 +1,15 @@
 """`mango datagen NAME`: generate a task's offline dataset (train + `-val` HDF5 files) with OGBench's recipe."""
 
+from pathlib import Path
+
+import mango_manip
+from mango_core.paths import task_file
+from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
+
 HELP = "generate a task's offline dataset with OGBench's recipe (parallel, resumable), e.g. `mango datagen NAME`"
 
 
 def add_arguments(parser):
-    from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
-
     # No `choices=`: other task families dispatch on NAME in run(); names are validated there.
     parser.add_argument("name", help="dataset name, e.g. antmaze-medium-navigate-v0 (see `mango envs`)")
     parser.add_argument("--episodes", type=positive_int, default=None, help="training episodes (default: the recipe's)")
@@ -48,11 +52,7 @@ def check_flags_used(args, manip: bool):
 
 
 def run(args):
-    from pathlib import Path
-
-    import mango_manip
     from mango_loco import tasks
-    from mango_core.paths import task_file
 
     manip = args.name in mango_manip.TASKS
     if not manip and args.name not in tasks.LOCO_TASKS:

@@ -1,5 +1,13 @@
 """`mango dataset info PATH|NAME`: validate a dataset file and print its statistics."""
 
+import json
+from pathlib import Path
+
+from mango_core.paths import task_file
+from mango_manip import TASKS
+
+from .datagen import format_stats
+
 HELP = "inspect dataset files: `mango dataset info PATH_OR_NAME` validates and prints sizes, coverage, success"
 
 
@@ -14,15 +22,10 @@ def add_arguments(parser):
 
 def _manip_file(target: str, split: str):
     """The path of a manipulation dataset named or given by ``target``, else None."""
-    from pathlib import Path
-
-    from mango_manip import TASKS
     from mango_core.hdf5 import read_h5
 
     path = Path(target).expanduser()
     if target in TASKS:
-        from mango_core.paths import task_file
-
         path = task_file(target, split)
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no such file; generate it with `mango datagen {target}`")
@@ -35,11 +38,7 @@ def _manip_file(target: str, split: str):
 
 
 def run(args):
-    import json
-
     from mango_loco.dataset_files import stats
-
-    from .datagen import format_stats
 
     manip = _manip_file(args.target, args.split)
     if manip is not None:

@@ -1,11 +1,11 @@
 """`mango devdata`: quick oracle data for experiments (a .npz the trainer reads), without the HDF5 pipeline."""
 
+from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
+
 HELP = "write a quick .npz of maze-oracle rollouts with action noise (development data; `mango datagen` makes datasets)"
 
 
 def add_arguments(parser):
-    from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
-
     parser.add_argument("--name", default="pointmaze-medium-navigate-v0", help="locomotion task")
     parser.add_argument("--agent-conf", default="2x1")
     parser.add_argument("--episodes", type=positive_int, default=200)

@@ -1,5 +1,7 @@
 """`mango envs`: every task, its factorizations and per-agent dims."""
 
+import mango_manip
+
 HELP = "list every task with its agent factorizations and observation/action dims"
 
 
@@ -35,7 +37,6 @@ def _loco_rows(family_filter):
 
 
 def _bimanual_rows():
-    import mango_manip
     from mango_manip.dataset_files import AGENT_CONF
 
     return [(name, AGENT_CONF, 2, "64x64x3", 8, mango_manip.task_dims(name)["state_dim"]) for name in mango_manip.TASKS]

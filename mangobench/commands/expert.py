@@ -1,13 +1,15 @@
 """`mango expert`: train (SAC) and evaluate the directional ant expert that drives the locomotion datasets."""
 
+import os
+
+from mangobench.commands import duration, nonnegative_float, nonnegative_int, positive_int
+
 HELP = "train or evaluate the learned directional ant expert (the low-level controller of the ant datasets)"
 
 DEFAULT_OUT = "runs/expert_ant"
 
 
 def add_arguments(parser):
-    from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
-
     sub = parser.add_subparsers(dest="expert_command", metavar="{train,eval}", parser_class=type(parser))
     sub.required = True
 
@@ -46,13 +48,10 @@ def add_arguments(parser):
 
 
 def _train(args):
-    import os
-
     import torch
 
     from baselines.runtime import check_device
     from mango_loco.expert.sac import SACConfig, train
-    from mangobench.commands import duration
 
     check_device(args.device)
     os.environ.setdefault("OMP_NUM_THREADS", str(args.threads))

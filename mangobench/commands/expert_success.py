@@ -1,12 +1,14 @@
 """`mango expert-success`: the manipulation expert's per-goal success over many seeds, without rendering."""
 
+import json
+
+from mango_manip.tasks import TASKS
+from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
+
 HELP = "a manipulation task's scripted-expert success per goal over many seeds (no rendering; fast)"
 
 
 def add_arguments(parser):
-    from mango_manip.tasks import TASKS
-    from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
-
     parser.add_argument("name", choices=TASKS, help="manipulation task")
     parser.add_argument("--seeds", type=positive_int, default=100, help="episodes, seeds 0..N-1 (default 100)")
     parser.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the expert")
@@ -18,8 +20,6 @@ def add_arguments(parser):
 
 
 def run(args):
-    import json
-
     from mango_manip.expert_success import expert_success
     from mango_core.io import atomic_path, check_writable_file
 

@@ -1,5 +1,7 @@
 """`mango export`: a run's acting networks as one small file (float16, no optimizer, no target networks)."""
 
+from pathlib import Path
+
 HELP = "write a run's acting networks as a small float16 checkpoint (for committing; eval/run_goals.py --checkpoint)"
 
 
@@ -9,8 +11,6 @@ def add_arguments(parser):
 
 
 def run(args):
-    from pathlib import Path
-
     from baselines.checkpoints import export_checkpoint, load_agent
     from mango_core.io import check_writable_file
 

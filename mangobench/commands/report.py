@@ -1,6 +1,8 @@
 """`mango report`: run folders, sweep folders and run_goals.py outputs -> Table 7 / Table 8 tables with seed
 statistics (markdown, CSV) and plots."""
 
+from pathlib import Path
+
 HELP = ("aggregate run folders, sweep folders and run_goals.py outputs into Table 7 / Table 8 shaped tables with "
         "bootstrap CIs of the mean and IQM over seeds, and plots")
 
@@ -15,8 +17,6 @@ def add_arguments(parser):
 
 
 def run(args):
-    from pathlib import Path
-
     from mangobench.report import build_report, is_sweep
 
     out = args.out or (Path(args.runs[0]) / "report" if len(args.runs) == 1 and is_sweep(args.runs[0]) else "runs/report")

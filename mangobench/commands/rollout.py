@@ -1,12 +1,13 @@
 """`mango rollout`: drive a task's predefined goals with a scripted policy, print success, write a video."""
 
+import mango_manip
+from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
+
 HELP = ("run a scripted policy (maze oracle + ant expert, manipulation expert, or random) on every predefined goal; "
         "print success, write an mp4")
 
 
 def add_arguments(parser):
-    from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
-
     parser.add_argument("name", help="task name, e.g. pointmaze-medium-navigate-v0 (see `mango envs`)")
     parser.add_argument("--agent-conf", default=None,
                         help="factorization: 2x4, 2x4d, 4x2 (ant) or 2x1 (pointmaze, the default there); "
@@ -22,7 +23,6 @@ def add_arguments(parser):
 
 
 def run(args):
-    import mango_manip
     from eval.evaluator import evaluate
     from mango_core.io import check_writable_file
     from eval.policies import scripted_policy

@@ -1,12 +1,12 @@
 """`mango stills`: the docs' still images of the manipulation tasks (agent views and goal images)."""
 
+from mango_manip.tasks import TASKS
+from mangobench.commands import nonnegative_int
+
 HELP = "write each manipulation task's agent views and five goal images as PNGs (the docs' stills)"
 
 
 def add_arguments(parser):
-    from mango_manip.tasks import TASKS
-    from mangobench.commands import nonnegative_int
-
     parser.add_argument("--out", default="assets/manip", help="folder for the PNGs (default assets/manip)")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="reset seed of the views (default 0)")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)

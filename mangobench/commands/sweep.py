@@ -1,12 +1,14 @@
 """`mango sweep`: a grid of trainings and evaluations from a TOML spec, run as Ray tasks; resumable."""
 
+import argparse
+
+from mangobench.commands import nonnegative_float, positive_int
+
 HELP = ("run a benchmark grid (a TOML spec under sweeps/) on Ray, locally or on a cluster: one run folder per cell, "
         "trained and evaluated; rerun to resume")
 
 
 def _positive(text):
-    import argparse
-
     try:
         value = float(text)
     except ValueError:
@@ -17,8 +19,6 @@ def _positive(text):
 
 
 def add_arguments(parser):
-    from mangobench.commands import nonnegative_float, positive_int
-
     parser.add_argument("spec", metavar="SPEC", help="the sweep's TOML file (sweeps/smoke.toml, sweeps/table7.toml, ...)")
     parser.add_argument("--out", default=None, metavar="DIR", help="the sweep folder (default: the spec's `out`, else runs/sweeps/<name>)")
     parser.add_argument("--address", default=None, metavar="ADDR",

@@ -9,9 +9,11 @@ a killed driver and the worker of the rerun never train the same cell at once.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import fcntl
 import hashlib
+import importlib
 import json
 import os
 import socket
@@ -21,7 +23,13 @@ import traceback
 from functools import lru_cache, partial
 from pathlib import Path
 
+from mango_core.io import atomic_path
 from mango_core.process_setup import prepare_entry_point
+from mangobench.commands import evaluate as run_goals
+
+# The trainer, the evaluator and the datasets are imported inside the functions that train: baselines imports
+# torch (10-13 s, measured on a loaded 2-core machine) and the families bring their simulators' packages, while
+# the sweep driver and `mango report` import this module only for its file names and code_label
 
 STATUS = "sweep_cell.json"
 EVALUATION = "goals.json"
@@ -47,8 +55,6 @@ def read_status(run_dir) -> dict | None:
 
 
 def write_status(run_dir, status: dict):
-    from mango_core.io import atomic_path
-
     status["updated"] = time.time()
     with atomic_path(Path(run_dir) / STATUS) as tmp:
         tmp.write_text(json.dumps(status, indent=2))
@@ -63,8 +69,6 @@ def is_done(run_dir, status: dict | None = None) -> bool:
 def code_version() -> str:
     """A short hash of the source that trains and evaluates a cell (the same files give the same version on
     every machine), with the git commit where there is one: cells of different versions are never averaged."""
-    import importlib
-
     digest = hashlib.sha256()
     root = None
     for name in CODE_PACKAGES:
@@ -132,10 +136,6 @@ def _train(identity: dict, dataset: str, run_dir: Path, resume: bool, eval_worke
 
 def _evaluate(identity: dict, run_dir: Path, eval_workers: int):
     """The cell's evaluation is the evaluator's command line: `run_goals.py --run RUN --out RUN/goals.json`."""
-    import argparse
-
-    from mangobench.commands import evaluate as run_goals
-
     config = json.loads((run_dir / "config.json").read_text())
     ev = identity["eval"]
     argv = ["--run", str(run_dir), "--out", str(run_dir / EVALUATION), "--episodes", str(ev["episodes"]),

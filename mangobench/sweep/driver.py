@@ -13,12 +13,17 @@ import fcntl
 import json
 import logging
 import os
+import socket
 import sys
 import time
 import uuid
 from pathlib import Path
 
+from mango_core.io import atomic_path, check_folder_path
+from mangobench.commands import duration
+
 from . import cell as cells_on_disk
+from .cell import run_cell
 from .progress import last_metrics, render, row
 from .spec import Spec, difference, select
 
@@ -34,7 +39,7 @@ def import_ray():
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     try:
-        import ray
+        import ray  # 2.4 s (loaded 2-core machine), after the variables above; only a sweep that runs needs it
     except ImportError:
         raise ValueError(f"mango sweep runs its cells on Ray, which is not installed; install it with {INSTALL}") from None
     return ray
@@ -61,8 +66,6 @@ def start_ray(ray, address: str | None, cores: int):
 
 def check_reachable(address: str):
     """Ray retries an address where nothing listens for minutes, printing warnings: try it once first."""
-    import socket
-
     if address == "auto" or "://" in address:  # Ray finds these itself and says so at once
         return
     host, _, port = address.rpartition(":")
@@ -132,6 +135,8 @@ def disk_state(run_dir: Path, status: dict | None) -> str:
 
 
 def make_devdata(spec: Spec, stream):
+    # here: mango_loco brings gymnasium and pettingzoo (about 1 s, measured on a loaded 2-core machine), for
+    # the specs that make development data only
     from mango_loco.devdata import generate, save_npz
 
     for d in spec.devdata:
@@ -204,8 +209,6 @@ class Sweep:
         return [row(n, self.state[n], self.out / n, self.result.get(n), self.error.get(n), self.since.get(n)) for n in names]
 
     def write(self):
-        from mango_core.io import atomic_path
-
         path = self.out / SWEEP_FILE
         try:
             before = json.loads(path.read_text())
@@ -276,8 +279,6 @@ def run_sweep(spec: Spec, address=None, max_parallel=None, only=(), dry_run=Fals
     """Run ``spec``'s unfinished cells (those ``only`` picks); 0 when all of them are done, 1 if any failed."""
     stream = stream or sys.stdout
     out = spec.out
-    from mango_core.io import check_folder_path
-
     check_folder_path(out, "the sweep folder")
     selected = select(spec.cells, only)
     statuses = existing_cells(spec, out)
@@ -329,8 +330,6 @@ def _dry_run(sweep: Sweep, statuses: dict, stream) -> int:
 
 
 def _run(ray, sweep: Sweep, max_parallel, refresh, cpus, gpus, stream) -> int:
-    from .cell import run_cell
-
     resources = ray.cluster_resources()
     widest = max((n.get("Resources", {}).get("CPU", 0) for n in ray.nodes() if n.get("Alive")), default=0)
     if cpus > widest:
@@ -385,8 +384,6 @@ def _summary(sweep: Sweep, stream) -> int:
     failed = [n for n in sweep.selected if sweep.state[n] == "failed"]
     ran = [n for n in sweep.selected if sweep.state[n] == "done"]
     skipped = [n for n in sweep.selected if sweep.state[n] == "skipped"]
-    from mangobench.commands import duration
-
     print(f"sweep {sweep.spec.name}: {len(ran)} cell{'s' * (len(ran) != 1)} run, {len(skipped)} finished before "
           f"(skipped), {len(failed)} failed, in {duration(time.time() - sweep.started)}; {sweep.out / SWEEP_FILE}",
           file=stream)
