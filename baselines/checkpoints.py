@@ -10,6 +10,7 @@ float16. Both load through ``load_agent``; anything else gets a one-line error n
 
 from __future__ import annotations
 
+import json
 import pickle
 import zipfile
 from pathlib import Path
@@ -84,8 +85,6 @@ def check_run_folder(path, ckpt: dict):
     config_file = path.parent / "config.json"
     if path.name != CHECKPOINT or not config_file.exists():
         return
-    import json
-
     try:
         folder = json.loads(config_file.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):

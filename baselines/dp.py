@@ -210,6 +210,7 @@ class DP(Agent):
     def __init__(self, spec, cfg: DPConfig):
         super().__init__(spec, cfg)
         check_config(cfg)
+        # diffusers takes seconds to import (and pulls in huggingface_hub): only DP needs it
         from diffusers.schedulers import DDIMScheduler, DDPMScheduler
 
         n, a = spec.num_agents, spec.action_dim

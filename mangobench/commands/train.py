@@ -1,9 +1,11 @@
 """`mango train`: train a baseline on a dataset with Table 6's preset for its task (every value overridable)."""
 
 import dataclasses
+import json
+from pathlib import Path
 
 from baselines.config import Amount, AtLeast, MLPConfig, OneOf, TrainConfig
-from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
+from mangobench.commands import duration, nonnegative_float, nonnegative_int, positive_int
 
 HELP = "train a baseline (gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar, dp) on a dataset; presets from Table 6"
 
@@ -11,8 +13,6 @@ HELP = "train a baseline (gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar, dp) on
 def _kv(text):
     if "=" not in text:
         raise ValueError(f"--set expects KEY=VALUE, got {text!r}")
-    import json
-
     key, value = text.split("=", 1)
     try:
         return key, json.loads(value)
@@ -73,11 +73,8 @@ def _shown(default):
 
 
 def run(args):
-    from pathlib import Path
-
-    from baselines import train as training
+    from baselines import train as training  # torch: inside run, as every command's heavy imports (cli.py)
     from eval.evaluator import evaluate_agent
-    from mangobench.commands import duration
     from mangobench.loading import dataset_of_config, load_dataset, task_of
 
     overrides = {**{f.name: getattr(args, f.name) for f in setting_fields()}, **dict(_kv(s) for s in args.set)}
