@@ -170,8 +170,13 @@ class Agent(nn.Module):
         return nullcontext()
 
     def update(self, batch: dict) -> dict:
+        return self.gradient_step(self.losses, batch)
+
+    def gradient_step(self, losses, batch: dict) -> dict:
+        """One Adam step on ``losses(batch)``'s loss, then the targets' update; ``losses`` is ``self.losses`` or
+        a compiled copy of it (``baselines.compiled``)."""
         with self.autocast():
-            loss, info = self.losses(batch)
+            loss, info = losses(batch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()

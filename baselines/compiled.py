@@ -1,6 +1,6 @@
 """The opt-in compiled training step (train setting ``compile``, ``mango train --compile``).
 
-``compiled_update(agent)`` returns a drop-in for ``agent.update``: the same step as ``Agent.update`` (losses,
+``compiled_update(agent)`` returns a drop-in for ``agent.update``: the same step (``Agent.gradient_step``: losses,
 backward, Adam, target update) with ``agent.losses`` run through ``torch.compile``; inductor fuses the
 elementwise work around the matmuls into generated C++ loops, forward and backward, and leaves the matmuls
 to MKL. On the 2-core CPU this measured no faster than eager (docs/baselines.md, "Compiled training step"):
@@ -29,18 +29,7 @@ def compiled_update(agent):
     compiles, tens of seconds to minutes on CPU). Adam stays eager: torch's fused Adam is one kernel already,
     and dynamo does not trace it."""
     losses = torch.compile(agent.losses, dynamic=False)
-
-    def update(batch: dict) -> dict:
-        with agent.autocast():
-            loss, info = losses(batch)
-        agent.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        agent.optimizer.step()
-        if agent.target_pairs:
-            agent.update_targets()
-        return info
-
-    return update
+    return lambda batch: agent.gradient_step(losses, batch)
 
 
 def use_compiled_update(agent, asked: bool) -> bool:

@@ -7,18 +7,16 @@ re-expresses rewards in the goal-conditioned convention (0 at the goal, -1 elsew
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Mapping
-
 import numpy as np
 from gymnasium.spaces import Box
 from pettingzoo import ParallelEnv
+
+from mango_core.env_api import reset_options
 
 from . import partitions, tasks
 from .ogbench_seeding import ResetSeeds, seeded_reset
 
 RESET_OPTIONS = ("task_id", "task_info", "render_goal")  # what ogbench's maze reset reads
-_warned_options = set()  # unknown reset options already warned about (once each per process)
 
 
 def _is_int(value) -> bool:
@@ -75,16 +73,7 @@ class MultiAgentMazeEnv(ParallelEnv):
         return dict(zip(self.possible_agents, self.partition.local_obs(global_vec)))
 
     def reset(self, seed=None, options=None):
-        if options is not None and not isinstance(options, Mapping):
-            raise TypeError(f"options must be a dict or None, got {type(options).__name__}: {options!r}")
-        options = dict(options or {})
-        # options this env does not use are passed on, as PettingZoo's ParallelEnv contract expects, but a typo
-        # would otherwise change nothing without a word
-        unknown = sorted({str(k) for k in options if k not in RESET_OPTIONS} - _warned_options)
-        if unknown:
-            _warned_options.update(unknown)
-            warnings.warn(f"reset options {unknown} are not used by {self.task_name} and are ignored; "
-                          f"it reads {', '.join(RESET_OPTIONS)}", stacklevel=2)
+        options = reset_options(options, RESET_OPTIONS, self.task_name)
         task_id = options.get("task_id")
         if task_id is not None and not (_is_int(task_id) and 1 <= task_id <= self.num_tasks):
             raise ValueError(f"task_id must be an integer in 1..{self.num_tasks} for {self.task_name}, got {task_id!r}")

@@ -8,13 +8,12 @@ state (same seed), first satisfied that goal's predicate; snapshots are cached p
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Mapping
-
 import mujoco
 import numpy as np
 from gymnasium.spaces import Box, Dict
 from pettingzoo import ParallelEnv
+
+from mango_core.env_api import reset_options
 
 from .arena import AGENT_CAMERAS, GLOBAL_CAMERA
 from .expert import run_expert_episode
@@ -25,7 +24,6 @@ from .tasks import task_spec
 AGENTS = ("agent_0", "agent_1")
 PROPRIO_DIM = 23  # joint qpos 7, joint qvel 7, finger qpos 2, gripper-site position 3, quaternion (wxyz) 4
 RESET_OPTIONS = ("goal", "sequential", "goals")
-_warned_options = set()  # unknown reset options already warned about (once each per process)
 
 
 def _is_int(value) -> bool:
@@ -166,16 +164,7 @@ class BimanualEnv(ParallelEnv):
 
     # PettingZoo API ----------------------------------------------------------------------------------
     def reset(self, seed=None, options=None):
-        if options is not None and not isinstance(options, Mapping):
-            raise TypeError(f"options must be a dict or None, got {type(options).__name__}: {options!r}")
-        options = dict(options or {})
-        # options this env does not use are accepted, as PettingZoo's ParallelEnv contract expects, but a typo
-        # would otherwise change nothing without a word
-        unknown = sorted({str(k) for k in options if k not in RESET_OPTIONS} - _warned_options)
-        if unknown:
-            _warned_options.update(unknown)
-            warnings.warn(f"reset options {unknown} are not used by {self.task_name} and are ignored; "
-                          f"it reads {', '.join(RESET_OPTIONS)}", stacklevel=2)
+        options = reset_options(options, RESET_OPTIONS, self.task_name)
         for key in ("goals", "sequential"):
             if key in options and not isinstance(options[key], (bool, np.bool_)):
                 raise ValueError(f"options[{key!r}] must be True or False, got {options[key]!r}")
