@@ -9,8 +9,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import mango_manip
-from mango_loco import load_dataset as load_loco
-from mango_loco.tasks import LOCO_TASKS
 from mango_manip import dataset_files as manip_files
 
 
@@ -26,6 +24,11 @@ def load_dataset(name_or_path, agent_conf: str | None = None):
             raise ValueError(f"manipulation datasets have one factorization, {manip_files.AGENT_CONF} (one arm per "
                              f"agent), not {agent_conf!r}; leave --agent-conf out")
         return manip_files.load_multiagent(name_or_path)
+    # mango_loco imports gymnasium and ogbench's task list: not here, where a manipulation dataset loads without
+    # them (the GPU check's machine has no simulators; benchmarks/gpu_check.sh)
+    from mango_loco import load_dataset as load_loco
+    from mango_loco.tasks import LOCO_TASKS
+
     if not path.exists() and str(name_or_path) not in LOCO_TASKS and not path.suffix:
         raise ValueError(f"unknown dataset {name_or_path!r}: not a file, nor a task "
                          f"({', '.join(mango_manip.TASKS)}, or a locomotion task from `mango envs`)")
