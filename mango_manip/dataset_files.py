@@ -35,7 +35,7 @@ from mango_core.io import atomic_path
 from mango_core.multiagent_dataset import MultiAgentDataset
 from mango_core.paths import split_path, task_file
 
-from .tasks import TASKS, task_dims
+from .tasks import TASKS
 
 FORMAT = "mangobench-manip-v2"
 FORMAT_PREFIX = "mangobench-manip-"
@@ -155,9 +155,9 @@ def load(path, name=None):
     task = name or attrs.get("name")
     if task not in TASKS:
         fail(path, f"holds task {task!r}, not a manipulation task ({', '.join(TASKS)})")
-    dims = task_dims(task)
-    nq = arrays["qpos"].shape[1] if "qpos" in arrays and arrays["qpos"].ndim == 2 else None
-    nv = dims["state_dim"] - nq if nq is not None else None
+    # the state's widths are the file's own: loading a dataset (training; the GPU machine has no robosuite) must
+    # not import the task's model, which checks a state's width where it restores one
+    nq, nv = (arrays[k].shape[1] if k in arrays and arrays[k].ndim == 2 else None for k in ("qpos", "qvel"))
     validate(path, arrays, attrs, name=task, nq=nq, nv=nv)
     return arrays, attrs
 
