@@ -121,7 +121,8 @@ def test_killed_generation_resumes_without_lost_or_duplicate_episodes(tmp_path, 
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not out.exists(), "the run finished before it could be interrupted"
-    finished = len(list(tmp_path.glob("run.hdf5.parts-*/*.hdf5")))
+    # a part being written when the kill came is a temporary sibling (name.tmp-PID.hdf5), not a finished part
+    finished = len([p for p in tmp_path.glob("run.hdf5.parts-*/*.hdf5") if ".tmp-" not in p.name])
     assert 3 <= finished < 30
     capsys.readouterr()
     assert mango(["datagen", POINT, "--out", str(out), *args]) == 0
