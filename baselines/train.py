@@ -260,8 +260,9 @@ class _TrainClock:
         try:
             yield
         finally:
-            self.eval_s += time.time() - start
-            self.last_t += time.time() - start
+            paused = time.time() - start
+            self.eval_s += paused
+            self.last_t += paused
 
 
 class _Logs:
