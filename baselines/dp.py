@@ -291,13 +291,15 @@ class DP(Agent):
     # --- acting -------------------------------------------------------------------------------------
 
     @torch.no_grad()
-    def predict_action(self, obs, goals=None, generator=None):
+    def predict_action(self, obs, goals=None, generator=None, noise=None):
         """Actions to execute now and in the next ``n_action_steps - 1`` steps: obs (A, K, n_obs_steps, *shape)
-        (the last frames, oldest first), goals (A, K, *shape) -> (A, K, n_action_steps, action_dim)."""
+        (the last frames, oldest first), goals (A, K, *shape) -> (A, K, n_action_steps, action_dim). The
+        denoising starts from ``noise`` (A, K, horizon, action_dim) if given, else from ``generator``'s."""
         c = self.cfg
         cond = self.ema.condition(obs, goals if c.goal_conditioned else None)
         s, k = obs.shape[:2]
-        x = torch.randn((s, k, c.horizon, self.spec.action_dim), generator=generator, device=cond.device)
+        x = noise if noise is not None else torch.randn((s, k, c.horizon, self.spec.action_dim), generator=generator,
+                                                        device=cond.device)
         steps = torch.empty((s, k), dtype=torch.long, device=cond.device)
         for t in self.sampling_scheduler.timesteps:
             eps = self.ema.unet(x, steps.fill_(int(t)), cond).float()

@@ -3,8 +3,8 @@
 
 Goals are numbered 1..5 in both families.
   * Locomotion: OGBench's five goals, each from a fresh reset (episode ``ep`` of goal ``k`` has the seed
-    ``mango_core.seeds.loco_eval_seed(seed, k, ep)``, a stream of its own); ``--episodes`` per goal; the
-    mean over goals is Table 8's metric.
+    ``mango_core.seeds.loco_eval_seed(seed, k, ep)``, a stream of its own); ``--episodes`` per goal, all
+    goals' episodes sharing the K envs; the mean over goals is Table 8's metric.
   * Manipulation: one episode gives the five goals in order (goal k+1 once goal k's predicate holds);
     ``--episodes`` episodes; per goal the fraction of episodes that reached it, the mean number of goals
     reached, and whole-task success (goal 5). Episode seeds come from their own stream
@@ -21,7 +21,6 @@ import csv
 import io
 import json
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +30,8 @@ from eval.env_pool import family_of, make_pool
 from eval.video import loco_goal_frame, manip_frame
 from mango_core.io import atomic_path, write_video
 from mango_core.seeds import eval_seeds, loco_eval_seed
+
+LOCO_GOALS = 5  # OGBench's evaluation goals per locomotion task (all of them, by default)
 
 # torch (10-13 s, measured on a loaded 2-core machine; eval.policies imports it) is imported inside the functions
 # that act with a network: scripted evaluations (`mango rollout`) and `import eval.evaluator` do without it
@@ -90,12 +91,14 @@ class GoalReport:
 # ------------------------------------------------------------------------------------------ running
 
 
-def run_episodes(pool, policy, resets, record: int = 0, frame=None, bar=None):
+def run_episodes(pool, policy, resets, record=(), frame=None, bar=None):
     """Run one episode per ``(seed, options)`` in ``resets`` on the pool's K envs in lockstep.
 
     Returns (outcomes, videos): per episode ``(max success over its steps, its last infos)``; the frames
-    (``frame(env, obs, infos)``, made beside the env) of the first ``record`` episodes."""
-    outcomes, videos = [None] * len(resets), [[] for _ in range(min(record, len(resets)))]
+    (``frame(env, obs, infos)``, made beside the env) of the episodes whose indices are in ``record``, in
+    index order."""
+    outcomes = [None] * len(resets)
+    clips = {ep: [] for ep in sorted(set(record))}
     scripted = policy if getattr(policy, "runs_beside_env", False) else None
     state = {}  # slot -> [episode, obs, goals, success]
     pending = iter(range(len(resets)))
@@ -105,12 +108,12 @@ def run_episodes(pool, policy, resets, record: int = 0, frame=None, bar=None):
         if ep is None:
             return
         seed, options = resets[ep]
-        obs, infos, _, image = pool.reset(slot, seed, options, scripted, frame if ep < record else None)
+        obs, infos, _, image = pool.reset(slot, seed, options, scripted, frame if ep in clips else None)
         if scripted is None:
             policy.reset(slot, None, seed)
         state[slot] = [ep, obs, {a: infos[a]["goal"] for a in infos}, 0.0]
         if image is not None:
-            videos[ep].append(image)
+            clips[ep].append(image)
 
     for slot in range(pool.size):
         start(slot)
@@ -127,32 +130,37 @@ def run_episodes(pool, policy, resets, record: int = 0, frame=None, bar=None):
             if "goal" in first:  # manipulation: the goal image moves on with the active goal
                 st[2] = {a: infos[a]["goal"] for a in infos}
             if image is not None:
-                videos[st[0]].append(image)
+                clips[st[0]].append(image)
             if done:
                 outcomes[st[0]] = (st[3], infos)
                 del state[slot]
                 if bar is not None:
                     bar.update(1)
                 start(slot)
-    return outcomes, videos
+    return outcomes, list(clips.values())
 
 
 def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None):
     """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
     info = pool.info
     seeds = eval_seeds(episodes, seed, exclude_seeds)
-    outcomes, videos = run_episodes(pool, policy, [(s, {"goal": 0}) for s in seeds], video_episodes, manip_frame, bar)
+    outcomes, videos = run_episodes(pool, policy, [(s, {"goal": 0}) for s in seeds], range(video_episodes),
+                                    manip_frame, bar)
     report = GoalReport(info.task_name, "2x1arm", "manip", list(info.goal_names), seeds=seeds)
     for k in range(len(info.goal_names)):
         report.per_goal[k + 1] = [float(infos["agent_0"]["reached"][k]) for _, infos in outcomes]
     return report, videos
 
 
-def evaluate_loco_goal(pool, policy, goal: int, episodes: int, seed: int, video_episodes=0, bar=None):
-    """One OGBench goal of a locomotion task, each episode from a fresh reset: (successes, videos)."""
-    resets = [(loco_eval_seed(seed, goal, ep), {"task_id": goal}) for ep in range(episodes)]
-    outcomes, videos = run_episodes(pool, policy, resets, video_episodes, partial(loco_goal_frame, goal), bar)
-    return [success for success, _ in outcomes], videos
+def evaluate_loco(pool, policy, goals, episodes: int, seed: int, video_episodes=0, bar=None):
+    """OGBench goals of a locomotion task, each episode from a fresh reset: ({goal: successes}, {(goal, ep):
+    video}). All goals' episodes share the K envs in one lockstep run: a goal's few episodes alone (the
+    trainer's evaluations, the tests) would leave most envs idle for the whole 1000-step horizon."""
+    resets = [(loco_eval_seed(seed, k, ep), {"task_id": k}) for k in goals for ep in range(episodes)]
+    shown = [i * episodes + ep for i in range(len(goals)) for ep in range(min(video_episodes, episodes))]
+    outcomes, clips = run_episodes(pool, policy, resets, shown, loco_goal_frame, bar)
+    per_goal = {k: [success for success, _ in outcomes[i * episodes:(i + 1) * episodes]] for i, k in enumerate(goals)}
+    return per_goal, {(goals[i // episodes], i % episodes): clip for i, clip in zip(shown, clips)}
 
 
 @contextlib.contextmanager
@@ -182,7 +190,8 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     family = family_of(task)
-    count = min(envs or (2 if family == "manip" else 25), episodes)
+    at_once = episodes * (len(goal_ids) if goal_ids else LOCO_GOALS) if family == "loco" else episodes
+    count = min(envs or (2 if family == "manip" else 25), at_once)
     if count < 1:
         raise ValueError(f"--envs must be >= 1, got {envs}")
     if goal_ids is not None and family == "manip":
@@ -208,9 +217,8 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
             else:
                 info = pool.info
                 report = GoalReport(info.task_name, info.agent_conf, "loco", [f"goal{k}" for k in goals])
-                for k in goals:
-                    report.per_goal[k], clips = evaluate_loco_goal(pool, policy, k, episodes, seed, video_episodes, bar)
-                    videos.update({f"{task}_goal{k}_ep{i}": c for i, c in enumerate(clips)})
+                report.per_goal, clips = evaluate_loco(pool, policy, goals, episodes, seed, video_episodes, bar)
+                videos.update({f"{task}_goal{k}_ep{ep}": c for (k, ep), c in clips.items()})
     finally:
         bar.close()
         pool.close()

@@ -10,7 +10,8 @@ the adapter an agent needs.
 
 Outcomes never depend on how many envs run at once: a forward pass is made over a batch of a fixed size
 (padded with copies of its last row), because torch's CPU kernels round a batch of 1 differently from a
-batch of 2; DP plans one slot per call, with noise from a generator seeded by the slot's episode and step.
+batch of 2; DP plans the slots that are due together in the same fixed batches, each slot's starting noise
+from a generator seeded by its episode and step.
 """
 
 from __future__ import annotations
@@ -84,7 +85,8 @@ class ChunkedPolicy(AgentPolicy):
     """An agent that plans action chunks (``predict_action(history, goals)``, Diffusion Policy): per slot the
     last ``n_obs_steps`` observations (the first one repeated at an episode's start, as in training) and the
     queue of planned actions. A slot plans when its queue is empty or its goal just changed (so the next
-    actions chase the new goal), with noise from a generator seeded by its episode seed and step."""
+    actions chase the new goal), from noise seeded by its episode seed and step; the slots due at a step
+    plan in one batched call."""
 
     def __init__(self, agent, agent_names, action_dims, seed: int = 0):
         super().__init__(agent, agent_names, action_dims, seed=seed)
@@ -98,17 +100,28 @@ class ChunkedPolicy(AgentPolicy):
         self.goal[slot] = None
         self.episode[slot], self.steps[slot] = seed, 0
 
-    def _plan(self, slot, goal):
-        history = stack_agents(list(self.history[slot]), self.names, self.obs_shape)[:, None]  # (A, 1, T, ...)
+    def _noise(self, slot) -> torch.Tensor:
+        """The slot's starting noise (A, 1, horizon, action_dim), from its episode seed and step alone."""
         self.generator.manual_seed(int(np.random.SeedSequence([self.seed, self.episode[slot], self.steps[slot]])
                                        .generate_state(1)[0]))
-        with torch.no_grad():  # one slot per call: a batch of 1 whatever K is, so no padding is needed
-            chunk = self.agent.predict_action(torch.from_numpy(history).to(self.device), self._tensor([goal]),
-                                              self.generator)
-        self.queue[slot] = deque(self._per_env(chunk[:, 0]))  # (A, n_action_steps, a): one dict per step
+        shape = (len(self.names), 1, self.agent.cfg.horizon, self.agent.spec.action_dim)
+        return torch.randn(shape, generator=self.generator, device=self.device)
+
+    def _plan(self, slots):
+        """New chunks for ``slots``, planned together in fixed batches (as ``AgentPolicy`` acts), so a slot's
+        chunk depends on its own history, goal and noise only, whatever K is."""
+        history = np.concatenate([stack_agents(list(self.history[s]), self.names, self.obs_shape)[:, None]
+                                  for s in slots], axis=1)  # (A, n, T, ...)
+        noise = torch.cat([self._noise(s) for s in slots], 1)
+        with torch.no_grad():
+            chunks = fixed_batches(lambda h, g, z: self.agent.predict_action(h, g, noise=z),
+                                   torch.from_numpy(history).to(self.device),
+                                   self._tensor([self.goal[s] for s in slots]), noise)
+        for i, slot in enumerate(slots):
+            self.queue[slot] = deque(self._per_env(chunks[:, i]))  # (A, n_action_steps, a): one dict per step
 
     def act(self, slots, observations, goals) -> list[dict]:
-        out = []
+        due = []
         for slot, obs, goal in zip(slots, observations, goals):
             history = self.history[slot]
             history.append(obs)
@@ -116,7 +129,11 @@ class ChunkedPolicy(AgentPolicy):
                 history.appendleft(history[0])
             if not self.queue[slot] or not _same_goal(goal, self.goal[slot]):
                 self.goal[slot] = goal
-                self._plan(slot, goal)
+                due.append(slot)
+        if due:
+            self._plan(due)
+        out = []
+        for slot in slots:
             self.steps[slot] += 1
             out.append(self.queue[slot].popleft())
         return out

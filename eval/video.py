@@ -47,9 +47,9 @@ def manip_frame(env, obs, infos) -> np.ndarray:
     return with_caption(np.concatenate([big, grid], axis=1), text + "      views | goals")
 
 
-def loco_goal_frame(goal: int, env, obs, infos) -> np.ndarray:
-    """A locomotion frame as the evaluator records it (``partial(loco_goal_frame, goal)``)."""
-    return loco_frame(env, goal, next(iter(infos.values()))["success"])
+def loco_goal_frame(env, obs, infos) -> np.ndarray:
+    """A locomotion frame as the evaluator records it, captioned with the goal the episode was reset to."""
+    return loco_frame(env, env.maze.cur_task_id, next(iter(infos.values()))["success"])
 
 
 def loco_frame(env, goal: int, success: float) -> np.ndarray:

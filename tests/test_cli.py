@@ -62,7 +62,7 @@ def test_random_policy_moves_but_does_not_reach_a_far_goal():
     pool = LocalEnvs("pointmaze-medium-navigate-v0", "2x1", 1)
     episode = (loco_eval_seed(0, 1, 0), {"task_id": 1})  # the command's: episode 0 of goal 1 under seed 0
     try:
-        (outcome,), (xy,) = run_episodes(pool, scripted_policy("random", "loco"), [episode], record=1,
+        (outcome,), (xy,) = run_episodes(pool, scripted_policy("random", "loco"), [episode], record=[0],
                                          frame=lambda env, obs, infos: (env.state(), np.array(env.maze.cur_goal_xy)))
     finally:
         pool.close()

@@ -143,7 +143,7 @@ class _CountingPlanner(torch.nn.Module):
         self.spec = Spec(2, 1, 1, 2)
         self.calls = []
 
-    def predict_action(self, history, goals, generator=None):
+    def predict_action(self, history, goals, generator=None, noise=None):
         self.calls.append((history.clone(), goals.clone()))
         a, k = history.shape[:2]
         steps = torch.arange(3, dtype=torch.float32)[None, None, :, None]
@@ -160,7 +160,8 @@ def test_chunked_policy_plans_every_n_action_steps_and_on_a_new_goal():
     got = [policy.act([0], [obs(t)], [goal])[0]["agent_0"][0] for t in range(7)]
     assert got == [10, 11, 12, 20, 21, 22, 30]  # a new chunk every 3 actions
     first_history = planner.calls[0][0]
-    assert first_history.shape == (2, 1, 2, 1) and first_history[0, 0, :, 0].tolist() == [0, 0]  # first obs twice
+    assert first_history.shape == (2, 32, 2, 1)  # one slot, padded to the fixed batch of vectors
+    assert first_history[0, 0, :, 0].tolist() == [0, 0]  # the first observation twice
     assert planner.calls[1][0][0, 0, :, 0].tolist() == [2, 3]  # the last two observations, oldest first
     assert policy.act([0], [obs(7)], [obs(5.0)])[0]["agent_0"][0] == 40  # the goal changed: plan again
     policy.reset(0, None, 1)
@@ -168,26 +169,26 @@ def test_chunked_policy_plans_every_n_action_steps_and_on_a_new_goal():
     assert planner.calls[-1][0][0, 0, :, 0].tolist() == [9, 9]
 
 
-def test_a_slot_plans_the_same_chunk_alone_or_beside_another_slot():
-    """DP's plans do not depend on how many envs run in lockstep: each slot plans alone, with noise seeded by
-    its episode seed and step."""
-    class NoisyPlanner(_CountingPlanner):
-        def predict_action(self, obs, goals, generator=None):
-            self.calls.append((obs, goals))
-            return torch.randn((2, obs.shape[1], 3, 1), generator=generator)
-
-    obs = {"agent_0": np.zeros(1), "agent_1": np.ones(1)}
-    alone = policy_for(NoisyPlanner(), ["agent_0", "agent_1"], [1, 1])
-    alone.reset(0, None, 123)
-    want = [alone.act([0], [obs], [obs])[0]["agent_0"] for _ in range(4)]
-    planner = NoisyPlanner()
-    both = policy_for(planner, ["agent_0", "agent_1"], [1, 1])
-    both.reset(0, None, 77)
-    both.reset(1, None, 123)
-    outs = [both.act([0, 1], [obs, obs], [obs, obs]) for _ in range(4)]
-    assert all(np.array_equal(a, out[1]["agent_0"]) for a, out in zip(want, outs))
-    assert len(planner.calls) == 4 and all(h.shape[1] == 1 for h, _ in planner.calls)  # 2 slots x 2 chunks
-    assert not np.array_equal(outs[0][0]["agent_0"], outs[0][1]["agent_0"])  # another episode, other noise
+def test_a_slot_plans_the_same_chunk_alone_or_beside_other_slots():
+    """Slots due at the same step plan in one call; each one's actions must still be what it gets alone
+    (its own history, goal and seeded noise), or results would depend on how many envs run at once."""
+    torch.manual_seed(0)
+    agent = vector_dp()
+    names = ["agent_0", "agent_1"]
+    rng = np.random.default_rng(0)
+    obs = [{n: rng.normal(size=3) for n in names} for _ in range(3)]
+    goals = [{n: rng.normal(size=3) for n in names} for _ in range(3)]
+    together = policy_for(agent, names, [2, 2])
+    for slot in range(3):
+        together.reset(slot, None, 10 + slot)
+    joint = [together.act([0, 1, 2], obs, goals) for _ in range(6)]  # horizon 8, 4 actions a chunk: 2 plans
+    for slot in range(3):
+        alone = policy_for(agent, names, [2, 2])
+        alone.reset(0, None, 10 + slot)
+        for t in range(6):
+            got = alone.act([0], [obs[slot]], [goals[slot]])[0]
+            assert all(np.array_equal(got[n], joint[t][slot][n]) for n in names), (slot, t)
+    assert not np.array_equal(joint[0][0]["agent_0"], joint[0][1]["agent_0"])  # seeds apart: noise apart
 
 
 def tiny_run(pm_file, steps=6, **kw):

@@ -52,7 +52,8 @@ def test_manipulation_outcomes_of_a_trained_agent_do_not_depend_on_envs_or_worke
         pool = make_pool("lift-barrier", None, envs, workers, max_steps=60)
         try:  # the evaluator's own loop (one torch thread, as evaluate's), recording every step's simulator state
             with torch_threads(1):
-                runs.append(run_episodes(pool, policy, [(s, {"goal": 0}) for s in seeds], record=3, frame=_sim_state))
+                runs.append(run_episodes(pool, policy, [(s, {"goal": 0}) for s in seeds], record=range(3),
+                                           frame=_sim_state))
         finally:
             pool.close()
     (out1, states1), (out2, states2) = runs

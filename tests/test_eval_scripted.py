@@ -144,7 +144,7 @@ def test_video_tiles_show_each_agent_s_current_view_and_goal_and_the_caption_fol
     pool._slots[0].env.expert_goal_images(seed)  # the real goal images (the expert's run from the seed), cached
     script({seed: TWO_THEN_TIMEOUT}, goal_images=None)  # before the predicates are scripted
     frame = lambda env, obs, infos: (manip_frame(env, obs, infos), obs, env.goal_images)  # noqa: E731
-    _, (clip,) = run_episodes(pool, MovingPolicy(), [(seed, {"goal": 0})], record=1, frame=frame)
+    _, (clip,) = run_episodes(pool, MovingPolicy(), [(seed, {"goal": 0})], record=[0], frame=frame)
     assert len(clip) == MAX_STEPS + 1  # the reset and every step
     goals = clip[0][2]
     assert all(not np.array_equal(goals[k], goals[k + 1]) for k in range(2))
@@ -194,7 +194,8 @@ def test_a_trained_agent_is_given_the_env_s_uint8_images_unchanged(pool, script,
     given, received = [], []
     entry = "predict_action" if kind == "dp" else "act"
     inner = getattr(agent, entry)
-    monkeypatch.setattr(agent, entry, lambda obs, goals, *a: received.append((obs, goals)) or inner(obs, goals, *a))
+    monkeypatch.setattr(agent, entry,
+                        lambda obs, goals, *a, **kw: received.append((obs, goals)) or inner(obs, goals, *a, **kw))
     outer = policy.act
     monkeypatch.setattr(policy, "act", lambda s, o, g: given.append((o, g)) or outer(s, o, g))
     evaluate_manip(pool, policy, episodes=1, seed=0)
@@ -205,7 +206,7 @@ def test_a_trained_agent_is_given_the_env_s_uint8_images_unchanged(pool, script,
         planned_at = [0, 2, 4, 8]  # step 2: goal 2 active; 4: goal 3; 8: the queue ran out
         assert len(received) == len(planned_at)
         for (hist, goals), t in zip(received, planned_at):
-            assert hist.shape == (2, 1, 2, 64, 64, 3) and goals.shape == (2, 1, 64, 64, 3)
+            assert hist.shape == (2, 2, 2, 64, 64, 3) and goals.shape == (2, 2, 64, 64, 3)  # padded to 2 envs
             frames = [given[max(t - 1, 0)][0][0], given[t][0][0]]
             for i, a in enumerate(("agent_0", "agent_1")):
                 for f in range(2):
