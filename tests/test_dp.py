@@ -224,11 +224,12 @@ def test_plain_dp_ignores_the_goal(pm_file, tmp_path):
 
 @pytest.mark.slow
 def test_tiny_dp_on_pointmaze_beats_random(tmp_path):
-    """Goal-conditioned DP (state vectors, a 16/32/64 U-Net, 1500 steps of batch 256) trained on real oracle
-    data reaches goals that a random policy never does on the same seeds, evaluated through run_goals with the
-    chunked adapter on 10 episodes per goal. Measured (Intel Xeon, 2026-12-18), training seeds 0 / 1 / 2:
-    7 / 6 / 7 of 50 episodes, random 0 of 50: a margin of 6 to 7 episodes over random, and 3 to 4 over the
-    bar below (at least 3). At batch 64 the same seeds reached 5 / 3 / 2 of 50."""
+    """Goal-conditioned DP (state vectors, a 16/32/64 U-Net planning 8-step chunks and acting on 4 of them,
+    1000 steps of batch 256) trained on real oracle data reaches goals that a random policy never does on the
+    same seeds, evaluated through run_goals with the chunked adapter on 10 episodes per goal. Measured (Intel
+    Xeon, 2026-12-18), training seeds 0 / 1 / 2: 10 / 8 / 9 of 50 episodes, random 0 of 50: a margin of 8 to
+    10 episodes over random, and 4 to 6 over the bar below (at least 4). DP's own chunks (16 planned, 8
+    acted) at 1500 steps reached 7 / 6 / 7 for twice the training time; at batch 64, 5 / 3 / 2."""
     from mango_loco.devdata import generate
     from eval.policies import scripted_policy
     from eval.evaluator import evaluate, evaluate_agent
@@ -237,15 +238,16 @@ def test_tiny_dp_on_pointmaze_beats_random(tmp_path):
     path = tmp_path / "pm.npz"
     np.savez(path, observations=o, actions=a, terminals=t, name=PM_TASK, agent_conf="2x1")
     cfg = training.resolve_config(str(path), "2x1", "dp", PM_TASK, {
-        "steps": 1500, "batch_size": 256, "down_dims": [16, 32, 64], "step_embed_dim": 32, "lr": 1e-3,
-        "lr_warmup_steps": 100, "log_every": 250, "save_every": 1500, "final_eval_episodes": 0, "threads": 1})
+        "steps": 1000, "batch_size": 256, "down_dims": [16, 32, 64], "step_embed_dim": 32, "lr": 1e-3,
+        "horizon": 8, "n_action_steps": 4, "lr_warmup_steps": 100, "log_every": 250, "save_every": 1000,
+        "final_eval_episodes": 0, "threads": 1})
     train_run(cfg, tmp_path / "run", progress=False)
     agent, config, _ = training.load_agent(tmp_path / "run")
     learned = evaluate_agent(agent, config, episodes=10, seed=7)
     random_report = evaluate(scripted_policy("random", "loco"), PM_TASK, "2x1", 10, seed=7, progress=False)
     print("\n".join(learned.lines() + random_report.lines()))
     assert random_report.mean == 0.0
-    assert sum(sum(v) for v in learned.per_goal.values()) >= 3, (learned.lines(), random_report.lines())
+    assert sum(sum(v) for v in learned.per_goal.values()) >= 4, (learned.lines(), random_report.lines())
     assert math.isfinite(float(np.loadtxt(tmp_path / "run" / "metrics.csv", delimiter=",", skiprows=1)[-1, 1]))
 
 
