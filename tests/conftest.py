@@ -32,11 +32,21 @@ def _torch_threads_restored():
 
 @pytest.fixture(scope="session")
 def small_lift_barrier(tmp_path_factory):
-    """A real 10-episode lift-barrier dataset (noisy scripted expert), written by `mango_manip.datagen`."""
+    """A real 10-episode lift-barrier dataset (noisy scripted expert), written by `mango_manip.datagen`; made once
+    for the whole run: the pytest-xdist workers share it (the first one writes it, under a lock)."""
+    from filelock import FileLock
+
     from mango_manip import datagen
 
-    out = tmp_path_factory.mktemp("lift-barrier") / "lift-barrier.hdf5"
-    datagen.generate("lift-barrier", episodes=10, val_episodes=0, workers=2, out=out, chunk_attempts=5, progress=False)
+    shared = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = shared.parent  # each worker's base folder sits in the run's common one
+    out = shared / "small-lift-barrier" / "lift-barrier.hdf5"
+    with FileLock(str(shared / "small-lift-barrier.lock")):
+        if not out.is_file():
+            out.parent.mkdir(exist_ok=True)
+            datagen.generate("lift-barrier", episodes=10, val_episodes=0, workers=2, out=out, chunk_attempts=5,
+                             progress=False)
     return out
 
 

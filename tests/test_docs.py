@@ -280,7 +280,7 @@ def _shrunk(argv):
     elif what == "train":
         pixels = a[a.index("--dataset") + 1] in ("lift-barrier", "place-food")
         _put(a, "--steps", 2)
-        _put(a, "--batch-size", 8)
+        _put(a, "--batch-size", 2 if pixels else 8)  # a pixel step at the documented network sizes is the cost
         _put(a, "--final-eval-episodes", 0 if pixels else 1)
         _put(a, "--eval-every", 1, append=False)
         _put(a, "--eval-episodes", 1, append=False)
