@@ -2,6 +2,7 @@
 
     python scripts/plot_metrics.py runs/lb/ihiql-s0 runs/lb/ihiql-norecipe-s0 --out ess.png
     python scripts/plot_metrics.py RUN... --keys low_actor/ess,high_actor/mse --labels recipe,without
+    python scripts/plot_metrics.py LONG_RUN SHORT_RUN --max-step 500   # both over the steps they share
 
 The default keys are the AWR diagnostics (docs/baselines.md, run folders): each actor's effective sample size
 and fraction of weights at the cap, the high actor's squared error to its target z, and the value's mean and
@@ -19,26 +20,29 @@ DEFAULT_KEYS = ("low_actor/ess", "high_actor/ess", "low_actor/at_cap", "high_act
                 "value/v_mean", "value/v_min")
 
 
-def read_metrics(run: Path) -> dict[str, list[tuple[int, float]]]:
+def read_metrics(run: Path, max_step: int | None = None) -> dict[str, list[tuple[int, float]]]:
+    """{column: [(step, value), ...]} of a run's metrics.csv, the rows up to ``max_step`` (default all)."""
     path = run / "metrics.csv"
     if not path.is_file():
         raise ValueError(f"{run}: no metrics.csv; pass a `mango train --out` folder")
     curves: dict[str, list[tuple[int, float]]] = {}
     with open(path) as f:
         for row in csv.DictReader(f):
+            if max_step is not None and int(row["step"]) > max_step:
+                continue
             for key, value in row.items():
                 if key != "step" and value not in ("", None):
                     curves.setdefault(key, []).append((int(row["step"]), float(value)))
     return curves
 
 
-def plot(runs, labels, keys, out: Path) -> Path:
+def plot(runs, labels, keys, out: Path, max_step: int | None = None) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    data = [read_metrics(r) for r in runs]
+    data = [read_metrics(r, max_step) for r in runs]
     logged = [k for k in keys if any(k in d for d in data)]
     if not logged:
         raise ValueError(f"none of the runs logged any of {', '.join(keys)}; choose --keys among their metrics.csv columns")
@@ -70,12 +74,13 @@ def main(argv=None) -> int:
     p.add_argument("--keys", default=",".join(DEFAULT_KEYS), help="comma list of metrics.csv columns")
     p.add_argument("--labels", default=None, help="comma list, one per run (default: the folder names)")
     p.add_argument("--out", type=Path, default=Path("metrics.png"))
+    p.add_argument("--max-step", type=int, default=None, help="plot steps up to this one (a long run beside a short one)")
     args = p.parse_args(argv)
     labels = args.labels.split(",") if args.labels else [r.name for r in args.runs]
     if len(labels) != len(args.runs):
         p.error(f"--labels gives {len(labels)} names for {len(args.runs)} runs")
     try:
-        print(plot(args.runs, labels, [k.strip() for k in args.keys.split(",") if k.strip()], args.out))
+        print(plot(args.runs, labels, [k.strip() for k in args.keys.split(",") if k.strip()], args.out, args.max_step))
     except ValueError as exc:
         print(f"plot_metrics.py: {exc}", file=sys.stderr)
         return 2

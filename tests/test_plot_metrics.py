@@ -22,6 +22,7 @@ def test_plots_each_logged_key_per_run_and_reads_the_csv_exactly(tmp_path):
     b = write_run(tmp_path / "b", [{"step": 50, "low_actor/ess": 0.25, "value/v_min": -3.0}])
     curves = plot_metrics.read_metrics(a)
     assert curves == {"low_actor/ess": [(50, 1.0), (100, 0.5)], "high_actor/mse": [(50, 4.0), (100, 2.5)]}
+    assert plot_metrics.read_metrics(a, max_step=75) == {"low_actor/ess": [(50, 1.0)], "high_actor/mse": [(50, 4.0)]}
     out = tmp_path / "fig.png"
     assert plot_metrics.main([str(a), str(b), "--out", str(out), "--labels", "with,without"]) == 0
     image = iio.imread(out)
