@@ -111,7 +111,7 @@ def run_episodes(pool, policy, resets, record=(), frame=None, bar=None):
         obs, infos, _, image = pool.reset(slot, seed, options, scripted, frame if ep in clips else None)
         if scripted is None:
             policy.reset(slot, None, seed)
-        state[slot] = [ep, obs, {a: infos[a]["goal"] for a in infos}, 0.0]
+        state[slot] = [ep, obs, {a: infos[a].get("goal") for a in infos}, 0.0]
         if image is not None:
             clips[ep].append(image)
 
@@ -144,8 +144,12 @@ def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episode
     """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
     info = pool.info
     seeds = eval_seeds(episodes, seed, exclude_seeds)
-    outcomes, videos = run_episodes(pool, policy, [(s, {"goal": 0}) for s in seeds], range(video_episodes),
-                                    manip_frame, bar)
+    # a scripted controller reads the simulator, not the goal images: its episodes skip the expert rollout that
+    # makes them (about as long as a short episode), except those filmed, whose frames show the goals
+    scripted = getattr(policy, "runs_beside_env", False)
+    resets = [(s, {"goal": 0, "goals": False} if scripted and i >= video_episodes else {"goal": 0})
+              for i, s in enumerate(seeds)]
+    outcomes, videos = run_episodes(pool, policy, resets, range(video_episodes), manip_frame, bar)
     report = GoalReport(info.task_name, "2x1arm", "manip", list(info.goal_names), seeds=seeds)
     for k in range(len(info.goal_names)):
         report.per_goal[k + 1] = [float(infos["agent_0"]["reached"][k]) for _, infos in outcomes]

@@ -137,6 +137,27 @@ def test_two_envs_in_lockstep_give_every_seed_the_outcome_of_one_env(pool, scrip
                 np.testing.assert_array_equal(g1[a], g2[a])
 
 
+def test_a_scripted_policy_s_episodes_skip_the_goal_images_except_those_filmed(pool, script, monkeypatch):
+    from eval.policies import scripted_policy
+
+    seeds = eval_seeds(3, 0)
+    script(dict(zip(seeds, (ALL_FIVE, TWO_THEN_TIMEOUT, LATER_EARLY))), goal_images=None)
+    made = []
+    for slot in pool._slots:
+        monkeypatch.setattr(slot.env, "expert_goal_images", lambda seed: made.append(seed) or CODED_GOALS)
+    # per goal, the three episodes: the whole task; goals 1 and 2; goal 1 (its later goals held out of turn)
+    by_hand = [[1.0, 1.0, 1.0], [1.0, 1.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
+    for filmed in (0, 1):
+        made.clear()
+        report, videos = evaluate_manip(pool, scripted_policy("random", "manip"), episodes=3, seed=0,
+                                        video_episodes=filmed)
+        assert [report.per_goal[k] for k in range(1, 6)] == by_hand
+        assert made == seeds[:filmed] and len(videos) == filmed
+    made.clear()
+    evaluate_manip(pool, MovingPolicy(), episodes=3, seed=0)  # a learned agent's policy is given its goals
+    assert sorted(made) == sorted(seeds)
+
+
 def test_video_tiles_show_each_agent_s_current_view_and_goal_and_the_caption_follows_the_goal(pool, script):
     from eval.video import BAR, manip_frame, with_caption
 
