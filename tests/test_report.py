@@ -60,6 +60,16 @@ def test_table7_averages_seeds_keeps_budgets_apart_and_times_against_dp(tmp_path
     assert "40.0 ± 14.1" in (tmp_path / "report" / "table7.csv").read_text()
 
 
+def test_how_a_step_was_executed_does_not_split_seeds_into_groups(tmp_path):
+    runs = [make_run(tmp_path, f"ihiql{s}", "lift-barrier", "ihiql", s, [1.0, 0.8, 0.6, 0.6, 0.5 - 0.2 * s], 600)
+            for s in (0, 1, 2)]
+    for run, extra in zip(runs, ({}, {"compile": False, "threads": 1}, {"compile": True, "deterministic": True})):
+        config = json.loads((run / "config.json").read_text())
+        (run / "config.json").write_text(json.dumps({**config, **extra}))  # seed 0: from before the options
+    (row,) = table7(group_entries([load_entry(r) for r in runs]))
+    assert row["runs"] == 3 and row["whole task %"] == "30.0 ± 20.0"
+
+
 def test_table8_bolds_values_within_95_percent_of_the_row_best(tmp_path):
     task = "antmaze-medium-navigate-v0"
     runs = [make_run(tmp_path, f"{algo}{seed}", task, algo, seed, [v] * 5, 100, family="loco", agent_conf="2x4")
