@@ -117,7 +117,7 @@ def _cat_channels(x: torch.Tensor, y: torch.Tensor, stack: int) -> torch.Tensor:
 def mish(x: torch.Tensor) -> torch.Tensor:
     """Mish, x tanh(softplus x). On the CPU torch's fused kernel is not vectorized: measured at 512 x 32 x 16,
     forward 1.9 ms against 0.7 ms for these three vectorized ops, forward + backward 3.4 against 2.1 ms
-    (Intel Xeon, one thread); equal to 1e-6. On a GPU the fused kernel is the faster."""
+    (Intel Xeon, one thread); equal to 1e-6. A GPU keeps the fused kernel (not measured there)."""
     return F.mish(x) if x.is_cuda else x * torch.tanh(F.softplus(x))
 
 

@@ -114,9 +114,9 @@ def _curve(run: Path) -> list:
 
 # config keys that do not change what a run learns or how it is scored, or that the group key holds already
 # (compile: the inductor step computes the eager losses; runs from before the option lack the key)
-NOT_SETTINGS = {"seed", "threads", "device", "deterministic", "compile", "log_every", "save_every", "eval_every", "eval_episodes",
-                "final_eval_episodes", "eval_max_steps", "agents", "obs_dims", "action_dims", "spec", "dataset_seeds",
-                "task", "algo", "agent_conf", "steps", "batch_size"}
+NOT_SETTINGS = {"seed", "threads", "device", "deterministic", "compile", "log_every", "save_every", "eval_every",
+                "eval_episodes", "final_eval_episodes", "eval_max_steps", "agents", "obs_dims", "action_dims", "spec",
+                "dataset_seeds", "task", "algo", "agent_conf", "steps", "batch_size"}
 
 
 def _settings(config: dict) -> dict:

@@ -187,10 +187,11 @@ def test_tiny_pixel_gcmbc_learns_to_descend(small_lift_barrier, tmp_path):
     """GCMBC from the agents' own cameras, trained for a minute or two on 10 real expert episodes, brings both
     grippers to the descend pose (goal 1) from evaluation seeds it never saw, where a random policy never
     does. Measured at this budget (800 steps at learning rate 1e-3) on the test's data and 32 evaluation seeds
-    (Intel Xeon, one thread, 2026-12-18), training seeds 0 / 1 / 2: 6 / 14 / 3 of 32 episodes, random 0 of 32:
-    the smallest margin is 3 episodes, and the bar below (at least 1) leaves two of slack. The earlier budget,
-    1500 steps at 3e-4, reached 2 / 6 / 6 of 16 for twice the training. (The 150-episode CPU run reaches 92%
-    of 50 episodes, docs/manipulation.md "Learning from pixels".)"""
+    (Intel Xeon, bf16, copies of this test run with two threads, 2026-12-18), training seeds 0 / 1 / 2:
+    6 / 14 / 3 of 32 episodes, random 0 of 32: the smallest margin is 3 episodes, and the bar below (at least
+    1) leaves two of slack. The earlier budget, 1500 steps at 3e-4, reached 2 / 6 / 6 of 16 for twice the
+    training. (The 150-episode CPU run reaches 92% of 50 episodes, docs/manipulation.md "Learning from
+    pixels".)"""
     from eval.policies import scripted_policy
     from eval.evaluator import evaluate, evaluate_agent
 
