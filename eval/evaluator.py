@@ -144,11 +144,12 @@ def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episode
     """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
     info = pool.info
     seeds = eval_seeds(episodes, seed, exclude_seeds)
-    # a scripted controller reads the simulator, not the goal images: its episodes skip the expert rollout that
-    # makes them (about as long as a short episode), except those filmed, whose frames show the goals
+    # a scripted controller reads the simulator, neither the goal images nor its cameras: its episodes skip the
+    # expert rollout that makes the goals (about as long as a short episode) and the camera drawing, except
+    # those filmed, whose frames show both
     scripted = getattr(policy, "runs_beside_env", False)
-    resets = [(s, {"goal": 0, "goals": False} if scripted and i >= video_episodes else {"goal": 0})
-              for i, s in enumerate(seeds)]
+    blind = {"goal": 0, "goals": False, "images": False}
+    resets = [(s, blind if scripted and i >= video_episodes else {"goal": 0}) for i, s in enumerate(seeds)]
     outcomes, videos = run_episodes(pool, policy, resets, range(video_episodes), manip_frame, bar)
     report = GoalReport(info.task_name, "2x1arm", "manip", list(info.goal_names), seeds=seeds)
     for k in range(len(info.goal_names)):

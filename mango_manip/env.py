@@ -23,7 +23,7 @@ from .tasks import task_spec
 
 AGENTS = ("agent_0", "agent_1")
 PROPRIO_DIM = 23  # joint qpos 7, joint qvel 7, finger qpos 2, gripper-site position 3, quaternion (wxyz) 4
-RESET_OPTIONS = ("goal", "sequential", "goals")
+RESET_OPTIONS = ("goal", "sequential", "goals", "images")
 
 
 def _is_int(value) -> bool:
@@ -62,6 +62,7 @@ class BimanualEnv(ParallelEnv):
         self._act_spaces = {a: Box(-1.0, 1.0, (8,), np.float32) for a in AGENTS}
         self._agent_cam = self._global_cam = None
         self._goal_cache = {}
+        self.draw_images = True  # False (reset option "images"): black observations, the cameras left undrawn
         self.goal_images = None  # (5, 2, H, W, 3) uint8 for the current episode
         self.seed_value = None
         self._np_random = np.random.default_rng()
@@ -119,7 +120,8 @@ class BimanualEnv(ParallelEnv):
         return self._global_cam.render(self.data, GLOBAL_CAMERA)
 
     def _observe(self):
-        images = self.agent_images()
+        # a scripted controller reads the simulator: drawing the cameras it ignores was 70% of its evaluation
+        images = self.agent_images() if self.draw_images else np.zeros((2, self.image_size, self.image_size, 3), np.uint8)
         if not self.proprio:
             return {a: images[i] for i, a in enumerate(AGENTS)}
         return {a: {"image": images[i], "proprio": self.proprioception(i)} for i, a in enumerate(AGENTS)}
@@ -165,7 +167,7 @@ class BimanualEnv(ParallelEnv):
     # PettingZoo API ----------------------------------------------------------------------------------
     def reset(self, seed=None, options=None):
         options = reset_options(options, RESET_OPTIONS, self.task_name)
-        for key in ("goals", "sequential"):
+        for key in ("goals", "sequential", "images"):
             if key in options and not isinstance(options[key], (bool, np.bool_)):
                 raise ValueError(f"options[{key!r}] must be True or False, got {options[key]!r}")
         if seed is None:
@@ -179,6 +181,7 @@ class BimanualEnv(ParallelEnv):
         self.task.reset(seed=self.seed_value)
         self.start_goal = self.active_goal
         self.sequential = bool(options.get("sequential", True))
+        self.draw_images = bool(options.get("images", True))
         self.reached = [False] * len(self.goal_names)
         self.stage = self.active_goal  # goals before the starting one count as given
         self.success = False

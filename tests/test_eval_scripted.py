@@ -137,25 +137,34 @@ def test_two_envs_in_lockstep_give_every_seed_the_outcome_of_one_env(pool, scrip
                 np.testing.assert_array_equal(g1[a], g2[a])
 
 
-def test_a_scripted_policy_s_episodes_skip_the_goal_images_except_those_filmed(pool, script, monkeypatch):
+def test_a_scripted_policy_s_episodes_skip_the_goal_images_and_cameras_except_those_filmed(pool, script,
+                                                                                           monkeypatch):
     from eval.policies import scripted_policy
 
     seeds = eval_seeds(3, 0)
     script(dict(zip(seeds, (ALL_FIVE, TWO_THEN_TIMEOUT, LATER_EARLY))), goal_images=None)
-    made = []
+    made, drawn = [], []  # episode seeds whose goal images were made; whose cameras were drawn (once per draw)
     for slot in pool._slots:
-        monkeypatch.setattr(slot.env, "expert_goal_images", lambda seed: made.append(seed) or CODED_GOALS)
+        env = slot.env
+        monkeypatch.setattr(env, "expert_goal_images", lambda seed: made.append(seed) or CODED_GOALS)
+        real = env.agent_images
+        monkeypatch.setattr(env, "agent_images", lambda env=env, real=real: drawn.append(env.seed_value) or real())
     # per goal, the three episodes: the whole task; goals 1 and 2; goal 1 (its later goals held out of turn)
     by_hand = [[1.0, 1.0, 1.0], [1.0, 1.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
     for filmed in (0, 1):
-        made.clear()
+        made.clear(), drawn.clear()
         report, videos = evaluate_manip(pool, scripted_policy("random", "manip"), episodes=3, seed=0,
                                         video_episodes=filmed)
         assert [report.per_goal[k] for k in range(1, 6)] == by_hand
         assert made == seeds[:filmed] and len(videos) == filmed
-    made.clear()
-    evaluate_manip(pool, MovingPolicy(), episodes=3, seed=0)  # a learned agent's policy is given its goals
+        # the filmed episode (ALL_FIVE: 5 steps) is drawn at its reset and every step, the others never
+        assert drawn == [seeds[0]] * 6 * filmed
+    made.clear(), drawn.clear()
+    policy = MovingPolicy()  # a learned agent's policy is given its goals and its cameras' images
+    evaluate_manip(pool, policy, episodes=3, seed=0)
     assert sorted(made) == sorted(seeds)
+    assert sorted(set(drawn)) == sorted(seeds) and len(drawn) == 3 + 5 + 2 * MAX_STEPS
+    assert all(obs["agent_0"].any() for s in seeds for obs, _ in policy.seen[s])  # not the black blind images
 
 
 def test_video_tiles_show_each_agent_s_current_view_and_goal_and_the_caption_follows_the_goal(pool, script):

@@ -51,6 +51,18 @@ def test_agents_see_different_images(env, reset0):
     assert not np.array_equal(goals[3, 0], goals[3, 1])
 
 
+def test_the_images_option_leaves_the_cameras_undrawn_for_one_episode(env, reset0):
+    seen, _ = reset0
+    blind, _ = env.reset(seed=0, options={"goals": False, "images": False})
+    assert all(env.observation_space(a).contains(blind[a]) and not blind[a].any() for a in env.agents)
+    act = {a: np.zeros(8, np.float32) for a in env.agents}
+    assert not env.step(act)[0]["agent_0"].any()
+    again, _ = env.reset(seed=0, options={"goals": False})  # the next episode draws them again
+    assert all(np.array_equal(again[a], seen[a]) for a in env.agents)
+    with pytest.raises(ValueError, match=r"options\['images'\] must be True or False"):
+        env.reset(seed=0, options={"images": "no"})
+
+
 def test_predicates_false_at_reset_true_along_the_expert(env):
     env.reset(seed=2, options={"goals": False})
     assert env.task.goal_checks() == dict.fromkeys(("descend", "dock", "grab", "lift", "hold"), False)
