@@ -243,7 +243,10 @@ def test_tiny_dp_on_pointmaze_beats_random(tmp_path):
         "final_eval_episodes": 0, "threads": 1})
     train_run(cfg, tmp_path / "run", progress=False)
     agent, config, _ = training.load_agent(tmp_path / "run")
-    learned = evaluate_agent(agent, config, episodes=10, seed=7)
+    # all 50 episodes in lockstep: with 25 envs, the slots freed by early successes start their next episodes
+    # out of step and plan at different steps, each plan a padded batch of 10 U-Net passes (same outcomes,
+    # seed by seed, for any number of envs; measured on seed 0 beside two trainings: 277 s against 122 s)
+    learned = evaluate_agent(agent, config, episodes=10, seed=7, envs=50)
     random_report = evaluate(scripted_policy("random", "loco"), PM_TASK, "2x1", 10, seed=7, progress=False)
     print("\n".join(learned.lines() + random_report.lines()))
     assert random_report.mean == 0.0
