@@ -1,8 +1,9 @@
 """The evaluator's envs: K envs of one task, in this process or spread over worker processes.
 
-The policy stays in the parent and acts for every live env in one batched call; the envs step in their
-workers meanwhile, the way gymnasium's ``AsyncVectorEnv`` works, except that one worker may hold several
-envs (locomotion runs 25 cheap envs on 2 cores). Workers are spawned, not forked: the parent holds torch
+The policy stays in the parent and acts for the live envs of a group in one batched call; the envs step in
+their workers, the way gymnasium's ``AsyncVectorEnv`` works, except that one worker may hold several envs
+(locomotion runs 25 cheap envs on 2 cores) and that two groups take turns, so the parent's forward pass
+runs while the workers step the other group. Workers are spawned, not forked: the parent holds torch
 and GL state that must not be copied into children. Scripted policies read the simulator (the manipulation
 expert, the maze oracle), so they run beside their env, in its worker. An episode's outcome depends only on
 its seed and the policy, never on K or on the worker that ran it.
@@ -10,7 +11,10 @@ its seed and the policy, never on K or on the worker that ran it.
 A pool has ``info`` (task facts the evaluator reads), ``reset(slot, seed, options, scripted, frame)``,
 ``step(slots, actions)`` (``actions`` None for the slots a scripted policy drives) and ``close()``; a reset
 or step returns per slot ``(obs, infos, done, frame)``, ``frame`` being ``frame(env, obs, infos)`` for a
-recorded episode and None otherwise.
+recorded episode and None otherwise. ``submit(slots, actions)`` starts a step and ``collect(handle)``
+returns its results; ``groups`` splits the slots into the sets the evaluator steps in turn, so that the
+workers step one set while the policy acts for the next (two sets, each one env per worker, when every
+worker holds at least two envs; one set otherwise).
 """
 
 from __future__ import annotations
@@ -110,6 +114,16 @@ class LocalEnvs:
     def step(self, slots, actions):
         return [self._slots[s].step(a) for s, a in zip(slots, actions)]
 
+    @property
+    def groups(self) -> list[list[int]]:
+        return [list(range(self.size))]  # one process: nothing to overlap
+
+    def submit(self, slots, actions):
+        return slots, actions
+
+    def collect(self, handle):
+        return self.step(*handle)
+
     def close(self):
         for slot in self._slots:
             slot.env.close()
@@ -158,6 +172,8 @@ class WorkerEnvs:
         use_offscreen_gl()  # spawned children copy the environment at start
         self.workers, self.size = min(workers, count), count
         self._conns, self._procs = [], []
+        # replies come back in the order each worker got its requests; one collected out of turn waits here
+        self._tickets, self._replies, self._issued = [], {}, 0
         for w in range(self.workers):
             parent, child = ctx.Pipe()
             local = len(range(w, count, self.workers))
@@ -166,6 +182,7 @@ class WorkerEnvs:
             child.close()
             self._conns.append(parent)
             self._procs.append(proc)
+            self._tickets.append([])
         try:
             infos = [self._receive(w) for w in range(self.workers)]
         except BaseException:
@@ -185,22 +202,47 @@ class WorkerEnvs:
     def _where(self, slot):
         return slot % self.workers, slot // self.workers
 
+    def _send(self, w, command, payload) -> int:
+        self._conns[w].send((command, payload))
+        self._issued += 1
+        self._tickets[w].append(self._issued)
+        return self._issued
+
+    def _reply(self, w, ticket):
+        while ticket not in self._replies:
+            oldest = self._tickets[w].pop(0)  # before the read: a request whose reply raised is answered
+            self._replies[oldest] = self._receive(w)
+        return self._replies.pop(ticket)
+
+    @property
+    def groups(self) -> list[list[int]]:
+        if self.size < 2 * self.workers:
+            return [list(range(self.size))]
+        by_half = [[], []]
+        for slot in range(self.size):
+            by_half[self._where(slot)[1] % 2].append(slot)
+        return by_half
+
     def reset(self, slot, seed, options, scripted=None, frame=None):
         w, local = self._where(slot)
-        self._conns[w].send(("reset", (local, seed, options, scripted, frame)))
-        return self._receive(w)
+        return self._reply(w, self._send(w, "reset", (local, seed, options, scripted, frame)))
 
-    def step(self, slots, actions):
+    def submit(self, slots, actions):
         by_worker = {}
         for slot, action in zip(slots, actions):
             w, local = self._where(slot)
             by_worker.setdefault(w, ([], []))
             by_worker[w][0].append(local)
             by_worker[w][1].append(action)
-        for w, payload in by_worker.items():  # every worker steps its envs at once ...
-            self._conns[w].send(("step", payload))
-        results = {w: iter(self._receive(w)) for w in by_worker}  # ... and is then collected
+        return slots, {w: self._send(w, "step", payload) for w, payload in by_worker.items()}  # all step at once
+
+    def collect(self, handle):
+        slots, tickets = handle
+        results = {w: iter(self._reply(w, t)) for w, t in tickets.items()}
         return [next(results[self._where(s)[0]]) for s in slots]
+
+    def step(self, slots, actions):
+        return self.collect(self.submit(slots, actions))
 
     def close(self):
         for w, conn in enumerate(self._conns):

@@ -20,6 +20,7 @@ import contextlib
 import csv
 import io
 import json
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -92,7 +93,8 @@ class GoalReport:
 
 
 def run_episodes(pool, policy, resets, record=(), frame=None, bar=None):
-    """Run one episode per ``(seed, options)`` in ``resets`` on the pool's K envs in lockstep.
+    """Run one episode per ``(seed, options)`` in ``resets`` on the pool's K envs, its groups in turn, each in
+    lockstep.
 
     Returns (outcomes, videos): per episode ``(max success over its steps, its last infos)``; the frames
     (``frame(env, obs, infos)``, made beside the env) of the episodes whose indices are in ``record``, in
@@ -115,15 +117,8 @@ def run_episodes(pool, policy, resets, record=(), frame=None, bar=None):
         if image is not None:
             clips[ep].append(image)
 
-    for slot in range(pool.size):
-        start(slot)
-    while state:
-        slots = sorted(state)
-        if scripted is None:
-            actions = policy.act(slots, [state[s][1] for s in slots], [state[s][2] for s in slots])
-        else:
-            actions = [None] * len(slots)
-        for slot, (obs, infos, done, image) in zip(slots, pool.step(slots, actions)):
+    def finish(slots, handle):
+        for slot, (obs, infos, done, image) in zip(slots, pool.collect(handle)):
             st = state[slot]
             first = next(iter(infos.values()))
             st[1], st[3] = obs, max(st[3], float(first["success"]))
@@ -137,6 +132,23 @@ def run_episodes(pool, policy, resets, record=(), frame=None, bar=None):
                 if bar is not None:
                     bar.update(1)
                 start(slot)
+
+    for slot in range(pool.size):
+        start(slot)
+    # the groups take turns: while the workers step one group, the policy acts for the next (one group: lockstep)
+    in_flight = {}
+    while state:
+        for g, group in enumerate(pool.groups):
+            if g in in_flight:
+                finish(*in_flight.pop(g))
+            slots = [s for s in group if s in state]
+            if not slots:
+                continue
+            if scripted is None:
+                actions = policy.act(slots, [state[s][1] for s in slots], [state[s][2] for s in slots])
+            else:
+                actions = [None] * len(slots)
+            in_flight[g] = (slots, pool.submit(slots, actions))
     return outcomes, list(clips.values())
 
 
@@ -196,7 +208,10 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     family = family_of(task)
     at_once = episodes * (len(goal_ids) if goal_ids else LOCO_GOALS) if family == "loco" else episodes
-    count = min(envs or (2 if family == "manip" else 25), at_once)
+    # manipulation: two envs per worker, so that the workers step one env each while the policy acts for the
+    # other's (run_episodes' groups)
+    processes = (os.cpu_count() or 1) if workers is None else workers
+    count = min(envs or (2 * max(1, processes) if family == "manip" else 25), at_once)
     if count < 1:
         raise ValueError(f"--envs must be >= 1, got {envs}")
     if goal_ids is not None and family == "manip":

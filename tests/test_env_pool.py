@@ -9,17 +9,31 @@ from eval.evaluator import evaluate
 
 
 def test_make_pool_puts_envs_in_workers_by_default_and_in_process_on_request():
-    pool = make_pool("pointmaze-medium-navigate-v0", "2x1", 3, workers=2)
+    pool = make_pool("pointmaze-medium-navigate-v0", "2x1", 4, workers=2)
+    local = make_pool("pointmaze-medium-navigate-v0", "2x1", 4, workers=0)
     try:
-        assert isinstance(pool, WorkerEnvs) and pool.workers == 2 and pool.size == 3
+        assert isinstance(pool, WorkerEnvs) and pool.workers == 2 and pool.size == 4
         assert pool.info.task_name == "pointmaze-medium-navigate-v0" and pool.info.num_tasks == 5
         obs, infos, done, frame = pool.reset(2, 5, {"task_id": 1})
         assert set(obs) == {"agent_0", "agent_1"} and not done and frame is None
+        # two groups, each one env per worker (slot s lives in worker s % 2), that the evaluator steps in turn
+        assert pool.groups == [[0, 1], [2, 3]] and isinstance(local, LocalEnvs) and local.groups == [[0, 1, 2, 3]]
+        # a reset sent while another slot's step of the same worker is still out: each reply goes to its request
+        for p in (pool, local):
+            for slot in range(4):
+                p.reset(slot, 10 + slot, {"task_id": 1 + slot})
+        act = [{"agent_0": np.full(1, 0.5), "agent_1": np.full(1, -0.5)}] * 2
+        handle = pool.submit([0, 1], act)  # group 0: a step out in each worker
+        reset_obs = pool.reset(2, 7, {"task_id": 3})[0]  # slot 2: worker 0's other env
+        stepped = pool.collect(handle)
+        local_stepped = local.step([0, 1], act)
+        assert all(np.array_equal(reset_obs[a], local.reset(2, 7, {"task_id": 3})[0][a]) for a in reset_obs)
+        for got, want in zip(stepped, local_stepped):
+            assert all(np.array_equal(got[0][a], want[0][a]) for a in want[0])
+        assert not np.array_equal(stepped[0][0]["agent_0"], stepped[1][0]["agent_0"])  # two different episodes
     finally:
         pool.close()
-    local = make_pool("pointmaze-medium-navigate-v0", "2x1", 2, workers=0)
-    assert isinstance(local, LocalEnvs)
-    local.close()
+        local.close()
 
 
 def test_locomotion_outcomes_do_not_depend_on_envs_or_workers():
@@ -47,7 +61,7 @@ def test_manipulation_outcomes_of_a_trained_agent_do_not_depend_on_envs_or_worke
     agent, config, _ = load_agent("assets/manip/lift-barrier-ihiql.pt")
     seeds = eval_seeds(3, 5)
     runs = []
-    for envs, workers in ((1, 0), (2, 2)):
+    for envs, workers in ((1, 0), (4, 2)):  # 4: two groups of one env per worker, stepped in turn
         policy = policy_for(agent, config["agents"], config["action_dims"])
         pool = make_pool("lift-barrier", None, envs, workers, max_steps=60)
         try:  # the evaluator's own loop (one torch thread, as evaluate's), recording every step's simulator state

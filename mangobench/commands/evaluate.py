@@ -28,7 +28,7 @@ def add_arguments(p):
     p.add_argument("--agent-conf", default=None, help="locomotion factorization for --policy (2x4, 2x4d, 4x2, 2x1)")
     p.add_argument("--episodes", type=positive_int, default=50, help="episodes (manipulation) or episodes per goal (locomotion)")
     p.add_argument("--seed", type=nonnegative_int, default=0)
-    p.add_argument("--envs", type=positive_int, default=None, help="envs run in lockstep (default 2 manipulation, 25 locomotion)")
+    p.add_argument("--envs", type=positive_int, default=None, help="envs run at once (default: manipulation two per worker, 4 on 2 cores; locomotion 25)")
     p.add_argument("--workers", type=nonnegative_int, default=None,
                    help="processes the envs run in (default one per core, at most --envs; 0: this process)")
     p.add_argument("--video-dir", default=None, help="write mp4s of the first --video-episodes episodes here")
