@@ -85,7 +85,8 @@ class MovingPolicy:
 
 def as_k1(pool):
     """The same pool's first env alone: K = 1."""
-    return types.SimpleNamespace(size=1, info=pool.info, reset=pool.reset, step=pool.step)
+    return types.SimpleNamespace(size=1, info=pool.info, reset=pool.reset, step=pool.step, groups=[[0]],
+                                 submit=pool.submit, collect=pool.collect)
 
 
 def test_goals_one_and_two_then_a_time_out(pool, script):
