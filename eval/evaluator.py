@@ -136,9 +136,9 @@ def run_episodes(pool, policy, resets, record=(), frame=None, bar=None):
     for slot in range(pool.size):
         start(slot)
     # the groups take turns: while the workers step one group, the policy acts for the next (one group: lockstep)
-    in_flight = {}
+    groups, in_flight = pool.groups, {}
     while state:
-        for g, group in enumerate(pool.groups):
+        for g, group in enumerate(groups):
             if g in in_flight:
                 finish(*in_flight.pop(g))
             slots = [s for s in group if s in state]
