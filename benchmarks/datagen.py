@@ -22,7 +22,7 @@ prepare_entry_point()  # before anything imports mujoco
 import numpy as np
 
 from mango_loco import datagen, oracle, tasks
-from mango_core.jobs import single_threaded_blas
+from mango_core.blas import single_threaded_blas
 
 
 def raw_rate(env, steps: int) -> float:

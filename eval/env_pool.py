@@ -26,6 +26,7 @@ import traceback
 from dataclasses import dataclass
 
 import mango_manip
+from mango_core.blas import single_threaded_blas
 from mango_core.process_setup import quiet_third_party_logs, use_offscreen_gl
 
 # A process that sleeps in a blocking read between lockstep steps came back to its next step at half speed
@@ -142,6 +143,11 @@ def _reraise(w, kind, message, tb):
 
 def _serve(conn, task, agent_conf, count, max_steps):
     quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up
+    with single_threaded_blas():  # a simulator process on a core of its own; see mango_core.blas
+        _serve_envs(conn, task, agent_conf, count, max_steps)
+
+
+def _serve_envs(conn, task, agent_conf, count, max_steps):
     try:
         slots = LocalEnvs(task, agent_conf, count, max_steps)
         conn.send(("ok", slots.info))

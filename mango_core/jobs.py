@@ -8,8 +8,6 @@ parts, in job order, into the final file (again atomically).
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import glob
 import multiprocessing as mp
 import os
@@ -22,6 +20,7 @@ from pathlib import Path
 import h5py
 from tqdm import tqdm
 
+from .blas import single_threaded_blas
 from .hdf5 import write_h5
 
 # ------------------------------------------------------------------------------------------- job pool
@@ -35,39 +34,6 @@ class Job:
 
 
 _PROGRESS_QUEUE = None
-
-
-def _openblas_threads_api():
-    """(get, set) of the OpenBLAS that numpy loaded in this process, or None (not Linux, other BLAS)."""
-    try:
-        with open("/proc/self/maps") as f:
-            libs = {line.split()[-1] for line in f if "openblas" in line.lower() and line.split()[-1].startswith("/")}
-    except OSError:
-        return None
-    for path in sorted(libs):
-        lib = ctypes.CDLL(path)  # already loaded: this only returns its handle
-        for suffix in ("64_", ""):
-            get, set_ = (getattr(lib, f"openblas_{n}_num_threads{suffix}", None) for n in ("get", "set"))
-            if get is not None and set_ is not None:
-                return get, set_
-    return None
-
-
-@contextlib.contextmanager
-def single_threaded_blas():
-    """Run with numpy's OpenBLAS on one thread: for the tiny per-step matmuls of a policy MLP, its threads only
-    fight the simulator for the cores (measured: a 256-wide MLP forward 1.9 ms -> 0.13 ms on 2 busy cores)."""
-    api = _openblas_threads_api()
-    if api is None:
-        yield
-        return
-    get, set_ = api
-    before = get()
-    set_(1)
-    try:
-        yield
-    finally:
-        set_(before)
 
 
 def _worker_init(q, env_vars):

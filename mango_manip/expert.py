@@ -13,6 +13,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from mango_core.blas import single_threaded_blas
+
 from .arena import JOINT_DELTA_MAX
 
 OPEN, CLOSE = -1.0, 1.0  # robosuite gripper convention
@@ -159,6 +161,11 @@ def run_expert_episode(task, seed, noise=0.0, jitter=0, frozen=None, max_steps=N
     called as goal ``k`` is first reached in order. The run stops when every goal is reached, or
     ``settle_steps`` after the script ran out (objects settle; None: at ``max_steps``, default the horizon).
     """
+    with single_threaded_blas():  # the expert's per-step solves; see mango_core.blas
+        return _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, on_reached)
+
+
+def _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, on_reached):
     task.reset(seed=seed)
     expert = make_expert(task, seed=seed, noise=noise, jitter=jitter, frozen=frozen)
     n = len(task.spec.goal_names)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import mango_manip
+from mango_core.blas import openblas_threads_api
 from mango_manip.expert import run_expert_episode
 from mango_manip.tasks import task_spec
 
@@ -69,6 +70,19 @@ def test_predicates_false_at_reset_true_along_the_expert(env):
     first, _, extra = run_expert_episode(env.task, seed=2)
     assert all(f is not None for f in first), first
     assert min(extra["end_rise"]) > 0.1  # both ends really went up
+
+
+def test_the_expert_solves_on_one_blas_thread_and_leaves_the_count_as_it_was(env):
+    get, set_ = openblas_threads_api()
+    before = get()
+    set_(2)
+    try:
+        counts = []
+        first, _, _ = run_expert_episode(env.task, seed=2, on_reached=lambda k: counts.append(get()))
+        assert counts == [1] * 5 and all(f is not None for f in first)
+        assert get() == 2
+    finally:
+        set_(before)
 
 
 def _pose(task, obj, pos, quat=(1.0, 0.0, 0.0, 0.0)):
