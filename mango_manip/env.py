@@ -15,6 +15,7 @@ from pettingzoo import ParallelEnv
 
 from mango_core.env_api import reset_options
 
+from . import goal_cache
 from .arena import AGENT_CAMERAS, GLOBAL_CAMERA
 from .expert import run_expert_episode
 from .light_meshes import light_model
@@ -131,6 +132,12 @@ class BimanualEnv(ParallelEnv):
         """Run the noise-free expert from ``seed``'s initial state; images when each goal first holds in order."""
         if seed in self._goal_cache:
             return self._goal_cache[seed]
+        cached_at = goal_cache.seed_file(self.task_name, seed, self.image_size, self.light, self.effects)
+        shape = (len(self.goal_names), len(AGENTS), self.image_size, self.image_size, 3)
+        images = goal_cache.load(cached_at, shape)
+        if images is not None:
+            self._goal_cache[seed] = images
+            return images
         snaps = []
         first, _, _ = run_expert_episode(self.task, seed, max_steps=self.task.spec.horizon, settle_steps=None,
                                          on_reached=lambda k: snaps.append(self.agent_images()))
@@ -141,6 +148,7 @@ class BimanualEnv(ParallelEnv):
             )
         images = np.stack(snaps)
         self._goal_cache[seed] = images
+        goal_cache.save(cached_at, images)
         return images
 
     def set_goal(self, k):

@@ -1,6 +1,9 @@
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before any mujoco import
+# tests count expert runs and camera draws, which goal images from an earlier run's cache would change;
+# the cache's own tests turn it on in a temporary folder
+os.environ["MANGOBENCH_CACHE"] = "off"
 if int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")) > 1:
     # pytest-xdist runs one test process per core; each keeps to one BLAS/torch thread so they do not contend
     os.environ.setdefault("OMP_NUM_THREADS", "1")

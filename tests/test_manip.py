@@ -13,6 +13,7 @@ import pytest
 
 import mango_manip
 from mango_core.blas import openblas_threads_api
+from mango_manip import goal_cache
 from mango_manip.expert import run_expert_episode
 from mango_manip.tasks import task_spec
 
@@ -198,6 +199,55 @@ def test_goal_images_deterministic_per_seed(env, reset0):
     assert not np.array_equal(other, cached)
     # the goals differ from one another too: the arms move between snapshots
     assert all(not np.array_equal(cached[k], cached[k + 1]) for k in range(4))
+
+
+def test_goal_images_come_back_from_the_disk_cache_and_a_bad_file_is_drawn_again(env, tmp_path, monkeypatch):
+    import mango_manip.env as env_module
+
+    monkeypatch.setenv("MANGOBENCH_CACHE", str(tmp_path))
+    drawn = env.expert_goal_images(11).copy()  # computed: the expert's run, then written
+    (cached,) = tmp_path.rglob("seed-11.npy")
+    assert "lift-barrier-64px-light-" in cached.parent.name
+    np.testing.assert_array_equal(np.load(cached), drawn)
+
+    def no_expert(*args, **kwargs):
+        raise AssertionError("the expert ran although the seed's goal images are cached")
+
+    env._goal_cache.clear()  # a new process: only the disk has them
+    monkeypatch.setattr(env_module, "run_expert_episode", no_expert)
+    np.testing.assert_array_equal(env.expert_goal_images(11), drawn)
+
+    cached.write_bytes(cached.read_bytes()[:1000])  # truncated: drawn again, and the file made whole
+    env._goal_cache.clear()
+    with pytest.raises(AssertionError, match="the expert ran"):
+        env.expert_goal_images(11)
+    monkeypatch.undo()
+    monkeypatch.setenv("MANGOBENCH_CACHE", str(tmp_path))
+    np.testing.assert_array_equal(env.expert_goal_images(11), drawn)
+    np.testing.assert_array_equal(np.load(cached), drawn)
+
+    # an episode after a cache hit (no expert run before its reset) steps as one after the expert's run
+    actions = np.random.default_rng(0).uniform(-1, 1, (20, 2, 8))
+
+    def episode():
+        env._goal_cache.clear()
+        obs, _ = env.reset(seed=11)
+        states = [env.state()]
+        for a in actions:
+            obs, *_ = env.step({name: a[i] for i, name in enumerate(env.possible_agents)})
+            states.append(env.state())
+        return np.stack(states), obs
+
+    hit_states, hit_obs = episode()
+    monkeypatch.setenv("MANGOBENCH_CACHE", "off")
+    drawn_states, drawn_obs = episode()
+    np.testing.assert_array_equal(hit_states, drawn_states)
+    assert all(np.array_equal(hit_obs[a], drawn_obs[a]) for a in env.possible_agents)
+    assert [p.name for p in tmp_path.rglob("*.npy")] == ["seed-11.npy"]  # off: nothing else written
+    monkeypatch.setenv("MANGOBENCH_CACHE", str(tmp_path))
+    for other in ((32, True, False), (64, False, False), (64, True, True)):  # other cameras: their own folders
+        assert goal_cache.seed_file("lift-barrier", 11, *other).parent != cached.parent
+    env._goal_cache.clear()
 
 
 def test_sequential_goal_switching(env):
