@@ -65,9 +65,10 @@ def test_export_refuses_an_unwritable_output_before_loading_the_run(tmp_path, ca
 # ------------------------------------------------------------------------------------------- mango train
 
 
-def test_train_refuses_an_eval_length_above_the_manipulation_horizon_up_front(tmp_path, capsys):
-    refused(["train", "--dataset", "lift-barrier", "--algo", "gcmbc", "--eval-max-steps", 600, "--out", tmp_path / "run"],
-            capsys, "--eval-max-steps 600", "at most 500")
+def test_train_refuses_an_eval_length_above_the_manipulation_horizon_up_front(small_lift_barrier, tmp_path, capsys):
+    for dataset in ("lift-barrier", small_lift_barrier):  # the task's horizon, by name or from the file's task
+        refused(["train", "--dataset", dataset, "--algo", "gcmbc", "--eval-max-steps", 600, "--out", tmp_path / "run"],
+                capsys, "--eval-max-steps 600", "a lift-barrier episode lasts at most 500")
     assert tree(tmp_path) == []
 
 

@@ -122,11 +122,16 @@ def check_for_dataset(dataset, overrides: dict):
                          "vectors; leave p_aug out (0) for it")
     limit = overrides.get("eval_max_steps")
     if pixels and isinstance(limit, int):
-        from mango_manip.arena import HORIZON
+        from mango_core.hdf5 import read_h5
+        from mango_manip.tasks import task_spec
 
-        if limit > HORIZON:
-            raise ValueError(f"--eval-max-steps {limit}: a manipulation episode lasts at most {HORIZON} steps; "
-                             f"give at most {HORIZON}, or leave it out for the task's length")
+        name = str(dataset)
+        if name not in mango_manip.TASKS:  # a file: its task
+            name = str(read_h5(Path(dataset).expanduser(), attrs_only=True)[1]["name"])
+        horizon = task_spec(name).horizon
+        if limit > horizon:
+            raise ValueError(f"--eval-max-steps {limit}: a {name} episode lasts at most {horizon} steps; "
+                             f"give at most {horizon}, or leave it out for the task's length")
 
 
 def check_resume_flags(args, overrides: dict, ckpt: dict):
