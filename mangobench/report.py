@@ -519,7 +519,8 @@ def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
     goals = sorted({k for g in rows for k in g.entries[0].per_goal})
     names = rows[0].first.goal_names
     width = 0.8 / len(rows)
-    fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(goals), 3.6))
+    legend_rows = -(-len(rows) // 2)  # two entries per legend row, below the axes where no bar is hidden
+    fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(goals), 3.6 + 0.22 * legend_rows))
     for i, g in enumerate(rows):
         means = [100 * g.goal(k)[0] for k in goals]
         cis = [g.goal_ci(k) if k in g.first.per_goal else None for k in goals]
@@ -534,7 +535,7 @@ def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
     ax.set_ylabel("success (%)")
     conf = f" ({rows[0].first.agent_conf})" if rows[0].first.family == "loco" and confs == 1 else ""
     ax.set_title(f"{task}{conf}: per-goal success, mean over runs (whiskers: 95% CI)", fontsize=9)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=min(2, len(rows)), frameon=False)
     fig.tight_layout()
     return _save(fig, path)
 
