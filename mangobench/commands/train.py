@@ -127,7 +127,9 @@ def check_for_dataset(dataset, overrides: dict):
 
         name = str(dataset)
         if name not in mango_manip.TASKS:  # a file: its task
-            name = str(read_h5(Path(dataset).expanduser(), attrs_only=True)[1]["name"])
+            name = str(read_h5(Path(dataset).expanduser(), attrs_only=True)[1].get("name"))
+            if name not in mango_manip.TASKS:
+                return  # a file without a known task: loading it says what is wrong
         horizon = task_spec(name).horizon
         if limit > horizon:
             raise ValueError(f"--eval-max-steps {limit}: a {name} episode lasts at most {horizon} steps; "
