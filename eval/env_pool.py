@@ -264,9 +264,14 @@ class WorkerEnvs:
                 proc.kill()
 
 
+def default_workers() -> int:
+    """Worker processes when the caller names none: one per core."""
+    return os.cpu_count() or 1
+
+
 def make_pool(task, agent_conf, count, workers=None, max_steps=None):
     """K envs in ``workers`` processes (default: one per core, at most K); 0 or 1: in this process."""
-    workers = min(count, os.cpu_count() or 1) if workers is None else workers
+    workers = min(count, default_workers()) if workers is None else workers
     if workers <= 1:  # one worker would only add a pipe between the policy and its env
         return LocalEnvs(task, agent_conf, count, max_steps)
     return WorkerEnvs(task, agent_conf, count, workers, max_steps)

@@ -20,14 +20,13 @@ import contextlib
 import csv
 import io
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from eval.env_pool import family_of, make_pool
+from eval.env_pool import default_workers, family_of, make_pool
 from eval.video import loco_goal_frame, manip_frame
 from mango_core.io import atomic_path, write_video
 from mango_core.seeds import eval_seeds, loco_eval_seed
@@ -210,7 +209,7 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
     at_once = episodes * (len(goal_ids) if goal_ids else LOCO_GOALS) if family == "loco" else episodes
     # manipulation: two envs per worker, so that the workers step one env each while the policy acts for the
     # other's (run_episodes' groups)
-    processes = (os.cpu_count() or 1) if workers is None else workers
+    processes = default_workers() if workers is None else workers
     count = min(envs or (2 * max(1, processes) if family == "manip" else 25), at_once)
     if count < 1:
         raise ValueError(f"--envs must be >= 1, got {envs}")

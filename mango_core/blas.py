@@ -13,8 +13,20 @@ import contextlib
 import ctypes
 
 
+_API = []  # the (get, set) pair once found: the library stays loaded, so the lookup is made once per process
+
+
 def openblas_threads_api():
     """(get, set) of the OpenBLAS that numpy loaded in this process, or None (not Linux, other BLAS)."""
+    if not _API:
+        api = _find_openblas_threads_api()
+        if api is None:
+            return None  # looked up again next time: numpy may load it later
+        _API.append(api)
+    return _API[0]
+
+
+def _find_openblas_threads_api():
     try:
         with open("/proc/self/maps") as f:
             libs = {line.split()[-1] for line in f if "openblas" in line.lower() and line.split()[-1].startswith("/")}
