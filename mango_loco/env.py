@@ -23,6 +23,9 @@ def _is_int(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool)  # True is an int to Python only
 
 
+VIDEO_SHADOW_SIZE = 1024
+
+
 class MultiAgentMazeEnv(ParallelEnv):
     metadata = {"name": "mango_loco", "render_modes": ["rgb_array"], "is_parallelizable": True}
 
@@ -42,6 +45,11 @@ class MultiAgentMazeEnv(ParallelEnv):
             tasks.ogbench_env_id(name), render_mode="rgb_array", width=render_width, height=render_height, **ogbench_kwargs
         )
         self.maze = self._env.unwrapped  # ogbench MazeEnv/BallEnv: oracle subgoals, xy helpers, task infos
+        # The mazes' two lights draw 4096 x 4096 shadow maps for every frame; Mesa's software renderer spends
+        # most of a 200 x 200 frame on them (pointmaze 295 against 97 ms on the Intel Xeon, beside two
+        # trainings). At 1024 the frames differ by 0.003 of a grey level on average. Set before ogbench makes
+        # its renderer, on the first render.
+        self.maze.model.vis.quality.shadowsize = VIDEO_SHADOW_SIZE
         self.render_mode = "rgb_array"
         self.max_episode_steps = self._env.spec.max_episode_steps
         self.partition = partitions.resolve(self.family, agent_conf, self.maze.model)

@@ -180,6 +180,28 @@ def test_render_draws_the_simulator_s_current_state(envs):
     np.testing.assert_array_equal(env.render(), frame)  # and comes back with it (nothing cached)
 
 
+def test_video_frames_with_smaller_shadow_maps_look_like_ogbench_s(envs):
+    """The env draws its frames with 1024 x 1024 shadow maps, not ogbench's 4096 (three times faster in
+    Mesa's software renderer); the same state drawn by a renderer with ogbench's maps differs by a hundredth
+    of a grey level on average, only along shadow edges."""
+    import mujoco
+
+    env = envs("antmaze", "2x4")
+    env.reset(seed=0, options={"task_id": 2})
+    model = env.maze.model
+    frame = env.render()
+    assert model.vis.quality.shadowsize == 1024
+    model.vis.quality.shadowsize = 4096
+    try:
+        with mujoco.Renderer(model, 200, 200) as ogbench_maps:
+            ogbench_maps.update_scene(env.maze.data, camera=env.maze.custom_camera)
+            reference = ogbench_maps.render()
+    finally:
+        model.vis.quality.shadowsize = 1024
+    diff = np.abs(frame.astype(int) - reference.astype(int))
+    assert diff.mean() < 0.05 and (diff.max(-1) > 10).mean() < 0.002, (diff.mean(), (diff.max(-1) > 10).mean())
+
+
 @pytest.mark.parametrize("name,conf,match", [
     ("antmaze-tiny-navigate-v0", "2x4", "unknown locomotion task"),
     ("antmaze-medium-navigate-v0", "3x3", "agent_conf '3x3' is not valid"),
