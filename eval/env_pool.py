@@ -269,8 +269,33 @@ def default_workers() -> int:
     return os.cpu_count() or 1
 
 
+# Worker processes pay for their start (spawn, simulator import, env build: ~1.8 s for a maze, ~3 s for a
+# bimanual task on the Intel Xeon) and for a pipe round trip each step; the default keeps an evaluation in
+# the caller's process below this many env steps (episodes x steps per episode). Measured there, idle:
+# 25 antmaze episodes x 1000 steps 9.7 s in-process against 8.4 s on two workers; pointmaze, whose step
+# is ~0.1 ms, 2.4 s against 3.7 s, so its envs never go to workers (beside two trainings: 3.8 against
+# 14 s); a manipulation step with both agent cameras takes ~10 ms.
+STEPS_BEFORE_WORKERS = {"manip": 500, "loco": 20_000, "pointmaze": None}
+LOCO_HORIZON = 1000  # ogbench's step limit of every maze here
+
+
+def workers_pay(task: str, episodes: int, max_steps: int | None = None) -> bool:
+    """Whether an evaluation of ``episodes`` episodes of at most ``max_steps`` steps (default: the task's
+    horizon) is long enough for the default worker processes to pay for themselves."""
+    family = family_of(task)
+    key = "pointmaze" if task.startswith("pointmaze-") else family
+    if STEPS_BEFORE_WORKERS[key] is None:
+        return False
+    if max_steps is None and family == "manip":
+        # full-length episodes (every horizon is >= 250 steps, and one episode has one env anyway); the task
+        # file, which would tell the horizon, imports robosuite, which the parent otherwise never loads
+        return True
+    return episodes * (max_steps or LOCO_HORIZON) >= STEPS_BEFORE_WORKERS[key]
+
+
 def make_pool(task, agent_conf, count, workers=None, max_steps=None):
-    """K envs in ``workers`` processes (default: one per core, at most K); 0 or 1: in this process."""
+    """K envs in ``workers`` processes (default: one per core, at most K); 0 or 1: in this process. The
+    evaluator passes 0 where ``workers_pay`` says the run is too short."""
     workers = min(count, default_workers()) if workers is None else workers
     if workers <= 1:  # one worker would only add a pipe between the policy and its env
         return LocalEnvs(task, agent_conf, count, max_steps)

@@ -9,8 +9,8 @@ Goals are numbered 1..5 in both families.
     ``--episodes`` episodes; per goal the fraction of episodes that reached it, the mean number of goals
     reached, and whole-task success (goal 5). Episode seeds come from their own stream
     (``mango_core.seeds.eval_seeds``), never one of the dataset's episode seeds.
-K envs run in lockstep with one batched policy call per step, in W worker processes (one per core by
-default; eval/env_pool.py); an episode's outcome does not depend on K or W. The trainer's periodic evaluation
+K envs run in lockstep with one batched policy call per step, in W worker processes (by default one per core
+when the evaluation is long enough to repay their start, else this process; eval/env_pool.py); an episode's outcome does not depend on K or W. The trainer's periodic evaluation
 calls ``evaluate_agent``.
 """
 
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from eval.env_pool import default_workers, family_of, make_pool
+from eval.env_pool import default_workers, family_of, make_pool, workers_pay
 from eval.video import loco_goal_frame, manip_frame
 from mango_core.io import atomic_path, write_video
 from mango_core.seeds import eval_seeds, loco_eval_seed
@@ -202,11 +202,14 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
     """Evaluate ``policy`` (see ``eval.policies``) on ``task``'s goals; records the first ``video_episodes``
     episodes (of every goal, for locomotion) as mp4s under ``video_dir`` and/or as frames into ``videos``.
     ``goal_ids`` picks locomotion goals (default all five); manipulation episodes always give all in order.
-    The ``envs`` envs run in ``workers`` processes (default one per core; 0: in this process)."""
+    The ``envs`` envs run in ``workers`` processes (default: one per core where the evaluation is long
+    enough to repay their start, ``env_pool.workers_pay``; 0: in this process)."""
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     family = family_of(task)
     at_once = episodes * (len(goal_ids) if goal_ids else LOCO_GOALS) if family == "loco" else episodes
+    if workers is None and not workers_pay(task, at_once, max_steps):
+        workers = 0
     # manipulation: two envs per worker, so that the workers step one env each while the policy acts for the
     # other's (run_episodes' groups)
     processes = default_workers() if workers is None else workers

@@ -36,6 +36,26 @@ def test_make_pool_puts_envs_in_workers_by_default_and_in_process_on_request():
         local.close()
 
 
+def test_the_default_keeps_evaluations_too_short_for_workers_in_this_process(monkeypatch):
+    """Workers by default only where the evaluation repays their start: never for pointmaze, whose step is
+    cheaper than a pipe round trip; for an ant maze from 20,000 env steps; for manipulation from 500."""
+    from eval import evaluator
+    from eval.env_pool import workers_pay
+
+    pools = []
+    real = evaluator.make_pool
+    monkeypatch.setattr(evaluator, "make_pool", lambda *a, **k: pools.append(real(*a, **k)) or pools[-1])
+    for task, conf in (("pointmaze-medium-navigate-v0", "2x1"), ("antmaze-medium-navigate-v0", "2x4")):
+        evaluate(scripted_policy("random", "loco"), task, conf, episodes=1, max_steps=5, progress=False)
+    evaluate(scripted_policy("random", "loco"), "antmaze-medium-navigate-v0", "2x4", episodes=1, max_steps=5,
+             workers=2, progress=False)  # a count named by the caller is kept
+    assert [type(p) for p in pools] == [LocalEnvs, LocalEnvs, WorkerEnvs]
+    assert not workers_pay("pointmaze-medium-navigate-v0", 250) and not workers_pay("antmaze-medium-navigate-v0", 5)
+    assert workers_pay("antmaze-medium-navigate-v0", 20) and workers_pay("antmaze-large-navigate-v0", 40, 500)
+    assert not workers_pay("lift-barrier", 4, 100) and workers_pay("lift-barrier", 2, 250)
+    assert workers_pay("place-food", 2)  # full-length episodes: the horizon (500) without loading the task
+
+
 def test_locomotion_outcomes_do_not_depend_on_envs_or_workers():
     # a noisy oracle on short episodes reaches some goals and misses others: outcomes that could differ
     policy = scripted_policy("oracle", "loco", noise=0.8)

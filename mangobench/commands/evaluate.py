@@ -30,7 +30,8 @@ def add_arguments(p):
     p.add_argument("--seed", type=nonnegative_int, default=0)
     p.add_argument("--envs", type=positive_int, default=None, help="envs run at once (default: manipulation two per worker, 4 on 2 cores; locomotion 25)")
     p.add_argument("--workers", type=nonnegative_int, default=None,
-                   help="processes the envs run in (default one per core, at most --envs; 0: this process)")
+                   help="processes the envs run in (default one per core, at most --envs, where the evaluation is "
+                        "long enough to repay their start; 0: this process)")
     p.add_argument("--video-dir", default=None, help="write mp4s of the first --video-episodes episodes here")
     p.add_argument("--video-episodes", type=nonnegative_int, default=None,
                    help="episodes recorded with --video-dir (per goal, locomotion); default 1")
