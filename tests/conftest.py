@@ -33,24 +33,47 @@ def _torch_threads_restored():
     torch.set_num_threads(threads)
 
 
-@pytest.fixture(scope="session")
-def small_lift_barrier(tmp_path_factory):
-    """A real 10-episode lift-barrier dataset (noisy scripted expert), written by `mango_manip.datagen`; made once
-    for the whole run: the pytest-xdist workers share it (the first one writes it, under a lock)."""
+def _made_once(tmp_path_factory, name: str, make):
+    """``make(path)`` run once for the whole test run: the pytest-xdist workers share the file (the first one
+    writes it, under a lock) and return its path."""
     from filelock import FileLock
-
-    from mango_manip import datagen
 
     shared = tmp_path_factory.getbasetemp()
     if os.environ.get("PYTEST_XDIST_WORKER"):
         shared = shared.parent  # each worker's base folder sits in the run's common one
-    out = shared / "small-lift-barrier" / "lift-barrier.hdf5"
-    with FileLock(str(shared / "small-lift-barrier.lock")):
+    out = shared / name.split(".")[0] / name
+    with FileLock(str(shared / f"{name}.lock")):
         if not out.is_file():
             out.parent.mkdir(exist_ok=True)
-            datagen.generate("lift-barrier", episodes=10, val_episodes=0, workers=2, out=out, chunk_attempts=5,
-                             progress=False)
+            make(out)
     return out
+
+
+@pytest.fixture(scope="session")
+def small_lift_barrier(tmp_path_factory):
+    """A real 10-episode lift-barrier dataset (noisy scripted expert), written by `mango_manip.datagen`."""
+    from mango_manip import datagen
+
+    return _made_once(tmp_path_factory, "lift-barrier.hdf5", lambda out: datagen.generate(
+        "lift-barrier", episodes=10, val_episodes=0, workers=2, out=out, chunk_attempts=5, progress=False))
+
+
+@pytest.fixture(scope="session")
+def pm_oracle_40(tmp_path_factory):
+    """40 noisy-oracle episodes (noise 0.5, seed 1) of the real 2x1 pointmaze, the learning tests' data."""
+    import numpy as np
+
+    from mango_loco.devdata import generate
+
+    task = "pointmaze-medium-navigate-v0"
+
+    def make(out):
+        o, a, t = generate(task, "2x1", episodes=40, noise=0.5, seed=1, progress=False)
+        with open(out.with_suffix(".tmp"), "wb") as f:  # np.savez adds .npz to a bare name
+            np.savez(f, observations=o, actions=a, terminals=t, name=task, agent_conf="2x1")
+        out.with_suffix(".tmp").replace(out)
+
+    return _made_once(tmp_path_factory, "pm-oracle-40.npz", make)
 
 
 @pytest.fixture(scope="session")

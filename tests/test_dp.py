@@ -223,21 +223,17 @@ def test_plain_dp_ignores_the_goal(pm_file, tmp_path):
 
 
 @pytest.mark.slow
-def test_tiny_dp_on_pointmaze_beats_random(tmp_path):
+def test_tiny_dp_on_pointmaze_beats_random(pm_oracle_40, tmp_path):
     """Goal-conditioned DP (state vectors, a 16/32/64 U-Net planning 8-step chunks and acting on 4 of them,
     1000 steps of batch 256) trained on real oracle data reaches goals that a random policy never does on the
     same seeds, evaluated through run_goals with the chunked adapter on 10 episodes per goal. Measured (Intel
     Xeon, 2026-12-18), training seeds 0 / 1 / 2: 10 / 8 / 9 of 50 episodes, random 0 of 50: a margin of 8 to
     10 episodes over random, and 4 to 6 over the bar below (at least 4). DP's own chunks (16 planned, 8
     acted) at 1500 steps reached 7 / 6 / 7 for twice the training time; at batch 64, 5 / 3 / 2."""
-    from mango_loco.devdata import generate
     from eval.policies import scripted_policy
     from eval.evaluator import evaluate, evaluate_agent
 
-    o, a, t = generate(PM_TASK, "2x1", episodes=40, noise=0.5, seed=1, progress=False)
-    path = tmp_path / "pm.npz"
-    np.savez(path, observations=o, actions=a, terminals=t, name=PM_TASK, agent_conf="2x1")
-    cfg = training.resolve_config(str(path), "2x1", "dp", PM_TASK, {
+    cfg = training.resolve_config(str(pm_oracle_40), "2x1", "dp", PM_TASK, {
         "steps": 1000, "batch_size": 256, "down_dims": [16, 32, 64], "step_embed_dim": 32, "lr": 1e-3,
         "horizon": 8, "n_action_steps": 4, "lr_warmup_steps": 100, "log_every": 250, "save_every": 1000,
         "final_eval_episodes": 0, "threads": 1})

@@ -228,16 +228,11 @@ def test_cli_missing_checkpoint(tmp_path, capsys):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])
-def test_tiny_training_on_pointmaze_beats_random(tmp_path, precision):
+def test_tiny_training_on_pointmaze_beats_random(pm_oracle_40, tmp_path, precision):
     """A tiny GCMBC (2x128 MLP, batch 256, 4000 steps; ~25 s in fp32 here) trained on real oracle data reaches goals
     a random policy does not, in float32 and under bfloat16 autocast. (GCMBC, not IHIQL: on this shared CPU IHIQL needs far more than 3 minutes to propagate
     values across the maze; IHIQL's learning is shown by the background run in docs/baselines.md.)"""
-    from mango_loco.devdata import generate
-
-    o, a, t = generate(TASK, "2x1", episodes=40, noise=0.5, seed=1, progress=False)
-    path = tmp_path / "pm.npz"
-    np.savez(path, observations=o, actions=a, terminals=t, name=TASK, agent_conf="2x1")
-    cfg = training.resolve_config(str(path), "2x1", "gcmbc", TASK, {
+    cfg = training.resolve_config(str(pm_oracle_40), "2x1", "gcmbc", TASK, {
         "steps": 4000, "batch_size": 256, "hidden": 128, "layers": 2, "log_every": 500, "save_every": 4000,
         "final_eval_episodes": 0, "threads": 1, "precision": precision})
     train_run(cfg, tmp_path / "run", progress=False)
