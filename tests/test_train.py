@@ -10,6 +10,7 @@ import torch
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from baselines import train as training  # noqa: E402
+from baselines.runtime import bf16_is_native  # noqa: E402
 from eval.policies import AgentPolicy, scripted_policy  # noqa: E402
 from eval.evaluator import evaluate, evaluate_agent  # noqa: E402
 from mangobench.cli import main  # noqa: E402
@@ -227,11 +228,15 @@ def test_cli_missing_checkpoint(tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+# bfloat16 autocast only where it is native: on an AVX2-only CPU it is emulated, ~10x slower than float32 (the
+# bf16 case took 167 s on the AMD EPYC against ~14 s here), and there bf16 is covered by the cheap tests of its
+# losses (test_baselines) and of its runs' records and resume (above)
+@pytest.mark.parametrize("precision", ["fp32", "bf16"] if bf16_is_native() else ["fp32"])
 def test_tiny_training_on_pointmaze_beats_random(pm_oracle_40, tmp_path, precision):
-    """A tiny GCMBC (2x128 MLP, batch 256, 4000 steps; ~25 s in fp32 here) trained on real oracle data reaches goals
-    a random policy does not, in float32 and under bfloat16 autocast. (GCMBC, not IHIQL: on this shared CPU IHIQL needs far more than 3 minutes to propagate
-    values across the maze; IHIQL's learning is shown by the background run in docs/baselines.md.)"""
+    """A tiny GCMBC (2x128 MLP, batch 256, 4000 steps; ~13 s in fp32 on the Intel Xeon) trained on real oracle
+    data reaches goals a random policy does not, in float32 and, where the CPU has it natively, under bfloat16
+    autocast. (GCMBC, not IHIQL: on this shared CPU IHIQL needs far more than 3 minutes to propagate values
+    across the maze; IHIQL's learning is shown by the background run in docs/baselines.md.)"""
     cfg = training.resolve_config(str(pm_oracle_40), "2x1", "gcmbc", TASK, {
         "steps": 4000, "batch_size": 256, "hidden": 128, "layers": 2, "log_every": 500, "save_every": 4000,
         "final_eval_episodes": 0, "threads": 1, "precision": precision})
