@@ -10,8 +10,8 @@ Goals are numbered 1..5 in both families.
     reached, and whole-task success (goal 5). Episode seeds come from their own stream
     (``mango_core.seeds.eval_seeds``), never one of the dataset's episode seeds.
 K envs run in lockstep with one batched policy call per step, in W worker processes (by default one per core
-when the evaluation is long enough to repay their start, else this process; eval/env_pool.py); an episode's outcome does not depend on K or W. The trainer's periodic evaluation
-calls ``evaluate_agent``.
+when the evaluation is long enough to repay their start, else this process; eval/env_pool.py); an episode's
+outcome does not depend on K or W. The trainer's periodic evaluation calls ``evaluate_agent``.
 """
 
 from __future__ import annotations

@@ -47,8 +47,8 @@ class MultiAgentMazeEnv(ParallelEnv):
         self.maze = self._env.unwrapped  # ogbench MazeEnv/BallEnv: oracle subgoals, xy helpers, task infos
         # The mazes' two lights draw 4096 x 4096 shadow maps for every frame; Mesa's software renderer spends
         # most of a 200 x 200 frame on them (pointmaze 295 against 97 ms on the Intel Xeon, beside two
-        # trainings). At 1024 the frames differ by 0.003 of a grey level on average. Set before ogbench makes
-        # its renderer, on the first render.
+        # trainings). At 1024 the frames differ by about 0.01 of a grey level on average
+        # (benchmarks/env_step.py). Set before ogbench makes its renderer, on the first render.
         self.maze.model.vis.quality.shadowsize = VIDEO_SHADOW_SIZE
         self.render_mode = "rgb_array"
         self.max_episode_steps = self._env.spec.max_episode_steps
