@@ -151,6 +151,10 @@ def run_episodes(pool, policy, resets, record=(), frame=None, bar=None):
     return outcomes, list(clips.values())
 
 
+# a manipulation reset for a scripted controller: from goal 0, without the goal images or the agent cameras
+SCRIPTED_RESET = {"goal": 0, "goals": False, "images": False}
+
+
 def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None):
     """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
     info = pool.info
@@ -159,8 +163,7 @@ def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episode
     # expert rollout that makes the goals (about as long as a short episode) and the camera drawing, except
     # those filmed, whose frames show both
     scripted = getattr(policy, "runs_beside_env", False)
-    blind = {"goal": 0, "goals": False, "images": False}
-    resets = [(s, blind if scripted and i >= video_episodes else {"goal": 0}) for i, s in enumerate(seeds)]
+    resets = [(s, SCRIPTED_RESET if scripted and i >= video_episodes else {"goal": 0}) for i, s in enumerate(seeds)]
     outcomes, videos = run_episodes(pool, policy, resets, range(video_episodes), manip_frame, bar)
     report = GoalReport(info.task_name, "2x1arm", "manip", list(info.goal_names), seeds=seeds)
     for k in range(len(info.goal_names)):

@@ -42,14 +42,14 @@ def bar_state(env, obs, infos) -> np.ndarray:
 def credit(policy, episodes: int, seed: int = 0, max_steps: int = 250, exclude_seeds=(), envs: int = 2):
     """Per episode: (goals reached, raised-and-held steps, pad-grasp steps, largest rise of the lower end)."""
     from eval.env_pool import LocalEnvs
-    from eval.evaluator import eval_seeds, run_episodes, torch_threads
+    from eval.evaluator import SCRIPTED_RESET, eval_seeds, run_episodes, torch_threads
     from mango_manip.arena import TABLE_TOP_Z
     from mango_manip.tasks.lift_barrier import BAR_HALF
 
     rest = TABLE_TOP_Z + BAR_HALF[2]
     seeds = eval_seeds(episodes, seed, exclude_seeds)
     # a scripted policy reads the simulator, not the goal images or the cameras (as in evaluate_manip)
-    options = {"goal": 0, "goals": False, "images": False} if getattr(policy, "runs_beside_env", False) else {"goal": 0}
+    options = SCRIPTED_RESET if getattr(policy, "runs_beside_env", False) else {"goal": 0}
     pool = LocalEnvs("lift-barrier", None, min(envs, episodes), max_steps)
     try:
         with torch_threads(1):
