@@ -1,15 +1,18 @@
 """The manipulation task registry: lookups, named goal flags, the task's own RNG, and the expert version.
 
-``EXPERT_FINGERPRINTS`` pairs each task's ``expert_version`` with a hash of what its noisy expert does on a
-fixed seed (actions and goal flags, no rendering). Datasets record the version, not the code's bytes, so a
-change of behaviour without a version bump must fail here.
+``tests/data/expert_fingerprint.npz`` pairs each task's ``expert_version`` with what its noisy expert did
+from seed 0 (actions and goal flags) and the simulator states it acted on. Datasets record the version, not
+the code's bytes, so a change of behaviour without a version bump must fail here. The expert is replayed on
+the stored states rather than run in closed loop, which would tie the check to one machine's last bits
+(tests/data/make_expert_fingerprint.py says why).
 """
 
-import hashlib
 import os
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -19,13 +22,8 @@ from mango_manip.dataset_files import EXPERT_SHA256_OF_VERSION_1, expert_version
 from mango_manip.expert import make_expert
 from mango_manip.tasks import TASKS, task_spec
 
-# task -> (expert_version, sha256 of its expert's first FINGERPRINT_STEPS steps from seed 0 with the datasets'
-# noise and jitter)
-EXPERT_FINGERPRINTS = {
-    "lift-barrier": (1, "d0f5daaee807b65eb192ffb661d6be8bfa6c8f4b5f5887b7e830991615f28db9"),
-    "place-food": (1, "1ded4597daa7ae9fe553dad2b0cb0f2ef5faf58a0f719c273194491abb2f7c7d"),
-}
-FINGERPRINT_STEPS = 120  # lift-barrier's whole task, place-food's first three goals
+FINGERPRINT = np.load(Path(__file__).parent / "data" / "expert_fingerprint.npz")
+REGENERATE = "python tests/data/make_expert_fingerprint.py"
 
 
 @pytest.fixture(scope="module", params=TASKS)
@@ -35,35 +33,46 @@ def task(request):
     t.close()
 
 
-def expert_fingerprint(task, steps=FINGERPRINT_STEPS) -> str:
-    """sha256 of the noisy expert's actions (rounded to 1e-3, so that last-bit differences between machines'
-    linear algebra do not count) and the goal flags along ``steps`` steps from seed 0."""
-    task.reset(seed=0)
-    expert = make_expert(task, seed=0, noise=DEFAULT_NOISE, jitter=DEFAULT_JITTER)
+def load_step(task, kinematics, state):
+    """The simulator as a control step leaves it: kinematics and contacts of ``kinematics``, qpos and qvel of
+    ``state``."""
+    model, data = task.sim.model._model, task.sim.data._data
+    nq = model.nq
+    data.qpos[:], data.qvel[:] = kinematics[:nq], kinematics[nq:]
+    mujoco.mj_forward(model, data)
+    data.qpos[:], data.qvel[:] = state[:nq], state[nq:]
+
+
+def replay_expert(task, kinematics, states):
+    """The noisy expert's actions and the goal flags, stepped along the stored simulator states."""
+    task.reset(seed=int(FINGERPRINT["seed"]))
+    expert = make_expert(task, seed=int(FINGERPRINT["seed"]), noise=DEFAULT_NOISE, jitter=DEFAULT_JITTER)
     actions, holds = [], []
-    for _ in range(steps):
+    for t in range(len(states) - 1):
+        load_step(task, kinematics[t], states[t])
+        if t > 0:
+            holds.append(task.goals_held())
         a = expert.act()
-        action = np.concatenate([a["agent_0"], a["agent_1"]])
-        task.control_step(action)
-        actions.append(action)
-        holds.append(task.goals_held())
-    rounded = np.round(np.array(actions, np.float64), 3) + 0.0  # + 0.0: -0.0 and 0.0 hash alike
-    return hashlib.sha256(rounded.tobytes() + np.array(holds, np.uint8).tobytes()).hexdigest()
+        actions.append(np.concatenate([a["agent_0"], a["agent_1"]]))
+    load_step(task, kinematics[-1], states[-1])
+    holds.append(task.goals_held())
+    return np.array(actions), np.array(holds, dtype=np.uint8)
 
 
 def test_expert_actions_match_the_stored_fingerprint_of_the_expert_version(task):
     spec = task.spec
-    got = expert_fingerprint(task)
-    version, stored = EXPERT_FINGERPRINTS[spec.name]
-    module = f"mango_manip/tasks/{spec.name.replace('-', '_')}.py"
-    if spec.expert_version == version:
-        assert got == stored, (
-            f"the {spec.name} expert's actions or goals on seed 0 changed, but its expert_version is still {version}: "
-            f"raise expert_version in {module}, regenerate its datasets (`mango datagen {spec.name}`), and store "
-            f"EXPERT_FINGERPRINTS[{spec.name!r}] = ({version + 1}, {got!r}) in {__file__}")
-    else:
+    key = spec.name.replace("-", "_")
+    version = int(FINGERPRINT[f"{key}/expert_version"])
+    if spec.expert_version != version:
         pytest.fail(f"{spec.name} is at expert_version {spec.expert_version}, the stored fingerprint is of version "
-                    f"{version}: store EXPERT_FINGERPRINTS[{spec.name!r}] = ({spec.expert_version}, {got!r})")
+                    f"{version}: run `{REGENERATE}`")
+    actions, holds = replay_expert(task, FINGERPRINT[f"{key}/kinematics"], FINGERPRINT[f"{key}/states"])
+    changed = (not np.allclose(actions, FINGERPRINT[f"{key}/actions"], rtol=0, atol=1e-6)
+               or not np.array_equal(holds, FINGERPRINT[f"{key}/holds"]))
+    assert not changed, (
+        f"the {spec.name} expert's actions or goals on seed 0 changed, but its expert_version is still {version}: "
+        f"raise expert_version in mango_manip/tasks/{key}.py, regenerate its datasets (`mango datagen "
+        f"{spec.name}`), and run `{REGENERATE}`")
 
 
 def test_the_spec_is_what_the_task_compiles_to(task):
@@ -104,7 +113,7 @@ def test_registry_lookups_and_unknown_names():
                                          "place-food$"):
         task_spec("lift-barrel")
     for name in TASKS:
-        assert name in EXPERT_FINGERPRINTS, f"store an expert fingerprint for the new task {name}"
+        assert f"{name.replace('-', '_')}/actions" in FINGERPRINT, f"store an expert fingerprint: run `{REGENERATE}`"
 
 
 def test_registration_refuses_a_task_outside_its_file():

@@ -1,8 +1,11 @@
 """The fast control step (mango_manip/control.py) against robosuite's own step.
 
 ``tests/data/manip_step_reference.npz`` holds qpos along a noisy expert run per task (grasps and lifts
-included), recorded with robosuite's ``TwoArmEnv.step`` before the fast step existed
-(``tests/data/make_step_reference.py``).
+included), recorded with robosuite's ``TwoArmEnv.step`` on an Intel Xeon before the fast step existed
+(``tests/data/make_step_reference.py``). Robosuite's step itself does not repeat that run to the last bit on
+another CPU: after place-food's first contacts (step 114) the BLAS's last bits grow to 5e-3 in qpos (AMD EPYC;
+the same with OpenBLAS's Prescott kernels). So the stored run is matched over its first 100 steps, and the
+fast step is matched bit for bit with robosuite's step run here along the stored actions.
 """
 
 from pathlib import Path
@@ -13,23 +16,35 @@ import pytest
 import mango_manip
 
 REFERENCE = np.load(Path(__file__).parent / "data" / "manip_step_reference.npz")
+MACHINE_FREE_STEPS = 100  # before any contact: machines agree to 1e-14 there
+
+
+def qpos_along(env, step, actions, episodes=2):
+    """qpos after each stored action, per episode; the second episode starts after a reset, which
+    robosuite's controllers notice."""
+    runs = []
+    for _ in range(episodes):
+        env.reset(seed=int(REFERENCE["seed"]), options={"goals": False})
+        got = []
+        for a in actions:
+            step(a)
+            got.append(env.data.qpos.copy())
+        runs.append(np.array(got))
+    return runs
 
 
 @pytest.mark.parametrize("name", mango_manip.TASKS)
-def test_fast_step_reproduces_the_stored_robosuite_trajectory(name):
+def test_fast_step_reproduces_robosuite_step_and_its_stored_trajectory(name):
     key = name.replace("-", "_")
     env = mango_manip.make_env(name, goals=False)
     try:
         actions, want = REFERENCE[f"{key}/actions"], REFERENCE[f"{key}/qpos"]
-        for episode in range(2):  # the second episode starts after a reset, which robosuite's controllers notice
-            env.reset(seed=int(REFERENCE["seed"]), options={"goals": False})
-            got = []
-            for a in actions:
-                env.task.control_step(a)
-                got.append(env.data.qpos.copy())
-            got = np.array(got)
-            assert np.abs(got[99] - want[99]).max() <= 1e-9, f"qpos after 100 steps differs (episode {episode})"
-            assert np.abs(got - want).max() <= 1e-9
+        fast = qpos_along(env, env.task.control_step, actions)
+        for episode, got in enumerate(fast):
+            assert np.abs(got[:MACHINE_FREE_STEPS] - want[:MACHINE_FREE_STEPS]).max() <= 1e-9, (
+                f"qpos over the first {MACHINE_FREE_STEPS} steps differs from the stored run (episode {episode})")
+        for episode, (got, live) in enumerate(zip(fast, qpos_along(env, env.task.step, actions))):
+            np.testing.assert_array_equal(got, live, err_msg=f"episode {episode}")
     finally:
         env.close()
 

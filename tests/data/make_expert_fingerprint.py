@@ -1,0 +1,77 @@
+"""Regenerates ``expert_fingerprint.npz``: what each task's noisy expert does from seed 0 (its actions and the
+goal flags), with the simulator states it acted on, for ``tests/test_manip_registry.py`` to replay.
+
+    python tests/data/make_expert_fingerprint.py
+
+A closed-loop fingerprint (a hash of the actions along a run) does not carry from one machine to another:
+from the first contacts on, last-bit differences of the BLAS under robosuite's controllers and the expert's
+solves grow to 3e-2 in place-food's actions within 40 steps (AMD EPYC against the Intel Xeon the first hash
+was made on; on one machine, OpenBLAS's Prescott kernels against its Zen ones do the same). Replayed on
+stored states the expert's actions differ only in their last bits, so a change of the expert still shows.
+
+After a control step the simulator's kinematics (site poses, Jacobians, contacts) are those of the state
+before its last physics substep, while qpos and qvel are already the new state, and the expert and the
+goal checks read both; each step therefore stores the two states.
+"""
+
+import os
+from pathlib import Path
+from unittest import mock
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco
+import numpy as np
+
+from mango_manip.datagen import DEFAULT_JITTER, DEFAULT_NOISE
+from mango_manip.expert import make_expert
+from mango_manip.tasks import TASKS, task_spec
+
+PATH = Path(__file__).with_name("expert_fingerprint.npz")
+SEED = 0
+STEPS = {"lift-barrier": 120, "place-food": 220}  # lift-barrier's whole task; place-food to its fourth goal
+
+
+def state(data) -> np.ndarray:
+    return np.concatenate([data.qpos, data.qvel])
+
+
+def record(name):
+    """(kinematics states, qpos-qvel states, actions, goal flags): row t of the first two is what the expert's
+    t-th action was chosen on; the flags of step t were read on row t + 1."""
+    task = task_spec(name).task_class()
+    task.reset(seed=SEED)
+    expert = make_expert(task, seed=SEED, noise=DEFAULT_NOISE, jitter=DEFAULT_JITTER)
+    data = task.sim.data._data
+    kinematics, states, actions, holds = [state(data)], [state(data)], [], []
+    real_step2, last = mujoco.mj_step2, {}
+
+    def step2(model, d):
+        last["before"] = state(d)
+        real_step2(model, d)
+
+    with mock.patch.object(mujoco, "mj_step2", step2):
+        for _ in range(STEPS[name]):
+            a = expert.act()
+            action = np.concatenate([a["agent_0"], a["agent_1"]])
+            task.control_step(action)
+            actions.append(action)
+            holds.append(task.goals_held())
+            kinematics.append(last["before"])
+            states.append(state(data))
+    task.close()
+    return np.array(kinematics), np.array(states), np.array(actions), np.array(holds, dtype=np.uint8)
+
+
+def main():
+    out = {"seed": SEED}
+    for name in TASKS:
+        key = name.replace("-", "_")
+        out[f"{key}/kinematics"], out[f"{key}/states"], out[f"{key}/actions"], out[f"{key}/holds"] = record(name)
+        out[f"{key}/expert_version"] = task_spec(name).expert_version
+    np.savez_compressed(PATH, **out)
+    print(f"wrote {PATH}")
+
+
+if __name__ == "__main__":
+    main()
