@@ -8,7 +8,10 @@ step. An agent whose arms close one after the other never holds it, and then no 
 the arms go on to raise the bar. Per evaluation episode (the evaluator's seeds) this prints the goals reached
 and, from the simulator at every step: the steps at which both ends were at least 10 cm up and level
 (within 4 cm) while each arm's gripper touched its own grasp region (any finger geom), the steps at which
-robosuite's finger-pad grasp test held for both arms, and the lowest end's largest rise.
+robosuite's finger-pad grasp test held for both arms, the lowest end's largest rise, and the goals the same
+steps would be credited with under a per-arm *dock* (each arm has docked at some step since *descend*, the
+other goals unchanged; a counterfactual on the recorded steps: the agent, shown the next goal's image
+sooner, might have acted otherwise).
 """
 
 from __future__ import annotations
@@ -23,10 +26,12 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 RAISED, LEVEL = 0.10, 0.04  # m: the task's LIFT_HEIGHT and LEVEL_TOL
+GOALS = ("descend", "dock", "grab", "lift", "hold")
 
 
 def bar_state(env, obs, infos) -> np.ndarray:
-    """[lowest end z, |z0 - z1|, arm 0 touches grip0, arm 1 touches grip1, pad grasp 0, pad grasp 1]."""
+    """[lowest end z, |z0 - z1|, arm 0 touches grip0, arm 1 touches grip1, pad grasp 0, pad grasp 1, arm 0 docked,
+    arm 1 docked, the five goal flags of this step]."""
     task, model, data = env.task, env.model, env.data
     regions = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"bar_grip{i}") for i in (0, 1)]
     touch = [False, False]
@@ -36,11 +41,28 @@ def bar_state(env, obs, infos) -> np.ndarray:
             for i in (0, 1):
                 touch[i] |= region == regions[i] and name.startswith(f"gripper{i}_")
     z = [task.end_pos(i)[2] for i in (0, 1)]
-    return np.array([min(z), abs(z[0] - z[1]), *touch, task.grab(0), task.grab(1)], dtype=float)
+    holds = infos["agent_0"]["holds"]
+    return np.array([min(z), abs(z[0] - z[1]), *touch, task.grab(0), task.grab(1), task.dock(0), task.dock(1), *holds],
+                    dtype=float)
+
+
+def goals_with_per_arm_dock(states) -> int:
+    """The goals credited in order, one per step as the env credits them, with *dock* counted once each arm
+    has docked at some step since *descend* was credited."""
+    k, docked = 0, np.zeros(2, bool)
+    for row in states[1:]:  # row 0 is the reset
+        flags = row[8:13] > 0
+        if k >= 1:
+            docked |= row[6:8] > 0
+        flags[1] = docked.all()
+        if k < len(flags) and flags[k]:
+            k += 1
+    return k
 
 
 def credit(policy, episodes: int, seed: int = 0, max_steps: int = 250, exclude_seeds=(), envs: int = 2):
-    """Per episode: (goals reached, raised-and-held steps, pad-grasp steps, largest rise of the lower end)."""
+    """Per episode: (goals reached, raised-and-held steps, pad-grasp steps, largest rise of the lower end, goals
+    under a per-arm dock)."""
     from eval.env_pool import LocalEnvs
     from eval.evaluator import SCRIPTED_RESET, eval_seeds, run_episodes, torch_threads
     from mango_manip.arena import TABLE_TOP_Z
@@ -61,7 +83,7 @@ def credit(policy, episodes: int, seed: int = 0, max_steps: int = 250, exclude_s
         s = np.array(states)
         held = (s[:, 0] > rest + RAISED) & (s[:, 1] < LEVEL) & (s[:, 2] > 0) & (s[:, 3] > 0)
         rows.append((int(sum(infos["agent_0"]["reached"])), int(held.sum()), int(((s[:, 4] > 0) & (s[:, 5] > 0)).sum()),
-                     float(s[:, 0].max() - rest)))
+                     float(s[:, 0].max() - rest), goals_with_per_arm_dock(s)))
     return rows
 
 
@@ -78,12 +100,16 @@ def main(argv=None):
     agent, config, _ = load_agent(args.checkpoint)
     policy = policy_for(agent, config["agents"], config["action_dims"])
     rows = credit(policy, args.episodes, args.seed, args.max_steps, config.get("dataset_seeds", ()))
-    print(f"{'episode':>7s} {'goals reached':>13s} {'raised+held steps':>17s} {'pad-grasp steps':>15s} {'rise (m)':>8s}")
-    for ep, (goals, held, pads, rise) in enumerate(rows):
-        print(f"{ep:7d} {goals:13d} {held:17d} {pads:15d} {rise:8.3f}")
-    uncredited = sum(goals < 4 and held > 0 for goals, held, _, _ in rows)
+    print(f"{'episode':>7s} {'goals reached':>13s} {'raised+held steps':>17s} {'pad-grasp steps':>15s} {'rise (m)':>8s} "
+          f"{'per-arm dock':>12s}")
+    for ep, (goals, held, pads, rise, per_arm) in enumerate(rows):
+        print(f"{ep:7d} {goals:13d} {held:17d} {pads:15d} {rise:8.3f} {per_arm:12d}")
+    uncredited = sum(goals < 4 and held > 0 for goals, held, *_ in rows)
     print(f"{uncredited} of {len(rows)} episodes raised the bar level with both arms on it but were credited "
           f"with fewer than 4 goals (lift)")
+    for name, col in (("as credited", 0), ("with a per-arm dock", 4)):
+        reached = np.array([[r[col] > k for k in range(5)] for r in rows])
+        print(f"{name:>20s}: " + ", ".join(f"{g} {100 * v:.0f}%" for g, v in zip(GOALS, reached.mean(0))))
 
 
 if __name__ == "__main__":
