@@ -186,25 +186,29 @@ def test_missing_manipulation_dataset_names_the_command(tmp_path, monkeypatch):
 def test_tiny_pixel_gcmbc_learns_to_descend(small_lift_barrier, tmp_path):
     """GCMBC from the agents' own cameras, trained for a minute or two on 10 real expert episodes, brings both
     grippers to the descend pose (goal 1) from evaluation seeds it never saw, where a random policy never
-    does. Measured at this budget (800 steps at learning rate 1e-3) on the test's data and 32 evaluation seeds
-    (Intel Xeon, bf16, copies of this test run with two threads, 2026-12-18), training seeds 0 / 1 / 2:
-    6 / 14 / 3 of 32 episodes, random 0 of 32: the smallest margin is 3 episodes, and the bar below (at least
-    1) leaves two of slack. The earlier budget, 1500 steps at 3e-4, reached 2 / 6 / 6 of 16 for twice the
+    does. Measured on the test's data and 32 evaluation seeds, training seeds 0 / 1 / 2, random 0 of 32:
+    800 steps at learning rate 1e-3 in bf16 (Intel Xeon, copies of this test run with two threads,
+    2026-12-18): 6 / 14 / 3 of 32; 600 steps in fp32 (AMD EPYC, no native bf16, one thread, 2026-12-22):
+    11 / 3 / 4 (at 800 steps, seed 0: 7). The smallest margin is 3 episodes, and the bar below (at least 1)
+    leaves two of slack. The earlier budget, 1500 steps at 3e-4, reached 2 / 6 / 6 of 16 for twice the
     training. (The 150-episode CPU run reaches 92% of 50 episodes, docs/manipulation.md "Learning from
     pixels".)"""
     from eval.policies import scripted_policy
     from eval.evaluator import evaluate, evaluate_agent
 
-    # bf16 where it is native (about 2x faster); on an AVX2-only CPU emulated bf16 runs ~10x slower than fp32
-    precision = "bf16" if bf16_is_native() else "fp32"
+    # bf16 where it is native (about 2x faster); on an AVX2-only CPU emulated bf16 runs ~10x slower than fp32,
+    # and fp32 there costs 0.15 s a step, so it gets the shorter of the two measured budgets
+    precision, steps = ("bf16", 800) if bf16_is_native() else ("fp32", 600)
     cfg = training.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
-        "steps": 800, "lr": 1e-3, "batch_size": 32, "hidden": 64, "layers": 2, "encoder_dim": 64, "p_aug": 0.5,
+        "steps": steps, "lr": 1e-3, "batch_size": 32, "hidden": 64, "layers": 2, "encoder_dim": 64, "p_aug": 0.5,
         "final_eval_episodes": 0, "log_every": 100, "save_every": 400, "precision": precision})
     train_run(cfg, tmp_path / "run", progress=False)
     agent, config, _ = training.load_agent(tmp_path / "run")
-    learned = evaluate_agent(agent, config, episodes=32, seed=1, max_steps=50, envs=2)
+    # in this process: beside the suite's other worker, evaluation workers cost more CPU than they save
+    # (measured alone on the EPYC: 85 CPU-s in-process against 104 with two workers)
+    learned = evaluate_agent(agent, config, episodes=32, seed=1, max_steps=50, envs=2, workers=0)
     random = evaluate(scripted_policy("random", "manip"), "lift-barrier", episodes=32, seed=1, max_steps=50, envs=2,
-                      progress=False)
+                      progress=False, workers=0)
     print("\n".join(learned.lines() + random.lines()))
     assert random.rate(1) == 0.0
     assert learned.rate(1) > random.rate(1), learned.lines()
