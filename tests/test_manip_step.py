@@ -16,7 +16,7 @@ import pytest
 import mango_manip
 
 REFERENCE = np.load(Path(__file__).parent / "data" / "manip_step_reference.npz")
-MACHINE_FREE_STEPS = 100  # before any contact: machines agree to 1e-14 there
+MACHINE_FREE_STEPS = 100  # the EPYC and the Xeon agree to 1e-14 here; place-food parts at step 114, after contact
 
 
 def qpos_along(env, step, actions, episodes=2):
