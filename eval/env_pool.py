@@ -274,23 +274,31 @@ def default_workers() -> int:
 # the caller's process below this many env steps (episodes x steps per episode). Measured there, idle:
 # 25 antmaze episodes x 1000 steps 9.7 s in-process against 8.4 s on two workers; pointmaze, whose step
 # is ~0.1 ms, 2.4 s against 3.7 s, so its envs never go to workers (beside two trainings: 3.8 against
-# 14 s); a manipulation step with both agent cameras takes ~10 ms.
-STEPS_BEFORE_WORKERS = {"manip": 500, "loco": 20_000, "pointmaze": None}
+# 14 s); a manipulation step with both agent cameras takes ~10 ms. A scripted manipulation controller's
+# episodes skip the cameras (a step ~3 ms): measured on the AMD EPYC, idle, the expert's 10 episodes x 250
+# steps took 7.1 s in-process against 11.6 s on two workers, 40 episodes 27.1 against 27.0 s, and the
+# random policy's 100 x 50 steps 29.0 against 26.3 s.
+STEPS_BEFORE_WORKERS = {"manip": 500, "manip-scripted": 5_000, "loco": 20_000, "pointmaze": None}
 LOCO_HORIZON = 1000  # ogbench's step limit of every maze here
+MANIP_MIN_HORIZON = 250  # the shortest manipulation horizon
 
 
-def workers_pay(task: str, episodes: int, max_steps: int | None = None) -> bool:
+def workers_pay(task: str, episodes: int, max_steps: int | None = None, scripted: bool = False) -> bool:
     """Whether an evaluation of ``episodes`` episodes of at most ``max_steps`` steps (default: the task's
-    horizon) is long enough for the default worker processes to pay for themselves."""
+    horizon) is long enough for the default worker processes to pay for themselves. ``scripted``: the policy
+    is a scripted controller (``runs_beside_env``), whose manipulation episodes draw no camera views."""
     family = family_of(task)
     key = "pointmaze" if task.startswith("pointmaze-") else family
+    if family == "manip" and scripted:
+        key = "manip-scripted"
     if STEPS_BEFORE_WORKERS[key] is None:
         return False
-    if max_steps is None and family == "manip":
+    if max_steps is None and key == "manip":
         # full-length episodes (every horizon is >= 250 steps, and one episode has one env anyway); the task
         # file, which would tell the horizon, imports robosuite, which the parent otherwise never loads
         return True
-    return episodes * (max_steps or LOCO_HORIZON) >= STEPS_BEFORE_WORKERS[key]
+    horizon = max_steps or (MANIP_MIN_HORIZON if family == "manip" else LOCO_HORIZON)
+    return episodes * horizon >= STEPS_BEFORE_WORKERS[key]
 
 
 def make_pool(task, agent_conf, count, workers=None, max_steps=None):

@@ -211,7 +211,7 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     family = family_of(task)
     at_once = episodes * (len(goal_ids) if goal_ids else LOCO_GOALS) if family == "loco" else episodes
-    if workers is None and not workers_pay(task, at_once, max_steps):
+    if workers is None and not workers_pay(task, at_once, max_steps, getattr(policy, "runs_beside_env", False)):
         workers = 0
     # manipulation: two envs per worker, so that the workers step one env each while the policy acts for the
     # other's (run_episodes' groups)

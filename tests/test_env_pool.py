@@ -38,7 +38,8 @@ def test_make_pool_puts_envs_in_workers_by_default_and_in_process_on_request():
 
 def test_the_default_keeps_evaluations_too_short_for_workers_in_this_process(monkeypatch):
     """Workers by default only where the evaluation repays their start: never for pointmaze, whose step is
-    cheaper than a pipe round trip; for an ant maze from 20,000 env steps; for manipulation from 500."""
+    cheaper than a pipe round trip; for an ant maze from 20,000 env steps; for manipulation from 500, and
+    from 5,000 for a scripted controller, whose steps draw no camera views."""
     from eval import evaluator
     from eval.env_pool import workers_pay
 
@@ -54,6 +55,13 @@ def test_the_default_keeps_evaluations_too_short_for_workers_in_this_process(mon
     assert workers_pay("antmaze-medium-navigate-v0", 20) and workers_pay("antmaze-large-navigate-v0", 40, 500)
     assert not workers_pay("lift-barrier", 4, 100) and workers_pay("lift-barrier", 2, 250)
     assert workers_pay("place-food", 2)  # full-length episodes: the horizon (500) without loading the task
+    assert not workers_pay("lift-barrier", 10, 250, scripted=True) and workers_pay("lift-barrier", 20, 250, scripted=True)
+    assert not workers_pay("place-food", 19, scripted=True) and workers_pay("place-food", 20, scripted=True)
+    assert workers_pay("antmaze-medium-navigate-v0", 20, scripted=True)  # locomotion: the same rule for any policy
+    evaluate(scripted_policy("expert", "manip"), "lift-barrier", episodes=2, max_steps=250, progress=False)
+    evaluate(scripted_policy("random", "manip"), "lift-barrier", episodes=2, max_steps=250, progress=False)
+    # (a learned agent's 2 x 250 steps would go to workers; a scripted controller's stay here)
+    assert [type(p) for p in pools[3:]] == [LocalEnvs, LocalEnvs]
 
 
 def test_locomotion_outcomes_do_not_depend_on_envs_or_workers():
