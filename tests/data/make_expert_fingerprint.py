@@ -5,9 +5,9 @@ goal flags), with the simulator states it acted on, for ``tests/test_manip_regis
 
 A closed-loop fingerprint (a hash of the actions along a run) does not carry from one machine to another:
 from the first contacts on, last-bit differences of the BLAS under robosuite's controllers and the expert's
-solves grow to 3e-2 in place-food's actions within 40 steps (AMD EPYC against the Intel Xeon the first hash
-was made on; on one machine, OpenBLAS's Prescott kernels against its Zen ones do the same). Replayed on
-stored states the expert's actions differ only in their last bits, so a change of the expert still shows.
+solves grow to 2e-2 in place-food's actions within 40 steps (the AMD EPYC against a run recorded on the Intel
+Xeon; on one machine, OpenBLAS's Prescott kernels against its Zen ones do the like). Replayed on stored
+states the expert's actions differ only in their last bits, so a change of the expert still shows.
 
 After a control step the simulator's kinematics (site poses, Jacobians, contacts) are those of the state
 before its last physics substep, while qpos and qvel are already the new state, and the expert and the
