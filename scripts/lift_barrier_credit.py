@@ -26,7 +26,6 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 RAISED, LEVEL = 0.10, 0.04  # m: the task's LIFT_HEIGHT and LEVEL_TOL
-GOALS = ("descend", "dock", "grab", "lift", "hold")
 
 
 def bar_state(env, obs, infos) -> np.ndarray:
@@ -107,9 +106,12 @@ def main(argv=None):
     uncredited = sum(goals < 4 and held > 0 for goals, held, *_ in rows)
     print(f"{uncredited} of {len(rows)} episodes raised the bar level with both arms on it but were credited "
           f"with fewer than 4 goals (lift)")
+    from mango_manip.tasks import task_spec
+
+    goals = task_spec("lift-barrier").goal_names
     for name, col in (("as credited", 0), ("with a per-arm dock", 4)):
-        reached = np.array([[r[col] > k for k in range(5)] for r in rows])
-        print(f"{name:>20s}: " + ", ".join(f"{g} {100 * v:.0f}%" for g, v in zip(GOALS, reached.mean(0))))
+        reached = np.array([[r[col] > k for k in range(len(goals))] for r in rows])
+        print(f"{name:>20s}: " + ", ".join(f"{g} {100 * v:.0f}%" for g, v in zip(goals, reached.mean(0))))
 
 
 if __name__ == "__main__":
