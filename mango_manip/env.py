@@ -1,7 +1,8 @@
 """PettingZoo ParallelEnv over the robosuite tasks: one Panda arm per agent, each seeing its own camera.
 
-Goals are sequential: the episode starts with goal ``options["goal"]`` (default 0) active and goal k+1
-becomes active once goal k holds; ``success`` is 1 once the last goal has been reached. Each goal's
+Goals are sequential: the episode starts with goal ``options["goal"]`` (default 0) active and the next goal
+becomes active once the active one holds; goals that hold together at one step are credited together
+(``credit.py``); ``success`` is 1 once the last goal has been reached. Each goal's
 image is what each agent's camera saw when the scripted expert, run from this episode's own initial
 state (same seed), first satisfied that goal's predicate; snapshots are cached per seed.
 """
@@ -16,6 +17,7 @@ from pettingzoo import ParallelEnv
 from mango_core.env_api import reset_options
 
 from . import goal_cache
+from .credit import credit
 from .arena import AGENT_CAMERAS, GLOBAL_CAMERA
 from .expert import run_expert_episode
 from .light_meshes import light_model
@@ -218,15 +220,17 @@ class BimanualEnv(ParallelEnv):
         self.task.control_step(self.task_action(actions))
         self.steps += 1
         holds = self.task.goals_held()
-        k = self.active_goal
-        if not self.success and holds[k]:
-            self.reached[k] = True
-            if self.sequential and k + 1 < len(self.goal_names):
-                self.active_goal = k + 1
-                self.stage = k + 1
-            else:
-                self.stage = len(self.goal_names) if self.sequential else self.stage
-                self.success = True
+        k, n = self.active_goal, len(self.goal_names)
+        if not self.success:
+            reached_to = credit(holds, k, self.sequential)  # mango_manip/credit.py: the rule the goal images use
+            for j in range(k, reached_to):
+                self.reached[j] = True
+            if reached_to > k:
+                if self.sequential and reached_to < n:
+                    self.active_goal = self.stage = reached_to
+                else:
+                    self.stage = n if self.sequential else self.stage
+                    self.success = True
         obs = self._observe()
         infos = self._infos(holds)
         terminated = self.success

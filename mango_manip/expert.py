@@ -16,6 +16,7 @@ import numpy as np
 from mango_core.blas import single_threaded_blas
 
 from .arena import JOINT_DELTA_MAX
+from .credit import credit
 
 OPEN, CLOSE = -1.0, 1.0  # robosuite gripper convention
 
@@ -179,11 +180,12 @@ def _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, 
         ever = [e or h for e, h in zip(ever, holds)]
         for name, heights in task.rise_heights().items():
             rise[name] = [max(r, h - h0) for r, h, h0 in zip(rise[name], heights, rest[name])]
-        while k < n and holds[k]:
-            first[k] = step + 1
+        reached_to = credit(holds, k)
+        for j in range(k, reached_to):
+            first[j] = step + 1
             if on_reached is not None:
-                on_reached(k)
-            k += 1
+                on_reached(j)
+        k = reached_to
         if done_at is None and expert.done:
             done_at = step
         if k == n or (settle_steps is not None and done_at is not None and step >= done_at + settle_steps):
