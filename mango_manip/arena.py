@@ -195,4 +195,56 @@ class TwoPandaTable(TwoArmEnv):
         return float(abs(q[0] - q[1]))
 
     def grasping(self, i, geoms):
+        """robosuite's grasp test: both finger pads of arm ``i`` touch one of ``geoms``."""
         return bool(self._check_grasp(gripper=self.robots[i].gripper["right"], object_geoms=geoms))
+
+    # the fingers' geometry, for predicates that say where an object sits between them ----------------
+    def _finger_geom_ids(self, i):
+        """Per finger of arm ``i`` (left, right): its collision geoms' ids (the finger's mesh and its pad)."""
+        cache = self.__dict__.setdefault("_finger_ids", {})
+        if (i, self.sim.model._model) not in cache:  # a hard reset compiles a new model
+            important = self.robots[i].gripper["right"].important_geoms
+            ids = tuple(tuple(self.sim.model.geom_name2id(n) for n in important[side])
+                        for side in ("left_finger", "right_finger"))
+            pads = tuple(self.sim.model.geom_name2id(important[side][0])
+                         for side in ("left_fingerpad", "right_fingerpad"))
+            cache[(i, self.sim.model._model)] = ids, pads
+        return cache[(i, self.sim.model._model)]
+
+    def finger_pads(self, i):
+        """World centres of arm ``i``'s two finger pads, (2, 3), and the pads' half thickness across the gap."""
+        _, pads = self._finger_geom_ids(i)
+        model = self.sim.model._model
+        return np.array([self.sim.data.geom_xpos[g] for g in pads]), float(model.geom_size[pads[0]][1])
+
+    def fingertip_z(self, i):
+        """Height of the lowest point of each of arm ``i``'s two fingers (their collision meshes' hulls), (2,)."""
+        model, data = self.sim.model._model, self.sim.data._data
+        tips = []
+        for finger in self._finger_geom_ids(i)[0]:
+            low = np.inf
+            for g in finger:
+                if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                    mesh = model.geom_dataid[g]
+                    verts = model.mesh_vert[model.mesh_vertadr[mesh]:model.mesh_vertadr[mesh] + model.mesh_vertnum[mesh]]
+                    low = min(low, float((data.geom_xpos[g][2] + verts @ data.geom_xmat[g].reshape(3, 3)[2])
+                                         .min()))
+                else:  # a box pad: its lowest corner
+                    half = model.geom_size[g]
+                    low = min(low, float(data.geom_xpos[g][2] - np.abs(data.geom_xmat[g].reshape(3, 3)[2]) @ half))
+            tips.append(low)
+        return np.array(tips)
+
+    def fingers_touch(self, i, geom_names):
+        """Whether each of arm ``i``'s two fingers (any of its collision geoms, the pad or the finger's own
+        mesh) touches one of ``geom_names``: an object pinched by the fingertips, above the pads, is held too."""
+        targets = {self.sim.model.geom_name2id(n) for n in geom_names}
+        fingers = self._finger_geom_ids(i)[0]
+        touch = [False, False]
+        data = self.sim.data._data
+        for c in data.contact[:data.ncon]:
+            for mine, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if other in targets:
+                    for k, finger in enumerate(fingers):
+                        touch[k] |= mine in finger
+        return touch

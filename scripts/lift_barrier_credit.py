@@ -1,17 +1,18 @@
-"""Lift-barrier episodes that raise the bar, beside the goals they were credited with.
+"""Lift-barrier episodes that raise the bar, beside the goals they were credited with, now and by the old rule.
 
     python scripts/lift_barrier_credit.py [--checkpoint assets/manip/lift-barrier-ihiql.pt] [--episodes 20]
-        [--seed 0] [--max-steps 250]
+        [--seed 0] [--max-steps 250] [--save-states FILE.npz]
 
-The goals are credited in order, and *dock* is a joint stage: both grippers open around their ends at the same
-step. An agent whose arms close one after the other never holds it, and then no later goal counts, even if
-the arms go on to raise the bar. Per evaluation episode (the evaluator's seeds) this prints the goals reached
-and, from the simulator at every step: the steps at which both ends were at least 10 cm up and level
-(within 4 cm) while each arm's gripper touched its own grasp region (any finger geom), the steps at which
-robosuite's finger-pad grasp test held for both arms, the lowest end's largest rise, and the goals the same
-steps would be credited with under a per-arm *dock* (each arm has docked at some step since *descend*, the
-other goals unchanged; a counterfactual on the recorded steps: the agent, shown the next goal's image
-sooner, might have acted otherwise).
+Per evaluation episode (the evaluator's seeds) this prints the goals the env credited, and, replayed from the
+simulator states the episode went through: the steps at which both ends were at least 10 cm up and level
+(within 4 cm) while each arm's fingers touched the bar, and the lower end's largest rise; and the goals the
+same states would have been credited with by the rule used before issue 39 (*dock*: each gripper site within
+2.5 cm (xy) and 2 cm (height) of its grasp region's centre, fingers open; *grab*: robosuite's finger-pad
+contact test; one goal credited per step). The old rule's column is a replay of the recorded states: shown
+the next goal's image sooner or later, the agent might have acted otherwise.
+
+``--save-states`` keeps each episode's ``qpos || qvel`` per step (reset included) with its seed, for
+``tests/data/lift_barrier_labels``.
 """
 
 from __future__ import annotations
@@ -22,68 +23,72 @@ from mango_core.process_setup import prepare_entry_point
 
 prepare_entry_point()  # before anything imports mujoco
 
-import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 RAISED, LEVEL = 0.10, 0.04  # m: the task's LIFT_HEIGHT and LEVEL_TOL
+OLD_XY_TOL, OLD_DOCK_Z_TOL = 0.025, 0.02  # the old dock's tolerances (m)
 
 
-def bar_state(env, obs, infos) -> np.ndarray:
-    """[lowest end z, |z0 - z1|, arm 0 touches grip0, arm 1 touches grip1, pad grasp 0, pad grasp 1, arm 0 docked,
-    arm 1 docked, the five goal flags of this step]."""
-    task, model, data = env.task, env.model, env.data
-    regions = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"bar_grip{i}") for i in (0, 1)]
-    touch = [False, False]
-    for c in data.contact[: data.ncon]:
-        for region, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, other) or ""
-            for i in (0, 1):
-                touch[i] |= region == regions[i] and name.startswith(f"gripper{i}_")
-    z = [task.end_pos(i)[2] for i in (0, 1)]
-    holds = infos["agent_0"]["holds"]
-    return np.array([min(z), abs(z[0] - z[1]), *touch, task.grab(0), task.grab(1), task.dock(0), task.dock(1), *holds],
-                    dtype=float)
+def old_goal_flags(task) -> list:
+    """The five goal flags by the predicates used before issue 39, on the task's current state (call once per
+    step, in order: *hold* counts steps in ``task.old_hold_steps``)."""
+    from mango_manip.tasks import lift_barrier as lb
+
+    def near(i, low, high):
+        d = task.grip_pos(i) - task.end_pos(i)
+        return np.hypot(d[0], d[1]) < OLD_XY_TOL and low < d[2] < high and task.gripper_opening(i) > lb.OPEN_MIN
+
+    def grab(i):
+        return task.grasping(i, task.grasp_geoms()) and task.gripper_opening(i) < lb.OPEN_MIN
+
+    rest = lb.TABLE_TOP_Z + lb.BAR_HALF[2]
+    lifted = all(task.end_pos(i)[2] > rest + lb.LIFT_HEIGHT for i in (0, 1)) and grab(0) and grab(1)
+    task.old_hold_steps = getattr(task, "old_hold_steps", 0) + 1 if (lifted and task.level()) else 0
+    return [near(0, *lb.DESCEND_HEIGHT) and near(1, *lb.DESCEND_HEIGHT),
+            near(0, -OLD_DOCK_Z_TOL, OLD_DOCK_Z_TOL) and near(1, -OLD_DOCK_Z_TOL, OLD_DOCK_Z_TOL),
+            grab(0) and grab(1), lifted, task.old_hold_steps >= lb.HOLD_STEPS]
 
 
-def goals_with_per_arm_dock(states) -> int:
-    """The goals credited in order, one per step as the env credits them, with *dock* counted once each arm
-    has docked at some step since *descend* was credited."""
-    k, docked = 0, np.zeros(2, bool)
-    for row in states[1:]:  # row 0 is the reset
-        flags = row[8:13] > 0
-        if k >= 1:
-            docked |= row[6:8] > 0
-        flags[1] = docked.all()
-        if k < len(flags) and flags[k]:
-            k += 1
-    return k
+def replay(env, states) -> dict:
+    """Replay one episode's states: the goals the new rule and the old rule credit, and what happened to the bar."""
+    from mango_manip.credit import credit
+    from mango_manip.tasks.lift_barrier import BAR_HALF, TABLE_TOP_Z
+
+    task, rest = env.task, TABLE_TOP_Z + BAR_HALF[2]
+    task.reset_goal_counters()
+    task.old_hold_steps = 0
+    new = old = 0
+    held = 0
+    lowest_rise = -np.inf
+    for state in states[1:]:  # row 0 is the reset, before any step
+        env.set_state(state)
+        new = credit(task.goals_held(), new)
+        flags = old_goal_flags(task)
+        old += int(old < len(flags) and flags[old])  # the old env credited one goal per step
+        z = [task.end_pos(i)[2] for i in (0, 1)]
+        on_bar = all(all(task.fingers_touch(i, task.grasp_geoms())) for i in (0, 1))
+        held += int(min(z) > rest + RAISED and abs(z[0] - z[1]) < LEVEL and on_bar)
+        lowest_rise = max(lowest_rise, min(z) - rest)
+    return {"new": new, "old": old, "held": held, "rise": float(lowest_rise)}
 
 
-def credit(policy, episodes: int, seed: int = 0, max_steps: int = 250, exclude_seeds=(), envs: int = 2):
-    """Per episode: (goals reached, raised-and-held steps, pad-grasp steps, largest rise of the lower end, goals
-    under a per-arm dock)."""
+def record(policy, episodes: int, seed: int = 0, max_steps: int = 250, exclude_seeds=(), envs: int = 2):
+    """Run the evaluator's episodes: (seeds, the goals the env credited per episode, each episode's states)."""
     from eval.env_pool import LocalEnvs
     from eval.evaluator import SCRIPTED_RESET, eval_seeds, run_episodes, torch_threads
-    from mango_manip.arena import TABLE_TOP_Z
-    from mango_manip.tasks.lift_barrier import BAR_HALF
 
-    rest = TABLE_TOP_Z + BAR_HALF[2]
     seeds = eval_seeds(episodes, seed, exclude_seeds)
     # a scripted policy reads the simulator, not the goal images or the cameras (as in evaluate_manip)
     options = SCRIPTED_RESET if getattr(policy, "runs_beside_env", False) else {"goal": 0}
     pool = LocalEnvs("lift-barrier", None, min(envs, episodes), max_steps)
     try:
         with torch_threads(1):
-            outcomes, clips = run_episodes(pool, policy, [(s, options) for s in seeds], range(episodes), bar_state)
+            outcomes, clips = run_episodes(pool, policy, [(s, options) for s in seeds], range(episodes),
+                                           lambda env, obs, infos: env.state())
     finally:
         pool.close()
-    rows = []
-    for (_, infos), states in zip(outcomes, clips):
-        s = np.array(states)
-        held = (s[:, 0] > rest + RAISED) & (s[:, 1] < LEVEL) & (s[:, 2] > 0) & (s[:, 3] > 0)
-        rows.append((int(sum(infos["agent_0"]["reached"])), int(held.sum()), int(((s[:, 4] > 0) & (s[:, 5] > 0)).sum()),
-                     float(s[:, 0].max() - rest), goals_with_per_arm_dock(s)))
-    return rows
+    credited = [int(sum(infos["agent_0"]["reached"])) for _, infos in outcomes]
+    return seeds, credited, [np.array(c) for c in clips]
 
 
 def main(argv=None):
@@ -92,25 +97,33 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-steps", type=int, default=250)
+    p.add_argument("--save-states", default=None, help="write each episode's states to this .npz")
     args = p.parse_args(argv)
+    import mango_manip
     from baselines.checkpoints import load_agent
     from eval.policies import policy_for
+    from mango_core.io import atomic_path
+    from mango_manip.tasks import task_spec
 
     agent, config, _ = load_agent(args.checkpoint)
     policy = policy_for(agent, config["agents"], config["action_dims"])
-    rows = credit(policy, args.episodes, args.seed, args.max_steps, config.get("dataset_seeds", ()))
-    print(f"{'episode':>7s} {'goals reached':>13s} {'raised+held steps':>17s} {'pad-grasp steps':>15s} {'rise (m)':>8s} "
-          f"{'per-arm dock':>12s}")
-    for ep, (goals, held, pads, rise, per_arm) in enumerate(rows):
-        print(f"{ep:7d} {goals:13d} {held:17d} {pads:15d} {rise:8.3f} {per_arm:12d}")
-    uncredited = sum(goals < 4 and held > 0 for goals, held, *_ in rows)
-    print(f"{uncredited} of {len(rows)} episodes raised the bar level with both arms on it but were credited "
+    seeds, credited, clips = record(policy, args.episodes, args.seed, args.max_steps, config.get("dataset_seeds", ()))
+    if args.save_states:
+        with atomic_path(args.save_states) as tmp:
+            np.savez_compressed(tmp, seeds=np.array(seeds), credited=np.array(credited),
+                                lengths=np.array([len(c) for c in clips]), states=np.concatenate(clips))
+    env = mango_manip.make_env("lift-barrier", goals=False)
+    rows = [replay(env, states) for states in clips]
+    env.close()
+    print(f"{'episode':>7s} {'credited':>8s} {'replayed':>8s} {'old rule':>8s} {'raised+held steps':>17s} {'rise (m)':>8s}")
+    for ep, (goals, row) in enumerate(zip(credited, rows)):
+        print(f"{ep:7d} {goals:8d} {row['new']:8d} {row['old']:8d} {row['held']:17d} {row['rise']:8.3f}")
+    uncredited = sum(goals < 4 and row["held"] > 0 for goals, row in zip(credited, rows))
+    print(f"{uncredited} of {len(rows)} episodes raised the bar level with both arms' fingers on it but were credited "
           f"with fewer than 4 goals (lift)")
-    from mango_manip.tasks import task_spec
-
     goals = task_spec("lift-barrier").goal_names
-    for name, col in (("as credited", 0), ("with a per-arm dock", 4)):
-        reached = np.array([[r[col] > k for k in range(len(goals))] for r in rows])
+    for name, counts in (("credited", credited), ("old rule, replayed", [r["old"] for r in rows])):
+        reached = np.array([[c > k for k in range(len(goals))] for c in counts])
         print(f"{name:>20s}: " + ", ".join(f"{g} {100 * v:.0f}%" for g, v in zip(goals, reached.mean(0))))
 
 

@@ -105,47 +105,101 @@ def hand_set_arms(monkeypatch):
     return patch
 
 
-def test_lift_barrier_predicates_on_both_sides_of_their_tolerances(env, hand_set_arms):
+def _region_between_fingers(task, i, below=0.01, along=0.0, across=0.0, turn=0.0, height=None):
+    """Pose the bar so that arm i's grasp region sits at a chosen place relative to the arm's real fingers:
+    its centre ``below`` the pads' midpoint (m), shifted ``along`` the bar and ``across`` the finger gap, the bar
+    turned ``turn`` rad from square to the fingers (or at ``height`` for the region's centre)."""
+    from mango_manip.tasks import lift_barrier as lb
+
+    pads, _ = task.finger_pads(i)
+    gap = pads[1] - pads[0]
+    u = np.array([gap[0], gap[1], 0.0]) / np.hypot(gap[0], gap[1])
+    bar_axis = np.array([-u[1], u[0], 0.0])
+    yaw = np.arctan2(-bar_axis[0], bar_axis[1]) + turn
+    rot = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    centre = pads.mean(0) + along * rot[:, 1] + across * u - [0, 0, below]
+    if height is not None:
+        centre[2] = height
+    local = np.array([0.0, (-1.0 if i == 0 else 1.0) * lb.GRASP_OFFSET, 0.0])
+    _pose(task, task.bar, centre - rot @ local, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)))
+    return centre
+
+
+def _set_fingers(task, i, opening):
+    q = task.robots[i]._ref_gripper_joint_pos_indexes["right"]
+    task.sim.data.qpos[q] = [opening / 2, -opening / 2]
+    task.sim.forward()
+
+
+def test_lift_barrier_dock_is_the_grasp_region_between_the_fingers(env):
     from mango_manip.tasks import lift_barrier as lb
 
     env.reset(seed=0, options={"goals": False})
     task = env.task
-    arms = hand_set_arms(task)
-    rest = lb.TABLE_TOP_Z + lb.BAR_HALF[2]
+    _set_fingers(task, 0, 0.08)
+    tip = task.fingertip_z(0).max()
 
-    def hover(dx, dz, agent=(0, 1)):
-        for i in agent:
-            arms["grip"][i] = task.end_pos(i) + np.array([dx, 0.0, dz])
+    def region_top_to_tip(**kw):  # how far the bar's top face is above the fingertips (m)
+        return _region_between_fingers(task, 0, **kw)[2] + lb.BAR_HALF[2] - tip
 
-    _pose(task, task.bar, [0.0, 0.0, rest])
-    hover(lb.XY_TOL - 0.005, 0.08)
-    assert task.descend(0) and task.descend(1)
-    hover(lb.XY_TOL + 0.005, 0.08, agent=(1,))
-    assert task.descend(0) and not task.descend(1)
-    for dz in (lb.DESCEND_HEIGHT[0] - 0.01, lb.DESCEND_HEIGHT[1] + 0.01):
-        hover(0.0, dz)
-        assert not task.descend(0)
-    hover(0.0, 0.08)
-    arms["opening"][0] = lb.OPEN_MIN - 0.01  # closed above the bar is not *descend*
-    assert not task.descend(0) and task.descend(1)
-    arms["opening"][0] = 0.08
-    hover(0.0, lb.DOCK_Z_TOL - 0.005)
-    assert task.dock(0) and task.dock(1) and not task.descend(0)
-    hover(0.0, lb.DOCK_Z_TOL + 0.005)
+    assert region_top_to_tip(below=0.02) > 0 and task.dock(0) and task.descend(0)  # open fingers around the bar
+    # fingertips 2 mm above the bar's top face: over it, not around it (the old dock: within 2 cm in height)
+    _region_between_fingers(task, 0, height=tip - lb.BAR_HALF[2] - 0.002)
     assert not task.dock(0)
-    arms["held"] = {0: True, 1: True}
-    assert not task.grab(0)  # touching with open fingers
-    arms["opening"] = {0: lb.OPEN_MIN - 0.01, 1: lb.OPEN_MIN - 0.01}
-    assert task.grab(0) and task.grab(1)
+    _region_between_fingers(task, 0, height=tip - lb.BAR_HALF[2] + 0.002)  # 2 mm down around it: docked
+    assert task.dock(0)
+    _region_between_fingers(task, 0, below=0.02, along=lb.GRASP_HALF_LEN - 0.005)
+    assert task.dock(0)
+    _region_between_fingers(task, 0, below=0.02, along=lb.GRASP_HALF_LEN + 0.005)  # the pads over the grey part
+    assert not task.dock(0)
+    _region_between_fingers(task, 0, below=0.02, across=0.015)  # the bar off-centre in the gap, still between
+    assert task.dock(0)
+    _region_between_fingers(task, 0, below=0.02, across=0.03)  # the bar under one finger, not between the two
+    assert not task.dock(0)
+    _region_between_fingers(task, 0, below=0.02, turn=0.4)
+    assert task.dock(0)
+    _region_between_fingers(task, 0, below=0.02, turn=1.2)  # the fingers along the bar, not across it
+    assert not task.dock(0)
+    _set_fingers(task, 0, 0.0)  # closed on nothing: the bar no longer fits between the pads
+    _region_between_fingers(task, 0, below=0.02)
+    assert not task.dock(0) and not task.descend(0)
 
+
+def test_lift_barrier_grab_is_both_fingers_closed_on_the_grasp_region():
+    from mango_manip.expert import make_expert
+
+    task = task_spec("lift-barrier").task_class()
+    task.reset(seed=0)
+    expert = make_expert(task)
+    grabbed = []
+    for _ in range(70):  # the expert grabs at about step 54
+        a = expert.act()
+        task.control_step(np.concatenate([a["agent_0"], a["agent_1"]]))
+        grabbed.append(task.grab(0) and task.grab(1))
+    assert grabbed[-1] and not grabbed[0]
+    assert all(task.fingers_touch(0, task.grasp_geoms())) and task.dock(0)  # closed on the bar: still docked
+    # the same fingers on the grey middle, 10 cm inward: touching and closed, but not by the grasp region
+    _region_between_fingers(task, 0, below=0.0, along=0.10, height=task.end_pos(0)[2])
+    assert not task.grab(0)
+    task.close()
+
+
+def test_lift_barrier_lift_and_hold_need_both_ends_up_level_and_held(env, monkeypatch):
+    from mango_manip.tasks import lift_barrier as lb
+
+    env.reset(seed=0, options={"goals": False})
+    task = env.task
+    held = {0: True, 1: True}
+    monkeypatch.setattr(task, "grab", lambda i: held[i])
+    rest = lb.TABLE_TOP_Z + lb.BAR_HALF[2]
     _pose(task, task.bar, [0.0, 0.0, rest + lb.LIFT_HEIGHT + 0.01])
     assert task.lifted() and task.level()
     _pose(task, task.bar, [0.0, 0.0, rest + lb.LIFT_HEIGHT - 0.01])
     assert not task.lifted()
     _pose(task, task.bar, [0.0, 0.0, rest + 0.2])
-    arms["held"][1] = False
+    held[1] = False
     assert not task.lifted()  # raised, but one gripper let go
-    arms["held"][1] = True
+    held[1] = True
 
     def tilt(theta):  # about x: the grasp regions' heights differ by 2 * GRASP_OFFSET * sin(theta)
         _pose(task, task.bar, [0.0, 0.0, rest + 0.2], (np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0))
@@ -158,10 +212,34 @@ def test_lift_barrier_predicates_on_both_sides_of_their_tolerances(env, hand_set
     checks = task.goal_checks()
     assert checks["lift"] and not task.level() and not checks["hold"] and task.hold_steps == 0
     tilt(0.0)
-    held = [task.goal_checks()["hold"] for _ in range(lb.HOLD_STEPS)]
-    assert held == [False] * (lb.HOLD_STEPS - 1) + [True]
+    held_steps = [task.goal_checks()["hold"] for _ in range(lb.HOLD_STEPS)]
+    assert held_steps == [False] * (lb.HOLD_STEPS - 1) + [True]
     task.reset(seed=0)
     assert task.hold_steps == 0
+
+
+def test_lift_barrier_descend_is_over_the_region_open_or_already_docked(env, hand_set_arms):
+    from mango_manip.tasks import lift_barrier as lb
+
+    env.reset(seed=0, options={"goals": False})
+    task = env.task
+    arms = hand_set_arms(task)
+    _pose(task, task.bar, [0.0, 0.0, lb.TABLE_TOP_Z + lb.BAR_HALF[2]])  # the real fingers far from it: not docked
+
+    def hover(dx, dz, agent=(0, 1)):
+        for i in agent:
+            arms["grip"][i] = task.end_pos(i) + np.array([dx, 0.0, dz])
+
+    hover(lb.XY_TOL - 0.005, 0.08)
+    assert task.descend(0) and task.descend(1)
+    hover(lb.XY_TOL + 0.005, 0.08, agent=(1,))
+    assert task.descend(0) and not task.descend(1)
+    for dz in (lb.DESCEND_HEIGHT[0] - 0.01, lb.DESCEND_HEIGHT[1] + 0.01):
+        hover(0.0, dz)
+        assert not task.descend(0)
+    hover(0.0, 0.08)
+    arms["opening"][0] = lb.OPEN_MIN - 0.01  # closed above the bar is not *descend*
+    assert not task.descend(0) and task.descend(1)
 
 
 def test_place_food_placed_needs_the_food_let_go_in_the_uncovered_pot(hand_set_arms):

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from mango_manip import datagen, dataset_files
+from mango_manip.tasks import task_spec
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +27,8 @@ def test_round_trip(generated):
     arrays, attrs = dataset_files.load(out)
     assert attrs["format"] == dataset_files.FORMAT and attrs["name"] == "lift-barrier" and attrs["num_episodes"] == 2
     assert attrs["attempts"] >= 2 and 0 < attrs["expert_success_rate"] <= 1
-    assert attrs["expert_version"] == dataset_files.expert_version(attrs) == 1 and "expert_sha256" not in attrs
+    assert attrs["expert_version"] == dataset_files.expert_version(attrs) == task_spec("lift-barrier").expert_version
+    assert "expert_sha256" not in attrs
     n = len(arrays["terminals"])
     for a in dataset_files.AGENTS:
         assert arrays[f"images/{a}"].shape == (n, 64, 64, 3) and arrays[f"images/{a}"].dtype == np.uint8

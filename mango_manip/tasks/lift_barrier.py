@@ -20,8 +20,9 @@ GRASP_HALF_LEN = 0.04
 
 DESCEND_HEIGHT = (0.04, 0.12)  # gripper this far above its grasp region (m)
 XY_TOL = 0.025
-DOCK_Z_TOL = 0.02
 OPEN_MIN = 0.06  # finger gap that counts as open (m)
+ACROSS_MAX = 0.5  # |cos| of the angle between the finger axis and the bar: the fingers within 30 deg of across it
+FIT_TOL = 0.003  # the bar's width may press this far into the pads (soft contacts) and still lie between them (m)
 LIFT_HEIGHT = 0.10  # both ends raised by at least this (m)
 LEVEL_TOL = 0.04  # |z(end0) - z(end1)| while holding (m)
 HOLD_STEPS = 20  # consecutive lifted-and-level steps for *hold*
@@ -86,7 +87,7 @@ class LiftBarrierScript:
 
 @register_task(name="lift-barrier", goal_names=GOALS, horizon=HORIZON,
                state_dim=25 + 24,  # qpos || qvel: two 9-dof Pandas (7 joints, 2 fingers) + the bar's free joint
-               expert_script=LiftBarrierScript, expert_version=1)
+               expert_script=LiftBarrierScript, expert_version=2)
 class LiftBarrier(TwoPandaTable):
     def objects(self):
         self.bar = make_bar()
@@ -120,18 +121,45 @@ class LiftBarrier(TwoPandaTable):
         return {"end_rise": [self.end_pos(i)[2] for i in (0, 1)]}  # one arm alone raises only its own end
 
     # goal predicates, in order ---------------------------------------------------------------------
+    # Each reads what a person watching would check: where the grasp region sits relative to the fingers.
+    def around_region(self, i):
+        """Arm i's grasp region lies between its fingers: the finger axis runs across the bar, the bar's width
+        fits between the pads' inner faces with the region's centre between them, the pads' midpoint is over
+        the coloured region along the bar, and both fingertips reach below the bar's top face there. Holds with
+        the fingers open around the bar and with them closed on it."""
+        pads, half_thick = self.finger_pads(i)
+        gap = pads[1] - pads[0]
+        width = float(np.linalg.norm(gap))
+        if width < 1e-6:
+            return False
+        across = gap / width
+        rot = self.sim.data.body_xmat[self.bar_body].reshape(3, 3)
+        bar_axis, bar_up = rot[:, 1], rot[:, 2]
+        centre = self.end_pos(i)
+        inner = width - 2 * half_thick  # between the pads' inner faces
+        # where the region's centre lies across the gap, from the middle of the gap (m)
+        offset = float((centre - pads[0]) @ across) - width / 2
+        fits = inner >= 2 * BAR_HALF[0] - 2 * FIT_TOL and abs(offset) <= inner / 2 - BAR_HALF[0] + FIT_TOL
+        along = abs(float((pads.mean(0) - centre) @ bar_axis))
+        top = float((centre + BAR_HALF[2] * bar_up)[2])
+        return bool(abs(float(across @ bar_axis)) < ACROSS_MAX and fits and along <= GRASP_HALF_LEN
+                    and np.all(self.fingertip_z(i) < top))
+
     def descend(self, i):
+        """Arm i's gripper, open, has come down over its grasp region: 4-12 cm above it, or already around it."""
         d = self.grip_pos(i) - self.end_pos(i)
-        return np.hypot(d[0], d[1]) < XY_TOL and DESCEND_HEIGHT[0] < d[2] < DESCEND_HEIGHT[1] and (
-            self.gripper_opening(i) > OPEN_MIN
-        )
+        over = np.hypot(d[0], d[1]) < XY_TOL and DESCEND_HEIGHT[0] < d[2] < DESCEND_HEIGHT[1]
+        return bool(over and self.gripper_opening(i) > OPEN_MIN) or self.dock(i)
 
     def dock(self, i):
-        d = self.grip_pos(i) - self.end_pos(i)
-        return np.hypot(d[0], d[1]) < XY_TOL and abs(d[2]) < DOCK_Z_TOL and self.gripper_opening(i) > OPEN_MIN
+        """Arm i's fingers straddle its grasp region (open, or closing on it)."""
+        return self.around_region(i)
 
     def grab(self, i):
-        return self.grasping(i, self.grasp_geoms()) and self.gripper_opening(i) < OPEN_MIN
+        """Arm i holds the bar by its grasp region: both fingers touch the bar and are closed on it, with the
+        region between them (the fingertips alone may pinch it, above the pads)."""
+        return (self.gripper_opening(i) < OPEN_MIN and all(self.fingers_touch(i, self.grasp_geoms()))
+                and self.around_region(i))
 
     def lifted(self):
         rest = TABLE_TOP_Z + BAR_HALF[2]
