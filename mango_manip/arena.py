@@ -101,6 +101,10 @@ class TwoPandaTable(TwoArmEnv):
         if fast is None or fast.data is not self.sim.data._data:  # a hard reset builds a new simulator
             self._fast_control = fast = FastControl(self)
         fast.step(action)
+        # MuJoCo's last substep leaves the kinematics (poses, contacts) of the state before it; bring them to
+        # the state itself, so that the goal checks and the expert read what a stored qpos/qvel restores (the
+        # physics is unchanged: the next substep recomputes them from the same state)
+        mujoco.mj_forward(self.sim.model._model, self.sim.data._data)
 
     # robosuite hooks -------------------------------------------------------------------------
     def edit_model_xml(self, xml_str):

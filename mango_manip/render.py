@@ -96,9 +96,12 @@ class Camera:
         self._scratch = mujoco.MjData(model)
         _LIVE.add(self)
 
-    def render(self, data: mujoco.MjData, camera: str) -> np.ndarray:
-        cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-        if cam_id < 0:
+    def render(self, data: mujoco.MjData, camera) -> np.ndarray:
+        """The view of a named camera of the model, or of a free ``mujoco.MjvCamera`` (lookat, distance,
+        azimuth, elevation; the labelled episodes' close-ups)."""
+        free = isinstance(camera, mujoco.MjvCamera)
+        cam_id = -1 if free else mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if not free and cam_id < 0:
             raise ValueError(f"no camera named {camera!r} in the model")
         # After mj_step, data's poses are those of the qpos *before* the last substep. Render the poses of the
         # current qpos instead, on a scratch copy so the simulation itself is untouched: an image then
@@ -110,7 +113,8 @@ class Camera:
         mujoco.mj_camlight(self.model, s)
         self._ctx.make_current()
         self._cam.fixedcamid = cam_id
-        mujoco.mjv_updateScene(self.model, s, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        cam = camera if free else self._cam
+        mujoco.mjv_updateScene(self.model, s, self._opt, None, cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         mujoco.mjr_render(self._viewport, self._scene, self._con)
         mujoco.mjr_readPixels(self._buf, None, self._viewport, self._con)
         return np.flipud(self._buf).copy()  # OpenGL's origin is the bottom-left corner

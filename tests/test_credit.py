@@ -68,3 +68,20 @@ def test_the_expert_credits_by_the_same_rule_as_the_env(env, monkeypatch):
     monkeypatch.setattr(expert_module, "credit", lambda holds, k, *a: calls.append((list(holds), k)) or k + 1)
     first, _, _ = expert_module.run_expert_episode(env.task, seed=0, max_steps=5, settle_steps=None)
     assert first == [1, 2, 3, 4, 5] and [k for _, k in calls] == [0, 1, 2, 3, 4]
+
+
+def test_the_goal_image_cache_key_changes_with_the_predicates(tmp_path, monkeypatch):
+    from mango_manip import goal_cache
+
+    package = tmp_path / "mango_manip"
+    (package / "tasks").mkdir(parents=True)
+    task_file = package / "tasks" / "lift_barrier.py"
+    task_file.write_text("OPEN_MIN = 0.06\n")
+    monkeypatch.setattr(goal_cache, "PACKAGE", package)
+    goal_cache.code_fingerprint.cache_clear()
+    before = goal_cache.code_fingerprint()
+    task_file.write_text("OPEN_MIN = 0.05\n")  # a predicate's tolerance: the images it snapshots may change
+    goal_cache.code_fingerprint.cache_clear()
+    after = goal_cache.code_fingerprint()
+    goal_cache.code_fingerprint.cache_clear()
+    assert before != after

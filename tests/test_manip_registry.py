@@ -33,28 +33,26 @@ def task(request):
     t.close()
 
 
-def load_step(task, kinematics, state):
-    """The simulator as a control step leaves it: kinematics and contacts of ``kinematics``, qpos and qvel of
-    ``state``."""
+def load_step(task, state):
+    """The simulator as a control step leaves it in ``state``: qpos, qvel and the kinematics of that state."""
     model, data = task.sim.model._model, task.sim.data._data
     nq = model.nq
-    data.qpos[:], data.qvel[:] = kinematics[:nq], kinematics[nq:]
-    mujoco.mj_forward(model, data)
     data.qpos[:], data.qvel[:] = state[:nq], state[nq:]
+    mujoco.mj_forward(model, data)
 
 
-def replay_expert(task, kinematics, states):
+def replay_expert(task, states):
     """The noisy expert's actions and the goal flags, stepped along the stored simulator states."""
     task.reset(seed=int(FINGERPRINT["seed"]))
     expert = make_expert(task, seed=int(FINGERPRINT["seed"]), noise=DEFAULT_NOISE, jitter=DEFAULT_JITTER)
     actions, holds = [], []
     for t in range(len(states) - 1):
-        load_step(task, kinematics[t], states[t])
+        load_step(task, states[t])
         if t > 0:
             holds.append(task.goals_held())
         a = expert.act()
         actions.append(np.concatenate([a["agent_0"], a["agent_1"]]))
-    load_step(task, kinematics[-1], states[-1])
+    load_step(task, states[-1])
     holds.append(task.goals_held())
     return np.array(actions), np.array(holds, dtype=np.uint8)
 
@@ -66,7 +64,7 @@ def test_expert_actions_match_the_stored_fingerprint_of_the_expert_version(task)
     if spec.expert_version != version:
         pytest.fail(f"{spec.name} is at expert_version {spec.expert_version}, the stored fingerprint is of version "
                     f"{version}: run `{REGENERATE}`")
-    actions, holds = replay_expert(task, FINGERPRINT[f"{key}/kinematics"], FINGERPRINT[f"{key}/states"])
+    actions, holds = replay_expert(task, FINGERPRINT[f"{key}/states"])
     changed = (not np.allclose(actions, FINGERPRINT[f"{key}/actions"], rtol=0, atol=1e-6)
                or not np.array_equal(holds, FINGERPRINT[f"{key}/holds"]))
     assert not changed, (

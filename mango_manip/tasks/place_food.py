@@ -144,7 +144,7 @@ class PlaceFoodScript:
 
 @register_task(name="place-food", goal_names=GOALS, horizon=HORIZON,
                state_dim=39 + 36,  # qpos || qvel: two 9-dof Pandas + the pot's, the lid's and the food's free joints
-               expert_script=PlaceFoodScript, expert_version=1)
+               expert_script=PlaceFoodScript, expert_version=2)
 class PlaceFood(TwoPandaTable):
     def objects(self):
         self.pot, self.lid = make_pot(), make_lid()

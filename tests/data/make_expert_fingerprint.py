@@ -9,14 +9,13 @@ solves grow to 2e-2 in place-food's actions within 40 steps (the AMD EPYC agains
 Xeon; on one machine, OpenBLAS's Prescott kernels against its Zen ones do the like). Replayed on stored
 states the expert's actions differ only in their last bits, so a change of the expert still shows.
 
-After a control step the simulator's kinematics (site poses, Jacobians, contacts) are those of the state
-before its last physics substep, while qpos and qvel are already the new state, and the expert and the
-goal checks read both; each step therefore stores the two states.
+A control step ends with the simulator's kinematics (site poses, Jacobians, contacts) brought to its new
+state (``TwoPandaTable.control_step``), so one stored ``qpos || qvel`` per step restores all that the expert
+and the goal checks read.
 """
 
 import os
 from pathlib import Path
-from unittest import mock
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -37,37 +36,29 @@ def state(data) -> np.ndarray:
 
 
 def record(name):
-    """(kinematics states, qpos-qvel states, actions, goal flags): row t of the first two is what the expert's
-    t-th action was chosen on; the flags of step t were read on row t + 1."""
+    """(qpos-qvel states, actions, goal flags): the expert's t-th action was chosen on state t; the flags of
+    step t were read on state t + 1."""
     task = task_spec(name).task_class()
     task.reset(seed=SEED)
     expert = make_expert(task, seed=SEED, noise=DEFAULT_NOISE, jitter=DEFAULT_JITTER)
     data = task.sim.data._data
-    kinematics, states, actions, holds = [state(data)], [state(data)], [], []
-    real_step2, last = mujoco.mj_step2, {}
-
-    def step2(model, d):
-        last["before"] = state(d)
-        real_step2(model, d)
-
-    with mock.patch.object(mujoco, "mj_step2", step2):
-        for _ in range(STEPS[name]):
-            a = expert.act()
-            action = np.concatenate([a["agent_0"], a["agent_1"]])
-            task.control_step(action)
-            actions.append(action)
-            holds.append(task.goals_held())
-            kinematics.append(last["before"])
-            states.append(state(data))
+    states, actions, holds = [state(data)], [], []
+    for _ in range(STEPS[name]):
+        a = expert.act()
+        action = np.concatenate([a["agent_0"], a["agent_1"]])
+        task.control_step(action)
+        actions.append(action)
+        holds.append(task.goals_held())
+        states.append(state(data))
     task.close()
-    return np.array(kinematics), np.array(states), np.array(actions), np.array(holds, dtype=np.uint8)
+    return np.array(states), np.array(actions), np.array(holds, dtype=np.uint8)
 
 
 def main():
     out = {"seed": SEED}
     for name in TASKS:
         key = name.replace("-", "_")
-        out[f"{key}/kinematics"], out[f"{key}/states"], out[f"{key}/actions"], out[f"{key}/holds"] = record(name)
+        out[f"{key}/states"], out[f"{key}/actions"], out[f"{key}/holds"] = record(name)
         out[f"{key}/expert_version"] = task_spec(name).expert_version
     np.savez_compressed(PATH, **out)
     print(f"wrote {PATH}")
