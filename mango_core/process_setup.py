@@ -6,17 +6,33 @@ spawned worker runs) call ``prepare_entry_point()``; library modules never chang
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import sys
+from pathlib import Path
 
 GL_BACKEND = "egl"  # offscreen; Mesa's software EGL works without a GPU
 ROBOSUITE_LOGGER = "robosuite_logs"
+# what mujoco's import accepts on Linux (mujoco/gl_context.py); anything else makes `import mujoco` raise
+MUJOCO_GL_VALUES = ("egl", "osmesa", "glfw", "glx", "", "enable", "enabled", "on", "true", "1",
+                    "disable", "disabled", "off", "false", "0")
+
+
+def check_gl_backend() -> None:
+    """``$MUJOCO_GL`` must be a value mujoco's import takes: checked here, it is one line naming the fix
+    rather than a traceback from whichever import first reaches mujoco."""
+    value = os.environ.get("MUJOCO_GL")
+    if value is not None and value.lower().strip() not in MUJOCO_GL_VALUES:
+        raise ValueError(f"MUJOCO_GL={value!r} is not a GL backend mujoco knows; set MUJOCO_GL=egl (offscreen, "
+                         "the default) or MUJOCO_GL=osmesa (software), or unset it")
 
 
 def use_offscreen_gl() -> None:
     """Render offscreen unless the user chose a backend: ``MUJOCO_GL`` is read when mujoco is first imported,
     and spawned children copy it from the environment, so this must run before either."""
-    os.environ.setdefault("MUJOCO_GL", GL_BACKEND)
+    if not os.environ.get("MUJOCO_GL", "").strip():  # unset or empty: mujoco would take glfw, which needs a display
+        os.environ["MUJOCO_GL"] = GL_BACKEND
 
 
 def _errors_only(record: logging.LogRecord) -> bool:
@@ -33,7 +49,33 @@ def quiet_third_party_logs() -> None:
         logger.addFilter(_errors_only)
 
 
-def prepare_entry_point() -> None:
-    """Everything an entry point sets for its process: offscreen GL and quiet third-party logs."""
+@contextlib.contextmanager
+def robosuite_quiet():
+    """``quiet_third_party_logs`` for the block only (also a decorator): the manipulation env's own calls into
+    robosuite are quiet from Python too, and the caller's logging is as it was afterwards."""
+    logger = logging.getLogger(ROBOSUITE_LOGGER)
+    added = _errors_only not in logger.filters
+    if added:
+        logger.addFilter(_errors_only)
+    try:
+        yield
+    finally:
+        if added:
+            logger.removeFilter(_errors_only)
+
+
+def prepare_entry_point(prog: str | None = None) -> None:
+    """Everything an entry point sets for its process: offscreen GL and quiet third-party logs, after checking
+    the environment variables it reads (``MUJOCO_GL``, ``MANGOBENCH_DATA``, ``MANGOBENCH_CACHE``). A bad one is
+    one line on stderr, ``PROG: error: ...``, and exit code 2 (``SystemExit``), before any work."""
+    from mango_core.paths import cache_dir, data_dir
+
+    try:
+        check_gl_backend()
+        data_dir()
+        cache_dir()
+    except ValueError as exc:
+        print(f"{prog or Path(sys.argv[0]).name}: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     use_offscreen_gl()
     quiet_third_party_logs()

@@ -19,15 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from mango_core.io import atomic_path
+from mango_core.paths import cache_dir
 
 PACKAGE = Path(__file__).resolve().parent
-OFF = "off"
 
 
 def cache_root() -> Path | None:
     """The cache's folder, or None when ``MANGOBENCH_CACHE=off``."""
-    value = os.environ.get("MANGOBENCH_CACHE") or "~/.mangobench/cache"
-    return None if value.strip().lower() == OFF else Path(value).expanduser()
+    return cache_dir()
 
 
 @functools.lru_cache(maxsize=None)

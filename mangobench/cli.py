@@ -52,7 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    prepare_entry_point()  # offscreen GL and quiet robosuite logs; must precede any mujoco import
+    try:
+        prepare_entry_point("mango")  # offscreen GL and quiet robosuite logs; must precede any mujoco import
+    except SystemExit as exc:  # a bad MUJOCO_GL or MANGOBENCH_* variable: its one line is printed
+        return exc.code
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # argparse has printed its one line (or --help); callers get the exit code

@@ -99,6 +99,13 @@ def run(args) -> int:
     policy, task, conf, meta = resolve_policy(args)
     exclude = meta.pop("dataset_seeds", [])
     recorded = (1 if args.video_episodes is None else args.video_episodes) if video_dir else 0
+    if recorded > args.episodes:  # said now, not found out after the evaluation
+        from eval.env_pool import family_of
+
+        per_goal = " per goal" if family_of(task) == "loco" else ""
+        print(f"recording {args.episodes} episode{'s' * (args.episodes != 1)}{per_goal}: --video-episodes {recorded} "
+              f"is more than --episodes {args.episodes}")
+        recorded = args.episodes
     report = evaluate(policy, task, conf, args.episodes, args.seed, args.envs, video_dir, recorded, args.max_steps,
                       exclude, args.threads or None, not args.no_progress, meta["policy"], workers=args.workers)
     print("\n".join(report.lines()))
@@ -112,7 +119,10 @@ def run(args) -> int:
 
 def main(argv=None) -> int:
     """``python eval/run_goals.py``: this command outside ``mango``, with its own one-line errors."""
-    prepare_entry_point()
+    try:
+        prepare_entry_point("run_goals.py")
+    except SystemExit as exc:  # a bad MUJOCO_GL or MANGOBENCH_* variable: its one line is printed
+        return exc.code
     from mangobench.cli import OneLineErrorParser
 
     p = OneLineErrorParser(prog="run_goals.py", description=HELP)

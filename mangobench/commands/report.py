@@ -17,9 +17,13 @@ def add_arguments(parser):
 
 
 def run(args):
+    from mango_core.io import check_folder_path
     from mangobench.report import build_report, is_sweep
 
+    if args.out is not None and not args.out.strip():
+        raise ValueError("--out is empty; give a folder, or leave --out out for the default")
     out = args.out or (Path(args.runs[0]) / "report" if len(args.runs) == 1 and is_sweep(args.runs[0]) else "runs/report")
+    check_folder_path(out, "--out")  # before the runs are read: nothing is made for a report that cannot be written
     text, files = build_report(args.runs, out)
     print(text)
     print("wrote " + ", ".join(str(f) for f in files))
