@@ -12,6 +12,7 @@ load through the same path and the same checks.
 from __future__ import annotations
 
 import functools
+import os
 import warnings
 import zipfile
 from pathlib import Path
@@ -32,6 +33,7 @@ NPZ_REQUIRED_KEYS = ("observations", "actions", "terminals")
 NPZ_LABELS = ("name", "agent_conf")  # string entries of a `mango devdata` file
 VIEW_KEYS = ("observations", "actions", "terminals", "episode_ends")  # what the multi-agent view needs
 OGBENCH_DIR = Path("~/.ogbench/data")
+MANIP_FORMAT_PREFIX = "mangobench-manip-"  # mango_manip.dataset_files' files (not imported: it needs robosuite)
 
 
 def default_path(name: str, split: str = "train") -> Path:
@@ -42,6 +44,9 @@ def default_path(name: str, split: str = "train") -> Path:
 def find_file(name_or_path, split: str = "train") -> Path:
     """A task name resolves to our HDF5 file, else an official OGBench ``.npz``; anything else is a path
     (with ``split='val'``, a train file's path stands for its ``-val`` sibling)."""
+    if not isinstance(name_or_path, (str, os.PathLike)):
+        raise ValueError(f"a locomotion dataset is a task name or a file path (str or Path), got "
+                         f"{type(name_or_path).__name__} {name_or_path!r}")
     if str(name_or_path) in tasks.LOCO_TASKS:
         name = str(name_or_path)
         ours = default_path(name, split)
@@ -147,6 +152,10 @@ def load_arrays(name_or_path, split: str = "train", keys=None) -> tuple[dict, di
         shapes = None
     else:
         shapes = h5_shapes(path)
+        fmt = str(read_h5(path, attrs_only=True)[1].get("format", ""))
+        if fmt.startswith(MANIP_FORMAT_PREFIX):  # its arrays are per-agent groups: say what it is, not what is missing
+            fail(path, f"is a manipulation dataset ({fmt}), not a locomotion one; load it with "
+                       "mangobench.loading.load_dataset or mango_manip.dataset_files.load_multiagent")
         if keys is not None:
             keys = list(dict.fromkeys([*keys, "terminals", "episode_ends"]))
         arrays, attrs = read_h5(path, keys)

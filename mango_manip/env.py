@@ -14,7 +14,8 @@ import numpy as np
 from gymnasium.spaces import Box, Dict
 from pettingzoo import ParallelEnv
 
-from mango_core.env_api import reset_options
+from mango_core.env_api import agent_action, check_finite_state, check_flag, check_open, reset_options
+from mango_core.process_setup import robosuite_quiet
 
 from . import goal_cache
 from .credit import credit
@@ -27,6 +28,8 @@ from .tasks import task_spec
 AGENTS = ("agent_0", "agent_1")
 PROPRIO_DIM = 23  # joint qpos 7, joint qvel 7, finger qpos 2, gripper-site position 3, quaternion (wxyz) 4
 RESET_OPTIONS = ("goal", "sequential", "goals", "images")
+MAX_IMAGE_SIZE = 1024  # pixels per side of an agent camera (the tasks' is 64; each goal image is kept per seed)
+MAX_RENDER_SIDE = 4096  # pixels: beyond what GL renderbuffers are sure to take
 
 
 def _is_int(value) -> bool:
@@ -36,17 +39,23 @@ def _is_int(value) -> bool:
 class BimanualEnv(ParallelEnv):
     metadata = {"name": "mango_manip", "render_modes": ["rgb_array"], "is_parallelizable": True}
 
+    @robosuite_quiet()  # robosuite's set-up advice and controller warnings, from Python as from the CLI
     def __init__(self, name, image_size=64, render_size=(256, 256), proprio=False, effects=False, goals=True,
                  max_episode_steps=None, light=True):
+        self._closed = False
         spec = task_spec(name)
         max_episode_steps = spec.horizon if max_episode_steps is None else max_episode_steps
         if not (_is_int(max_episode_steps) and 1 <= max_episode_steps <= spec.horizon):
             raise ValueError(f"max_episode_steps must be an integer in 1..{spec.horizon}, got {max_episode_steps!r}")
-        if not (_is_int(image_size) and image_size >= 1):
-            raise ValueError(f"image_size must be a positive integer (pixels per side), got {image_size!r}")
+        if not (_is_int(image_size) and 1 <= image_size <= MAX_IMAGE_SIZE):
+            raise ValueError(f"image_size must be a positive integer (pixels per side) of at most {MAX_IMAGE_SIZE}, "
+                             f"got {image_size!r}")
         if not (isinstance(render_size, (tuple, list)) and len(render_size) == 2
-                and all(_is_int(v) and v >= 1 for v in render_size)):
-            raise ValueError(f"render_size must be (width, height), two positive integers, got {render_size!r}")
+                and all(_is_int(v) and 1 <= v <= MAX_RENDER_SIDE for v in render_size)):
+            raise ValueError(f"render_size must be (width, height), two positive integers of at most {MAX_RENDER_SIDE}, "
+                             f"got {render_size!r}")
+        for flag, value in (("proprio", proprio), ("effects", effects), ("goals", goals), ("light", light)):
+            check_flag(value, flag)
         # the simulator keeps the task's full horizon: goal images come from the expert's whole run even when
         # an episode is cut shorter
         self.task = spec.task_class()
@@ -90,7 +99,7 @@ class BimanualEnv(ParallelEnv):
         return np.concatenate([self.data.qpos, self.data.qvel]).copy()
 
     def set_state(self, state):
-        state = np.asarray(state, dtype=np.float64)
+        state = check_finite_state(state, self.task_name)
         nq, nv = self.model.nq, self.model.nv
         if state.shape != (nq + nv,):
             raise ValueError(f"state for {self.task_name} must have shape ({nq + nv},), got {state.shape}")
@@ -175,7 +184,9 @@ class BimanualEnv(ParallelEnv):
         return infos
 
     # PettingZoo API ----------------------------------------------------------------------------------
+    @robosuite_quiet()
     def reset(self, seed=None, options=None):
+        check_open(self._closed, "reset", self.task_name, "mango_manip.make_env")
         options = reset_options(options, RESET_OPTIONS, self.task_name)
         for key in ("goals", "sequential", "images"):
             if key in options and not isinstance(options[key], (bool, np.bool_)):
@@ -206,15 +217,14 @@ class BimanualEnv(ParallelEnv):
             raise ValueError(f"actions must be a dict with keys {list(AGENTS)}, got {got}")
         parts = []
         for a in AGENTS:
-            act = np.asarray(actions[a], dtype=np.float64)
-            if act.shape != (8,):
-                raise ValueError(f"action for {a} must have shape (8,) (7 joint deltas + gripper), got {act.shape}")
+            act = agent_action(actions[a], a, (8,))  # 7 joint deltas + gripper
             if not np.all(np.isfinite(act)):
                 raise ValueError(f"action for {a} contains NaN or inf: {act}")
             parts.append(np.clip(act, -1.0, 1.0))
         return np.concatenate(parts)
 
     def step(self, actions):
+        check_open(self._closed, "step", self.task_name, "mango_manip.make_env")
         if not self.agents:
             raise ValueError("step() called on a finished episode; call reset() first")
         self.task.control_step(self.task_action(actions))
@@ -243,6 +253,9 @@ class BimanualEnv(ParallelEnv):
         return obs, rewards, terms, truncs, infos
 
     def close(self):
+        if self._closed:
+            return
+        self._closed = True
         for cam in (self._agent_cam, self._global_cam):
             if cam is not None:
                 cam.close()
