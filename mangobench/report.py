@@ -93,6 +93,25 @@ def _read_json(path: Path, what: str) -> dict:
     return data
 
 
+def _number(value, where, key, kind=float, low=None, high=None, text=False):
+    """``value`` of ``key`` in file ``where`` as ``kind``; anything else (a string where JSON has numbers, a
+    bool, NaN, a value out of [low, high]) is one line naming the file and the key. ``text``: a CSV cell."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and value == value
+    if ok and kind is int:
+        ok = float(value).is_integer()
+    if text and isinstance(value, str):
+        try:
+            value = kind(value)
+            ok = value == value
+        except ValueError:
+            pass
+    if not ok or (low is not None and value < low) or (high is not None and value > high):
+        span = "" if low is None else f" in {low}..{high}" if high is not None else f" >= {low}"
+        raise ValueError(f"{where}: {key} is {value!r}, not {'an integer' if kind is int else 'a number'}{span}; "
+                         "rewrite the file or leave the run out")
+    return kind(value)
+
+
 def _is_evaluation(data: dict) -> bool:
     return isinstance(data.get("per_goal"), dict) and "task" in data
 
@@ -109,7 +128,9 @@ def _curve(run: Path) -> list:
     if not path.exists():
         return []
     with open(path) as f:
-        return [(int(r["step"]), float(r["mean"])) for r in csv.DictReader(f) if r.get("mean")]
+        return [(_number(r.get("step"), path, f"row {i + 2} step", int, 0, text=True),
+                 _number(r["mean"], path, f"row {i + 2} mean", float, 0, 1, text=True))
+                for i, r in enumerate(csv.DictReader(f)) if r.get("mean")]
 
 
 # config keys that do not change what a run learns or how it is scored, or that the group key holds already
@@ -119,7 +140,7 @@ NOT_SETTINGS = {"seed", "threads", "device", "deterministic", "compile", "log_ev
                 "dataset_seeds", "task", "algo", "agent_conf", "steps", "batch_size"}
 
 
-def _settings(config: dict) -> dict:
+def _settings(config: dict, run: Path | None = None) -> dict:
     """The run's settings that two seeds of one experiment share: train settings and the algorithm's (flat)."""
     out = {}
     for key, value in config.items():
@@ -127,7 +148,38 @@ def _settings(config: dict) -> dict:
             out.update(value)
         elif key not in NOT_SETTINGS:
             out[key] = value
+    if isinstance(out.get("dataset"), str):
+        out["dataset"] = _dataset_file(out["dataset"], run)
     return json.loads(json.dumps(out, default=str))  # tuples and lists alike
+
+
+def _dataset_file(dataset: str, run: Path | None) -> str:
+    """A dataset path as one spelling: ``data/x.hdf5`` and ``/home/me/data/x.hdf5`` are one setting. A relative
+    path is relative to where `mango train` ran: here, or else the nearest folder above the run that holds it;
+    a task name, or a file found nowhere, stays as written."""
+    path = Path(dataset).expanduser()
+    if path.is_absolute() or not path.suffix:  # a task name has no suffix
+        return str(path.resolve()) if path.is_absolute() else dataset
+    for base in (Path.cwd(), *(Path(run).resolve().parents if run is not None else ())):
+        if (base / path).is_file():
+            return str((base / path).resolve())
+    return dataset
+
+
+def _check_same_run(run: Path, config: dict, results: dict, evaluation: dict, eval_file: str):
+    """A run folder's config, checkpoint, final evaluation and run_goals JSON must be one run's, as `mango eval`
+    and `mango export` require of its config and checkpoint: a file copied in from another run would otherwise
+    be reported under this run's method without a word."""
+    final = results.get("final_eval") if isinstance(results.get("final_eval"), dict) else {}
+    for where, data in ((eval_file, evaluation), (f"{run / 'results.json'} (final evaluation)", final)):
+        for key, want in (("policy", config.get("algo")), ("agent_conf", config.get("agent_conf"))):
+            if data.get(key) is not None and want is not None and data[key] != want:
+                raise ValueError(f"{where} is of {key} {data[key]!r}, but {run / 'config.json'} says {want!r}; the "
+                                 "folder mixes files of two runs: put each back in its own run folder")
+    if (run / "checkpoint.pt").is_file():
+        from baselines.checkpoints import check_run_folder, read_checkpoint  # torch: only where a checkpoint is
+
+        check_run_folder(run, read_checkpoint(run))
 
 
 def _sweep_cell(run: Path) -> dict | None:
@@ -187,11 +239,26 @@ def load_entry(path) -> Entry:
         if evaluation["task"] != config.get("task"):
             raise ValueError(f"{eval_file} evaluates {evaluation['task']} but {run} trained on {config.get('task')}; "
                              "a row of the report is one task: evaluate the run on its own task")
+        _check_same_run(run, config, results, evaluation, eval_file)
     method = _method(config) if config else str(evaluation.get("policy", ""))
     if method not in known_methods():
         raise ValueError(f"{eval_file}: unknown method {method!r}; the report knows {', '.join(known_methods())}")
-    per_goal = {int(k): float(v) for k, v in evaluation["per_goal"].items()}
+    per_goal = {_number(k, eval_file, "a per_goal key (goal number)", int, 1, text=True):
+                _number(v, eval_file, f"per_goal[{k!r}]", float, 0, 1) for k, v in evaluation["per_goal"].items()}
+    if not per_goal:
+        raise ValueError(f"{eval_file}: per_goal is empty; rewrite the file or leave the run out")
+    results_file = run / "results.json" if run is not None else None
     wall = results.get("train_wall_s")
+    wall = None if wall is None else _number(wall, results_file, "train_wall_s", float, 0)
+    for key in ("step", "batch_size"):
+        if results.get(key) is not None:
+            results[key] = _number(results[key], results_file, key, int, 0)
+    for key in ("mean", "task_success"):
+        if evaluation.get(key) is not None:
+            evaluation[key] = _number(evaluation[key], eval_file, key, float, 0, 1)
+    for key in ("episodes", "max_steps"):
+        if evaluation.get(key) is not None:
+            evaluation[key] = _number(evaluation[key], eval_file, key, int, 0)
     status = _sweep_cell(run) if run is not None else None
     curve = _curve(run) if run is not None else []
     if run is not None and results.get("step") is not None and evaluation.get("mean") is not None:
@@ -208,9 +275,9 @@ def load_entry(path) -> Entry:
         seed=config.get("seed", evaluation.get("seed")),
         steps=results.get("step") if run is not None else None,
         batch_size=results.get("batch_size", config.get("batch_size")) if run is not None else None,
-        train_wall_s=None if wall is None else float(wall),
+        train_wall_s=wall,
         machine=str(results.get("machine", "unknown")) if run is not None else "-",
-        curve=curve, settings=_settings(config), code=code_label(status) if status else "-")
+        curve=curve, settings=_settings(config, run), code=code_label(status) if status else "-")
 
 
 def load_sweep(folder) -> tuple[list[Entry], list[str]]:
