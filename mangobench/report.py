@@ -174,7 +174,7 @@ def _check_same_run(run: Path, config: dict, results: dict, evaluation: dict, ev
     for where, data in ((eval_file, evaluation), (f"{run / 'results.json'} (final evaluation)", final)):
         for key, want in (("policy", config.get("algo")), ("agent_conf", config.get("agent_conf"))):
             if data.get(key) is not None and want is not None and data[key] != want:
-                raise ValueError(f"{where} is of {key} {data[key]!r}, but {run / 'config.json'} says {want!r}; the "
+                raise ValueError(f"{where} has {key} {data[key]!r}, but {run / 'config.json'} says {want!r}; the "
                                  "folder mixes files of two runs: put each back in its own run folder")
     if (run / "checkpoint.pt").is_file():
         from baselines.checkpoints import check_run_folder, read_checkpoint  # torch: only where a checkpoint is
