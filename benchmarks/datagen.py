@@ -11,6 +11,7 @@ The default task is the ant one when the ant expert checkpoint exists, else poin
 """
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -23,6 +24,7 @@ import numpy as np
 
 from mango_loco import datagen, oracle, tasks
 from mango_core.blas import single_threaded_blas
+from mangobench.commands import OneLineErrorParser, nonnegative_int, positive_int, run_script
 
 
 def raw_rate(env, steps: int) -> float:
@@ -42,14 +44,14 @@ def policy_rate(episode_fn, env, guide, controller, kind: str, steps: int, noise
     return steps / (time.perf_counter() - t)
 
 
-def main():
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--name", default=None)
-    p.add_argument("--episodes", type=int, default=4, help="episodes per datagen repeat (+10%% val, at least 0)")
-    p.add_argument("--steps", type=int, default=501)
-    p.add_argument("--repeats", type=int, default=3)
+def main(argv=None):
+    p = OneLineErrorParser(prog="datagen.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--name", default=None, choices=tasks.LOCO_TASKS, metavar="TASK", help="a locomotion task")
+    p.add_argument("--episodes", type=positive_int, default=4, help="episodes per datagen repeat (+10%% val, at least 0)")
+    p.add_argument("--steps", type=positive_int, default=501)
+    p.add_argument("--repeats", type=positive_int, default=3)
     p.add_argument("--expert", default=None)
-    args = p.parse_args()
+    args = p.parse_args(argv)
     name = args.name
     if name is None:
         has_expert = oracle.expert_checkpoint(args.expert).is_file()
@@ -75,4 +77,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main, "datagen.py"))

@@ -10,6 +10,7 @@ maps, alternating, with the mean pixel difference between the two.
 """
 
 import argparse
+import sys
 import time
 
 from mango_core.process_setup import prepare_entry_point
@@ -19,6 +20,7 @@ prepare_entry_point()  # before anything imports mujoco
 import numpy as np
 
 from mango_loco import make_env, tasks
+from mangobench.commands import OneLineErrorParser, positive_int, run_script
 
 
 def time_raw(env, actions):
@@ -41,12 +43,12 @@ def time_wrapped(env, actions):
     return len(actions) / (time.perf_counter() - t)
 
 
-def main():
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--steps", type=int, default=3000)
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--frames", type=int, default=10, help="frames timed per renderer")
-    args = p.parse_args()
+def main(argv=None):
+    p = OneLineErrorParser(prog="env_step.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--steps", type=positive_int, default=3000)
+    p.add_argument("--repeats", type=positive_int, default=5)
+    p.add_argument("--frames", type=positive_int, default=10, help="frames timed per renderer")
+    args = p.parse_args(argv)
     cases = [("antmaze-medium-navigate-v0", "2x4"), ("antmaze-medium-navigate-v0", "4x2"),
              ("antsoccer-arena-navigate-v0", "2x4"), ("pointmaze-medium-navigate-v0", "2x1")]
     print(f"{'task':30s} {'conf':5s} {'raw steps/s':>12s} {'multi-agent':>12s} {'ratio':>6s} {'overhead':>9s}")
@@ -99,4 +101,4 @@ def time_frames(env, frames):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main, "env_step.py"))

@@ -17,12 +17,15 @@ Then, with the device tool: ``run(command="benchmarks/gpu_check.sh", carry=["gpu
 from __future__ import annotations
 
 import argparse
+import shutil
 import subprocess
 import sys
 from importlib.metadata import version
 from pathlib import Path
 
+from mango_core.io import check_folder_path
 from mango_manip.dataset_files import find_file, read_episodes, write_episodes
+from mangobench.commands import OneLineErrorParser, positive_int, run_script
 
 CARRY_LIMIT = 64 * 2**20  # what travels: the working tree plus the carried paths
 
@@ -54,15 +57,25 @@ def tracked_bytes() -> int:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--episodes", type=int, default=100, help="lift-barrier training episodes to bring (default 100)")
+    p = OneLineErrorParser(prog="gpu_bundle.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=positive_int, default=100, help="lift-barrier training episodes to bring (default 100)")
     p.add_argument("--out", type=Path, default=Path("gpu_bundle"))
     p.add_argument("--no-wheels", action="store_true", help="leave diffusers out (DP is then skipped there)")
     args = p.parse_args(argv)
-    if args.episodes < 1:
-        p.error("--episodes must be >= 1")
+    check_folder_path(args.out, "--out")
+    source = find_file("lift-barrier")  # a missing dataset is said before anything is made
+    made = not args.out.exists()
+    try:
+        return _bundle(args, source)
+    except BaseException:
+        if made:  # a failed bundle leaves no half-made folder for gpu_check.sh to carry
+            shutil.rmtree(args.out, ignore_errors=True)
+        raise
+
+
+def _bundle(args, source: Path) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
-    data = subset_dataset(find_file("lift-barrier"), args.out / "lift-barrier.hdf5", args.episodes)
+    data = subset_dataset(source, args.out / "lift-barrier.hdf5", args.episodes)
     print(f"{data}: {data.stat().st_size / 2**20:.1f} MiB ({args.episodes} episodes)")
     if not args.no_wheels:
         wheel = download_wheel("diffusers", args.out / "wheels")
@@ -75,4 +88,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main, "gpu_bundle.py"))

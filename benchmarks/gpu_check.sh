@@ -20,7 +20,10 @@ DEVICE=cuda
 TINY=0
 while [ $# -gt 0 ]; do
   case "$1" in
-    --device) DEVICE=$2; shift 2 ;;
+    --device)
+      [ $# -ge 2 ] && [ -n "$2" ] && [ "${2#-}" = "$2" ] \
+        || { echo "gpu_check.sh: --device needs a value: cpu or cuda (see gpu_check.sh --help)" >&2; exit 2; }
+      DEVICE=$2; shift 2 ;;
     --tiny) TINY=1; shift ;;
     -h|--help) sed -n '2,16p' "$0"; exit 0 ;;
     *) echo "gpu_check.sh: unknown argument $1 (use --device cpu|cuda, --tiny)" >&2; exit 2 ;;

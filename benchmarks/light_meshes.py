@@ -9,6 +9,7 @@ either model measured in the same run; the PNG shows a few states side by side (
 """
 
 import argparse
+import sys
 import time
 
 from mango_core.process_setup import prepare_entry_point
@@ -20,6 +21,7 @@ import numpy as np
 import mango_manip
 from mango_manip.datagen import DEFAULT_JITTER, DEFAULT_NOISE, episode_seed
 from mango_manip.expert import make_expert
+from mangobench.commands import OneLineErrorParser, positive_int, run_script
 
 
 def dataset_states(env, n, every=6):
@@ -48,10 +50,16 @@ def views(env, states):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--states", type=int, default=120)
+    from mango_core.io import check_writable_file
+
+    p = OneLineErrorParser(prog="light_meshes.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--states", type=positive_int, default=120)
     p.add_argument("--png", default=None, help="write a side-by-side PNG here")
     a = p.parse_args(argv)
+    if a.png is not None:
+        check_writable_file(a.png, "--png")  # before the renders, not after them
+        if not a.png.lower().endswith(".png"):
+            p.error(f"--png {a.png}: the file name must end in .png")
     rows = []
     for name in mango_manip.TASKS:
         full = mango_manip.make_env(name, goals=False, light=False)
@@ -82,4 +90,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main, "light_meshes.py"))

@@ -13,6 +13,7 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 
 from mango_core.process_setup import prepare_entry_point
@@ -101,13 +102,19 @@ def print_summary(out: dict, eval_episodes: int, eval_max_steps: int) -> None:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    from mango_manip.tasks import task_spec
+    from mangobench.commands import OneLineErrorParser, nonnegative_int, positive_int
+
+    p = OneLineErrorParser(prog="manip_step.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--name", default="lift-barrier", choices=mango_manip.TASKS)
-    p.add_argument("--steps", type=int, default=200)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--eval-episodes", type=int, default=4, help="episodes of each evaluation rate (0: skip them)")
-    p.add_argument("--eval-max-steps", type=int, default=100)
+    p.add_argument("--steps", type=positive_int, default=200)
+    p.add_argument("--repeats", type=positive_int, default=3)
+    p.add_argument("--eval-episodes", type=nonnegative_int, default=4, help="episodes of each evaluation rate (0: skip them)")
+    p.add_argument("--eval-max-steps", type=positive_int, default=100)
     a = p.parse_args(argv)
+    horizon = task_spec(a.name).horizon
+    if a.eval_max_steps > horizon:
+        p.error(f"--eval-max-steps {a.eval_max_steps}: a {a.name} episode lasts at most {horizon} steps")
 
     env = mango_manip.make_env(a.name, goals=False)
     env.reset(seed=0)
@@ -136,4 +143,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    from mangobench.commands import run_script
+
+    sys.exit(run_script(main, "manip_step.py"))

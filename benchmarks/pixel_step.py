@@ -207,3 +207,12 @@ def print_summary(times: dict, precision: str, batches, algos, dp_batch: int) ->
         t = statistics.median(times[("ihiql", 256, precision)])
         print(f"target: two-agent pixel IHIQL at batch 256 <= 5.5 s in bf16; {precision}: {t:.2f} s "
               f"({'met' if t <= 5.5 else 'not met'})")
+
+
+if __name__ == "__main__":  # this benchmark's options are train_step.py's: run it as `train_step.py --pixels`
+    import sys
+
+    import train_step
+    from mangobench.commands import run_script
+
+    sys.exit(run_script(lambda argv: train_step.main(["--pixels", *argv]), "pixel_step.py", sys.argv[1:]))

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 
 import numpy as np
@@ -34,11 +35,13 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from baselines import runtime
+from baselines.algos import ALGOS
 from baselines.common import Spec
-from baselines.config import check_precision
+from baselines.config import PRECISIONS, check_precision
 from baselines.ihiql import IHIQL, IHIQLConfig
 from baselines.sampler import GoalSampler
 from mango_core.multiagent_dataset import MultiAgentDataset
+from mangobench.commands import OneLineErrorParser, positive_int, run_script
 
 CONFS = {"2x4": (2, 21, 4), "4x2": (4, 17, 2)}  # agents, local obs dim, local action dim (Table 1)
 
@@ -128,9 +131,32 @@ def breakdown(agent, sampler, batch_size, steps):
     return {k: statistics.median(v) for k, v in phases.items()}
 
 
-def parse_args():
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--steps", type=int, default=5, help="timed steps per variant per round")
+def _listed(parse_item):
+    """A comma-list argument checked item by item when parsed; the text is kept (the benchmark splits it)."""
+    def parse(text):
+        items = [x.strip() for x in text.split(",") if x.strip()]
+        if not items:
+            raise argparse.ArgumentTypeError(f"expected a comma list, got {text!r}")
+        for item in items:
+            parse_item(item)
+        return text
+
+    return parse
+
+
+def _algo(name):
+    if name not in ALGOS:
+        raise argparse.ArgumentTypeError(f"unknown algorithm {name!r}; choose among {', '.join(ALGOS)}")
+
+
+def _precision(name):
+    if name not in PRECISIONS:
+        raise argparse.ArgumentTypeError(f"unknown precision {name!r}; choose among {', '.join(PRECISIONS)}")
+
+
+def parse_args(argv=None):
+    p = OneLineErrorParser(prog="train_step.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--steps", type=positive_int, default=5, help="timed steps per variant per round")
     p.add_argument("--repeats", type=int, default=3, help="interleaved rounds; figures are medians over rounds")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
@@ -138,16 +164,17 @@ def parse_args():
     p.add_argument("--cpu-time", action="store_true",
                    help="time steps by this process's CPU time instead of wall time: with --threads 1 on a busy "
                         "machine this measures the work per step, unaffected by other jobs' share of the cores")
-    p.add_argument("--precision", default="fp32,bf16",
+    p.add_argument("--precision", default="fp32,bf16", type=_listed(_precision),
                    help="comma list of fp32, bf16: the training precisions to time (default both)")
     p.add_argument("--pixels", action="store_true",
                    help="time the pixel steps of every baseline (Table 6 manipulation) and DP instead; see pixel_step.py")
-    p.add_argument("--pixel-batches", default="256,64", help="with --pixels: comma list of batch sizes")
-    p.add_argument("--algos", default=None,
+    p.add_argument("--pixel-batches", default="256,64", type=_listed(positive_int),
+                   help="with --pixels: comma list of batch sizes")
+    p.add_argument("--algos", default=None, type=_listed(_algo),
                    help="instead: comma list of algorithms (e.g. ihiql,gcomiga,gcomar) timed at Table 6's locomotion "
                         "config (2x4, batch 1024, 3 x 512), interleaved, with ratios to the first; with --pixels: "
                         "the algorithms timed (default all)")
-    p.add_argument("--dp-batch", type=int, default=64, help="with --pixels: DP's batch (its preset: 64)")
+    p.add_argument("--dp-batch", type=positive_int, default=64, help="with --pixels: DP's batch (its preset: 64)")
     p.add_argument("--tiny", action="store_true",
                    help="shrink every network and batch: a smoke run of the benchmark itself (gpu_check.sh --tiny "
                         "on a CPU); its figures measure nothing")
@@ -156,7 +183,11 @@ def parse_args():
                         "one; its first step, which compiles, is timed apart")
     p.add_argument("--glibc-default-malloc", action="store_true",
                    help="do not apply baselines.runtime.keep_freed_memory (for A/B runs in separate processes)")
-    return p.parse_args()
+    args = p.parse_args(argv)
+    for flag, value, low in (("--repeats", args.repeats, 1), ("--threads", args.threads, 0)):
+        if value < low:
+            p.error(f"argument {flag}: must be >= {low}, got {value}")
+    return args
 
 
 def setup(args):
@@ -313,8 +344,8 @@ def compare_algos(algos, precisions, steps, repeats, tiny=False):
             print(f"{algo:10s} {precision}: {sps:6.2f} steps/s  ({sps / ref:.2f}x {algos[0]}'s; 1M steps: {1e6 / sps / 3600:.1f} h)")
 
 
-def main():
-    args = parse_args()
+def main(argv=None):
+    args = parse_args(argv)
     precisions = [check_precision(x.strip()) for x in args.precision.split(",") if x.strip()]
     setup(args)
     if args.pixels:
@@ -350,4 +381,4 @@ DEVICE = torch.device("cpu")
 CLOCK = time.perf_counter
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main, "train_step.py"))

@@ -15,6 +15,7 @@ import os
 import sys
 
 from mango_core.process_setup import prepare_entry_point
+from mangobench.commands import OneLineErrorParser
 
 # subcommand -> module; later issues add their line here.
 COMMANDS = {
@@ -32,11 +33,6 @@ COMMANDS = {
     "stills": "mangobench.commands.stills",
     "devdata": "mangobench.commands.devdata",
 }
-
-
-class OneLineErrorParser(argparse.ArgumentParser):
-    def error(self, message):  # one line, not argparse's usage dump
-        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:

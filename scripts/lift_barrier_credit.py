@@ -18,6 +18,8 @@ the next goal's image sooner or later, the agent might have acted otherwise.
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
 from mango_core.process_setup import prepare_entry_point
 
@@ -26,6 +28,7 @@ prepare_entry_point()  # before anything imports mujoco
 import numpy as np  # noqa: E402
 
 RAISED, LEVEL = 0.10, 0.04  # m: the task's LIFT_HEIGHT and LEVEL_TOL
+DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "assets" / "manip" / "lift-barrier-ihiql.pt"
 OLD_XY_TOL, OLD_DOCK_Z_TOL = 0.025, 0.02  # the old dock's tolerances (m)
 
 
@@ -92,20 +95,32 @@ def record(policy, episodes: int, seed: int = 0, max_steps: int = 250, exclude_s
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", default="assets/manip/lift-barrier-ihiql.pt")
-    p.add_argument("--episodes", type=int, default=20)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-steps", type=int, default=250)
+    from mangobench.commands import OneLineErrorParser, nonnegative_int, positive_int
+
+    p = OneLineErrorParser(prog="lift_barrier_credit.py", description=__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="a lift-barrier run folder or checkpoint "
+                   "(default: the repository's assets/manip/lift-barrier-ihiql.pt, wherever this runs from)")
+    p.add_argument("--episodes", type=positive_int, default=20)
+    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--max-steps", type=positive_int, default=250)
     p.add_argument("--save-states", default=None, help="write each episode's states to this .npz")
     args = p.parse_args(argv)
     import mango_manip
     from baselines.checkpoints import load_agent
     from eval.policies import policy_for
-    from mango_core.io import atomic_path
+    from mango_core.io import atomic_path, check_writable_file
     from mango_manip.tasks import task_spec
 
+    horizon = task_spec("lift-barrier").horizon
+    if args.max_steps > horizon:
+        raise ValueError(f"--max-steps {args.max_steps}: a lift-barrier episode lasts at most {horizon} steps")
+    if args.save_states:
+        check_writable_file(args.save_states, "--save-states")  # before the episodes, not after them
     agent, config, _ = load_agent(args.checkpoint)
+    if config.get("task") != "lift-barrier":  # the goals and the bar's state below are lift-barrier's
+        raise ValueError(f"--checkpoint {args.checkpoint} holds a {config.get('task')} agent; this script evaluates "
+                         "lift-barrier agents: pass a lift-barrier run")
     policy = policy_for(agent, config["agents"], config["action_dims"])
     seeds, credited, clips = record(policy, args.episodes, args.seed, args.max_steps, config.get("dataset_seeds", ()))
     if args.save_states:
@@ -128,4 +143,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    from mangobench.commands import run_script
+
+    sys.exit(run_script(main, "lift_barrier_credit.py"))

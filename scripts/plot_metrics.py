@@ -16,6 +16,7 @@ import csv
 import sys
 from pathlib import Path
 
+FORMATS = (".png", ".pdf", ".svg", ".jpg")  # --out's suffix: the formats matplotlib writes by name
 DEFAULT_KEYS = ("low_actor/ess", "high_actor/ess", "low_actor/at_cap", "high_actor/at_cap", "high_actor/mse",
                 "value/v_mean", "value/v_min")
 
@@ -26,14 +27,27 @@ def read_metrics(run: Path, max_step: int | None = None) -> dict[str, list[tuple
     if not path.is_file():
         raise ValueError(f"{run}: no metrics.csv; pass a `mango train --out` folder")
     curves: dict[str, list[tuple[int, float]]] = {}
-    with open(path) as f:
-        for row in csv.DictReader(f):
-            if max_step is not None and int(row["step"]) > max_step:
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        if "step" not in (reader.fieldnames or ()):
+            raise ValueError(f"{path}: no 'step' column (columns: {', '.join(reader.fieldnames or ()) or 'none'}); "
+                             "pass a `mango train --out` folder, whose metrics.csv has one")
+        for line, row in enumerate(reader, start=2):
+            step = _cell(row["step"], path, line, "step", int)
+            if max_step is not None and step > max_step:
                 continue
             for key, value in row.items():
-                if key != "step" and value not in ("", None):
-                    curves.setdefault(key, []).append((int(row["step"]), float(value)))
+                if key not in ("step", None) and value not in ("", None):
+                    curves.setdefault(key, []).append((step, _cell(value, path, line, key, float)))
     return curves
+
+
+def _cell(text, path: Path, line: int, key: str, kind):
+    try:
+        return kind(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}, line {line}: {key} is {text!r}, not {'an integer' if kind is int else 'a number'}; "
+                         "rewrite the file or leave the run out") from None
 
 
 def plot(runs, labels, keys, out: Path, max_step: int | None = None) -> Path:
@@ -69,21 +83,31 @@ def plot(runs, labels, keys, out: Path, max_step: int | None = None) -> Path:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    """The command: bad input is one line and exit code 2 (``mangobench.commands.run_script``)."""
+    from mangobench.commands import run_script
+
+    return run_script(_command, "plot_metrics.py", argv)
+
+
+def _command(argv) -> int:
+    from mango_core.io import check_writable_file
+    from mangobench.commands import OneLineErrorParser, nonnegative_int
+
+    p = OneLineErrorParser(prog="plot_metrics.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", type=Path, help="run folders (mango train --out)")
     p.add_argument("--keys", default=",".join(DEFAULT_KEYS), help="comma list of metrics.csv columns")
     p.add_argument("--labels", default=None, help="comma list, one per run (default: the folder names)")
-    p.add_argument("--out", type=Path, default=Path("metrics.png"))
-    p.add_argument("--max-step", type=int, default=None, help="plot steps up to this one (a long run beside a short one)")
+    p.add_argument("--out", type=Path, default=Path("metrics.png"), help=f"the image ({', '.join(FORMATS)})")
+    p.add_argument("--max-step", type=nonnegative_int, default=None,
+                   help="plot steps up to this one (a long run beside a short one)")
     args = p.parse_args(argv)
     labels = args.labels.split(",") if args.labels else [r.name for r in args.runs]
     if len(labels) != len(args.runs):
         p.error(f"--labels gives {len(labels)} names for {len(args.runs)} runs")
-    try:
-        print(plot(args.runs, labels, [k.strip() for k in args.keys.split(",") if k.strip()], args.out, args.max_step))
-    except ValueError as exc:
-        print(f"plot_metrics.py: {exc}", file=sys.stderr)
-        return 2
+    check_writable_file(args.out, "--out")  # a folder, or a file in the way: before any run is read
+    if args.out.suffix.lower() not in FORMATS:  # matplotlib would add .png to `--out plots` without a word
+        p.error(f"--out {args.out}: name the image with one of {', '.join(FORMATS)}")
+    print(plot(args.runs, labels, [k.strip() for k in args.keys.split(",") if k.strip()], args.out, args.max_step))
     return 0
 
 

@@ -1,8 +1,28 @@
-"""Subcommands of the `mango` CLI (see mangobench/cli.py for the contract), and the argument types they
-share: numbers are range-checked when the command line is parsed, so a bad value is a one-line error
-naming its flag before any work starts."""
+"""Subcommands of the `mango` CLI (see mangobench/cli.py for the contract), and what they share with the
+scripts and benchmarks, which are commands too: the one-line argument parser, argument types (numbers are
+range-checked when the command line is parsed, so a bad value is a one-line error naming its flag before any
+work starts), and ``run_script``, the CLI's error contract for a script's ``main``."""
 
 import argparse
+import sys
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    def error(self, message):  # one line, not argparse's usage dump
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+def run_script(main, prog: str, argv=None) -> int:
+    """``main(argv)`` of a script or benchmark under the CLI's contract: bad input (``ValueError``,
+    ``FileNotFoundError``) is one line, ``PROG: error: ...``, and exit code 2; Ctrl-C is exit code 130."""
+    try:
+        return int(main(argv) or 0)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
 
 
 def _number(kind, low, inclusive=True):
