@@ -199,7 +199,7 @@ def _evaluation_of_run(run: Path, results: dict) -> tuple[dict, str]:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError):
             continue
         if isinstance(data, dict) and _is_evaluation(data):
-            found.append((int(data.get("episodes", 0)), path.stat().st_mtime, data, path.name))
+            found.append((_number(data.get("episodes", 0), path, "episodes", int, 0), path.stat().st_mtime, data, path.name))
     if found:
         _, _, data, name = max(found, key=lambda x: x[:2])
         return data, name
