@@ -24,7 +24,7 @@ from importlib.metadata import version
 from pathlib import Path
 
 from mango_core.io import check_folder_path
-from mango_manip.dataset_files import find_file, read_episodes, write_episodes
+from mango_manip.dataset_files import find_file, load, read_episodes, write_episodes
 from mangobench.commands import OneLineErrorParser, positive_int, run_script
 
 CARRY_LIMIT = 64 * 2**20  # what travels: the working tree plus the carried paths
@@ -63,7 +63,8 @@ def main(argv=None):
     p.add_argument("--no-wheels", action="store_true", help="leave diffusers out (DP is then skipped there)")
     args = p.parse_args(argv)
     check_folder_path(args.out, "--out")
-    source = find_file("lift-barrier")  # a missing dataset is said before anything is made
+    source = find_file("lift-barrier")  # a missing or damaged dataset is said before anything is made
+    load(source, "lift-barrier")
     made = not args.out.exists()
     try:
         return _bundle(args, source)
