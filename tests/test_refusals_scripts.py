@@ -203,3 +203,27 @@ def test_gpu_check_device_needs_a_value(argv, tmp_path):
     err = out.stderr.strip()
     assert out.returncode == 2 and err == "gpu_check.sh: --device needs a value: cpu or cuda (see gpu_check.sh --help)", err
     assert tree(tmp_path) == []
+
+
+# ---------------------------------------------------------------------------------------- eval/run_goals.py
+
+
+@pytest.mark.parametrize("task,per_goal", [("lift-barrier", ""), ("pointmaze-medium-navigate-v0", " per goal")])
+def test_run_goals_records_at_most_the_episodes_it_runs_and_says_so_before_the_work(task, per_goal, tmp_path,
+                                                                                     monkeypatch, capsys):
+    import eval.evaluator as evaluator_module
+    from mangobench.commands.evaluate import main as run_goals
+
+    seen = {}
+
+    def evaluate(policy, task, conf, episodes, seed, envs, video_dir, recorded, *args, **kwargs):
+        seen.update(said=capsys.readouterr().out, episodes=episodes, recorded=recorded)
+        raise ValueError("stopped before the evaluation")
+
+    monkeypatch.setattr(evaluator_module, "evaluate", evaluate)
+    videos = tmp_path / "videos"
+    assert run_goals(["--policy", "random", "--task", task, "--episodes", "1", "--video-dir", str(videos),
+                      "--video-episodes", "3"]) == 2
+    assert seen == {"said": f"recording 1 episode{per_goal}: --video-episodes 3 is more than --episodes 1\n",
+                    "episodes": 1, "recorded": 1}
+    assert not videos.exists()
