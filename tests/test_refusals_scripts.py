@@ -57,18 +57,19 @@ def credit_script():
     (["--max-steps", 600], ["--max-steps 600: a lift-barrier episode lasts at most 500 steps"]),
     (["--checkpoint", "missing.pt"], ["no checkpoint at missing.pt"]),
     (["--checkpoint", "garbage.pt"], ["garbage.pt is not a readable checkpoint"]),
+    (["--save-states", "garbage.pt/states.npz"], ["--save-states garbage.pt/states.npz: garbage.pt is a file"]),
 ])
 def test_lift_barrier_credit_refuses_bad_arguments_before_the_episodes(argv, needles, credit_script, tmp_path,
                                                                        monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "garbage.pt").write_bytes(np.random.default_rng(0).bytes(512))
-    monkeypatch.setattr(credit_script, "credit", no_work)
+    monkeypatch.setattr(credit_script, "record", no_work)
     refused_by(credit_script.main, "lift_barrier_credit.py", argv, capsys, *needles)
     assert tree(tmp_path) == ["garbage.pt"]
 
 
 def test_lift_barrier_credit_refuses_another_tasks_agent(credit_script, finished_run, monkeypatch, capsys):  # noqa: F811
-    monkeypatch.setattr(credit_script, "credit", no_work)
+    monkeypatch.setattr(credit_script, "record", no_work)
     refused_by(credit_script.main, "lift_barrier_credit.py", ["--checkpoint", finished_run], capsys,
                "holds a pointmaze-medium-navigate-v0 agent", "evaluates lift-barrier agents")
 
@@ -77,13 +78,14 @@ def test_lift_barrier_credit_finds_its_default_agent_from_any_folder(credit_scri
     monkeypatch.chdir(tmp_path)
     called = {}
 
-    def credit(policy, episodes, seed, max_steps, exclude):
+    def record(policy, episodes, seed, max_steps, exclude):
         called.update(episodes=episodes, max_steps=max_steps)
-        return [(5, 20, 20, 0.15, 5)]
+        raise KeyboardInterrupt  # the agent loaded: the episodes would start here
 
-    monkeypatch.setattr(credit_script, "credit", credit)
-    assert credit_script.main(["--episodes", "1", "--max-steps", "500"]) is None
-    assert called == {"episodes": 1, "max_steps": 500}
+    monkeypatch.setattr(credit_script, "record", record)
+    with pytest.raises(KeyboardInterrupt):
+        credit_script.main(["--episodes", "1", "--max-steps", "500"])
+    assert called == {"episodes": 1, "max_steps": 500} and tree(tmp_path) == []
 
 
 # ---------------------------------------------------------------------------------------- plot_metrics.py
