@@ -11,10 +11,11 @@ import numpy as np
 _warned = set()  # (task, option) pairs already warned about: once each per process
 
 
-def reset_options(options, known: tuple[str, ...], task_name: str) -> dict:
+def reset_options(options, known: tuple[str, ...], task_name: str, stacklevel: int = 3) -> dict:
     """``options`` as a dict, after checking it is one (or None). Options the env does not read are passed on,
     as PettingZoo's ParallelEnv contract expects, but a typo would otherwise change nothing without a word:
-    each unknown one is warned about once."""
+    each unknown one is warned about once, at the line that called ``reset`` (``stacklevel`` counts from here:
+    3 for a plain ``reset``, one more per decorator around it)."""
     if options is not None and not isinstance(options, Mapping):
         raise TypeError(f"options must be a dict or None, got {type(options).__name__}: {options!r}")
     options = dict(options or {})
@@ -22,7 +23,7 @@ def reset_options(options, known: tuple[str, ...], task_name: str) -> dict:
     if unknown:
         _warned.update((task_name, k) for k in unknown)
         warnings.warn(f"reset options {unknown} are not used by {task_name} and are ignored; "
-                      f"it reads {', '.join(known)}", stacklevel=3)
+                      f"it reads {', '.join(known)}", stacklevel=stacklevel)
     return options
 
 

@@ -187,7 +187,7 @@ class BimanualEnv(ParallelEnv):
     @robosuite_quiet()
     def reset(self, seed=None, options=None):
         check_open(self._closed, "reset", self.task_name, "mango_manip.make_env")
-        options = reset_options(options, RESET_OPTIONS, self.task_name)
+        options = reset_options(options, RESET_OPTIONS, self.task_name, stacklevel=4)  # 4: robosuite_quiet's frame
         for key in ("goals", "sequential", "images"):
             if key in options and not isinstance(options[key], (bool, np.bool_)):
                 raise ValueError(f"options[{key!r}] must be True or False, got {options[key]!r}")

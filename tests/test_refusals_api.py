@@ -175,3 +175,14 @@ def test_the_quiet_scope_lets_errors_through_and_keeps_an_entry_points_filter():
         assert logger.filters == installed
     finally:
         logger.filters[:] = before
+
+
+def test_an_unknown_reset_option_is_warned_about_at_the_callers_line(arms, maze):  # noqa: F811
+    import warnings
+
+    for env in (arms, maze):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            env.reset(seed=0, options={**({"goals": False} if env is arms else {}), f"typo_{id(env)}": 1})
+        (warning,) = [w for w in caught if "reset options" in str(w.message)]
+        assert warning.filename == __file__, warning.filename  # not contextlib's, nor the env's
