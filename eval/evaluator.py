@@ -164,7 +164,7 @@ def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episode
     # those filmed, whose frames show both
     scripted = getattr(policy, "runs_beside_env", False)
     resets = [(s, SCRIPTED_RESET if scripted and i >= video_episodes else {"goal": 0}) for i, s in enumerate(seeds)]
-    outcomes, videos = run_episodes(pool, policy, resets, range(min(video_episodes, episodes)), manip_frame, bar)
+    outcomes, videos = run_episodes(pool, policy, resets, range(video_episodes), manip_frame, bar)
     report = GoalReport(info.task_name, "2x1arm", "manip", list(info.goal_names), seeds=seeds)
     for k in range(len(info.goal_names)):
         report.per_goal[k + 1] = [float(infos["agent_0"]["reached"][k]) for _, infos in outcomes]
@@ -209,6 +209,7 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
     enough to repay their start, ``env_pool.workers_pay``; 0: in this process)."""
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    video_episodes = min(video_episodes, episodes)  # an episode not run has no frames to write
     family = family_of(task)
     at_once = episodes * (len(goal_ids) if goal_ids else LOCO_GOALS) if family == "loco" else episodes
     if workers is None and not workers_pay(task, at_once, max_steps, getattr(policy, "runs_beside_env", False)):

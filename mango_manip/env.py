@@ -28,12 +28,14 @@ from .tasks import task_spec
 AGENTS = ("agent_0", "agent_1")
 PROPRIO_DIM = 23  # joint qpos 7, joint qvel 7, finger qpos 2, gripper-site position 3, quaternion (wxyz) 4
 RESET_OPTIONS = ("goal", "sequential", "goals", "images")
-MAX_IMAGE_SIZE = 1024  # pixels per side of an agent camera (the tasks' is 64; each goal image is kept per seed)
-MAX_RENDER_SIDE = 4096  # pixels: beyond what GL renderbuffers are sure to take
 
 
 def _is_int(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool)  # True is an int to Python only
+
+
+MAX_IMAGE_SIZE = 1024  # pixels per side of an agent camera (the tasks' is 64; each goal image is kept per seed)
+MAX_RENDER_SIDE = 4096  # pixels: beyond what GL renderbuffers are sure to take
 
 
 class BimanualEnv(ParallelEnv):
@@ -42,7 +44,6 @@ class BimanualEnv(ParallelEnv):
     @robosuite_quiet()  # robosuite's set-up advice and controller warnings, from Python as from the CLI
     def __init__(self, name, image_size=64, render_size=(256, 256), proprio=False, effects=False, goals=True,
                  max_episode_steps=None, light=True):
-        self._closed = False
         spec = task_spec(name)
         max_episode_steps = spec.horizon if max_episode_steps is None else max_episode_steps
         if not (_is_int(max_episode_steps) and 1 <= max_episode_steps <= spec.horizon):
@@ -78,6 +79,7 @@ class BimanualEnv(ParallelEnv):
         self.goal_images = None  # (5, 2, H, W, 3) uint8 for the current episode
         self.seed_value = None
         self._np_random = np.random.default_rng()
+        self._closed = False  # close() sets it: reset and step then say so
 
     def observation_space(self, agent):  # PettingZoo wants the same object each call: the dict's
         return self._obs_spaces[agent]
