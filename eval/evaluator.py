@@ -209,6 +209,7 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
     enough to repay their start, ``env_pool.workers_pay``; 0: in this process)."""
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    video_episodes = min(video_episodes, episodes)  # an episode not run has no frames to write
     family = family_of(task)
     at_once = episodes * (len(goal_ids) if goal_ids else LOCO_GOALS) if family == "loco" else episodes
     if workers is None and not workers_pay(task, at_once, max_steps, getattr(policy, "runs_beside_env", False)):

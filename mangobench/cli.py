@@ -15,6 +15,7 @@ import os
 import sys
 
 from mango_core.process_setup import prepare_entry_point
+from mangobench.commands import OneLineErrorParser
 
 # subcommand -> module; later issues add their line here.
 COMMANDS = {
@@ -34,11 +35,6 @@ COMMANDS = {
 }
 
 
-class OneLineErrorParser(argparse.ArgumentParser):
-    def error(self, message):  # one line, not argparse's usage dump
-        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineErrorParser(prog="mango", description="MangoBench: multi-agent goal-conditioned offline RL benchmark")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineErrorParser)
@@ -52,7 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    prepare_entry_point()  # offscreen GL and quiet robosuite logs; must precede any mujoco import
+    try:
+        prepare_entry_point("mango")  # offscreen GL and quiet robosuite logs; must precede any mujoco import
+    except SystemExit as exc:  # a bad MUJOCO_GL or MANGOBENCH_* variable: its one line is printed
+        return exc.code
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # argparse has printed its one line (or --help); callers get the exit code
