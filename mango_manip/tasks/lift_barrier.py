@@ -23,6 +23,7 @@ XY_TOL = 0.025
 OPEN_MIN = 0.06  # finger gap that counts as open (m)
 ACROSS_MAX = 0.5  # |cos| of the angle between the finger axis and the bar: the fingers within 30 deg of across it
 FIT_TOL = 0.003  # the bar's width may press this far into the pads (soft contacts) and still lie between them (m)
+CLAMP_GAP = 2 * BAR_HALF[0] + 0.006  # finger gap of fingers closed on the bar: its width, and a few mm (m)
 LIFT_HEIGHT = 0.10  # both ends raised by at least this (m)
 LEVEL_TOL = 0.04  # |z(end0) - z(end1)| while holding (m)
 HOLD_STEPS = 20  # consecutive lifted-and-level steps for *hold*
@@ -156,9 +157,11 @@ class LiftBarrier(TwoPandaTable):
         return self.around_region(i)
 
     def grab(self, i):
-        """Arm i holds the bar by its grasp region: both fingers touch the bar and are closed on it, with the
-        region between them (the fingertips alone may pinch it, above the pads)."""
-        return (self.gripper_opening(i) < OPEN_MIN and all(self.fingers_touch(i, self.grasp_geoms()))
+        """Arm i holds the bar by its grasp region: the fingers are closed on it (their gap within a few mm of
+        its width, the region between them) and touch it. One finger touching is enough: a held bar shifts
+        between the fingers and leaves one of them for a step now and then. The fingertips alone may pinch
+        it, above the pads."""
+        return (self.gripper_opening(i) < CLAMP_GAP and any(self.fingers_touch(i, self.grasp_geoms()))
                 and self.around_region(i))
 
     def lifted(self):
