@@ -61,6 +61,7 @@ PRECISIONS = ("fp32", "bf16")
 
 
 TRAIN_PRECISION = OneOf(PRECISIONS)
+OBSERVATIONS = ("pixels", "state")
 
 
 def setting(default, help: str, rule=None, type=None, **more):
@@ -81,6 +82,9 @@ class TrainConfig:
     saved. The defaults are Table 6's locomotion run; ``presets.py`` holds where a task or algorithm differs."""
 
     seed: int = setting(0, "seed of initialization, batch sampling and the evaluations' episodes", COUNT_OR_ZERO)
+    obs: str | None = setting(None, "what the agents observe: pixels (each agent's 64x64 camera; manipulation's "
+                              "default) or state (its proprioception and the objects' poses, the MLP encoder: "
+                              "docs/manipulation.md); locomotion datasets are state", OneOf(OBSERVATIONS), type=str)
     device: str = setting("cpu", "cpu or cuda")
     log_every: int = setting(1000, "log the losses every N steps (metrics.csv, TensorBoard)", COUNT)
     eval_every: int = setting(0, "evaluate every N steps (0: only at the end)", COUNT_OR_ZERO)

@@ -7,7 +7,9 @@ IHIQL/HIQL-CTDE AWR alpha 3 (10 on antmaze-explore), ICRL DDPG+BC alpha 0.1 (ant
 5 elites, actor coefficient / CQL alpha 0.5 / 5 (navigate), 0.7 / 1 (stitch), 1 / 1 (explore), 1 / 5
 (antsoccer). Manipulation: batch 256, 15000 steps (lift-barrier) / 38800
 (place-food), k = 10, ICRL with AWR alpha 3; every network reads the agents' 64x64 cameras through
-OGBench's ``impala_small`` encoder, with random crops on half the batches (``p_aug = 0.5``). Pointmaze (our
+OGBench's ``impala_small`` encoder, with random crops on half the batches (``p_aug = 0.5``), and IHIQL's low
+actor trains the goal representation (OGBench's pixel HIQL). From state (``obs="state"``, not in Table 6) the
+same budgets, the MLPs reading the state vectors as OGBench's state-based runs do. Pointmaze (our
 cheap development task, not in Table 6) uses the locomotion values.
 
 DP (not in Table 6) keeps Diffusion Policy's image defaults (``baselines.dp.DPConfig``: batch 64, AdamW 1e-4)
@@ -47,6 +49,7 @@ class TaskKind:
     family: str  # "antmaze", "antsoccer", "pointmaze" or "manip"
     maze: str  # the maze's size, or the manipulation task's name
     dataset_type: str  # navigate, stitch, explore ("" for manipulation)
+    pixels: bool = False  # the agents observe their cameras (manipulation's default)
 
     @property
     def manip(self) -> bool:
@@ -92,7 +95,7 @@ def hiql_ctde_preset(kind: TaskKind) -> tuple[dict, dict]:
 
 def ihiql_preset(kind: TaskKind) -> tuple[dict, dict]:
     train, agent = hiql_ctde_preset(kind)
-    if kind.manip:  # OGBench's pixel HIQL recipe; HIQL-CTDE's local phi gets it already
+    if kind.pixels:  # OGBench's pixel HIQL recipe; HIQL-CTDE's local phi gets it already
         agent["low_actor_rep_grad"] = True
     return train, agent
 
@@ -117,11 +120,23 @@ PRESETS = {"gcmbc": shared_preset, "icrl": icrl_preset, "ihiql": ihiql_preset, "
            "gcomiga": shared_preset, "gcomar": gcomar_preset, "dp": dp_preset}
 
 
-def preset(task: str, algo: str) -> dict:
+def observations(task: str, obs: str | None) -> str:
+    """What a run's agents observe: ``obs`` checked against the task's family (None: pixels for manipulation,
+    state for locomotion)."""
+    manip = task_kind(task)[0] == "manip"
+    if obs is None:
+        return "pixels" if manip else "state"
+    if obs == "pixels" and not manip:
+        raise ValueError(f"--obs pixels: {task} is a locomotion task, whose datasets are state vectors; leave --obs out")
+    return obs
+
+
+def preset(task: str, algo: str, obs: str | None = None) -> dict:
     """{"train": {...}, "agent": {...}}: what Table 6 sets for ``task`` and ``algo`` beyond the defaults
-    (``config.TrainConfig``, the algorithm's ``Config``); every key is one of theirs."""
+    (``config.TrainConfig``, the algorithm's ``Config``); every key is one of theirs. Manipulation from pixels
+    reads them with ``impala_small`` and random crops; from state (``obs="state"``) with the MLPs alone."""
     if algo not in PRESETS:
         raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
-    kind = TaskKind(*task_kind(task))
+    kind = TaskKind(*task_kind(task), pixels=observations(task, obs) == "pixels")
     train, agent = PRESETS[algo](kind)
-    return {"train": train, "agent": {**(PIXELS if kind.manip else {}), **agent}}
+    return {"train": train, "agent": {**(PIXELS if kind.pixels else {}), **agent}}

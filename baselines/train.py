@@ -31,7 +31,7 @@ from .checkpoints import (  # noqa: F401  (the run API)
 from .common import Spec
 from .config import TrainConfig, check_precision, config_from_dict, field_names
 from .compiled import use_compiled_update
-from .presets import preset
+from .presets import observations, preset
 from .runtime import prepare_process
 from .sampler import GoalSampler
 
@@ -43,14 +43,15 @@ def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, override
 
     Validated now, not after the dataset loads; every setting is recorded, so later defaults cannot change the run."""
     cls = agent_class(algo)
-    p = preset(task, algo)
+    obs = observations(task, (overrides or {}).get("obs"))
+    p = preset(task, algo, obs)
     for section, config_cls in (("train", TrainConfig), ("agent", cls.Config)):
         stray = sorted(set(p[section]) - field_names(config_cls))
         if stray:  # a preset's typo or a key meant for another algorithm: a bug in presets.py, not the user's
             raise ValueError(f"the {task} preset for {algo} sets {stray}, which {config_cls.__name__} lacks; "
                              "fix baselines/presets.py")
     train_over, agent_over = split_overrides(overrides or {}, cls.Config, algo)
-    train = dataclasses.asdict(config_from_dict(TrainConfig, {**p["train"], **train_over}))
+    train = dataclasses.asdict(config_from_dict(TrainConfig, {**p["train"], **train_over, "obs": obs}))
     agent = dataclasses.asdict(config_from_dict(cls.Config, {**p["agent"], **agent_over}))
     return {"dataset": str(dataset), "agent_conf": agent_conf, "algo": algo, "task": task, **train, "agent": agent}
 

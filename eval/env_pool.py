@@ -50,10 +50,14 @@ def family_of(task: str) -> str:
     return "manip" if task in mango_manip.TASKS else "loco"
 
 
-def make_envs(task: str, agent_conf: str | None, count: int, max_steps: int | None = None):
+def make_envs(task: str, agent_conf: str | None, count: int, max_steps: int | None = None, obs: str | None = None):
+    """``obs``: what a manipulation env's agents observe (``pixels``, the default, or ``state``); locomotion envs
+    observe state vectors only."""
     kwargs = {"max_episode_steps": max_steps} if max_steps else {}
     if family_of(task) == "manip":
-        return [mango_manip.make_env(task, **kwargs) for _ in range(count)]
+        return [mango_manip.make_env(task, obs=obs, **kwargs) for _ in range(count)]
+    if obs not in (None, "state"):
+        raise ValueError(f"{task} observes state vectors only, not {obs}")
     # here: mango_loco brings gymnasium and pettingzoo (about 1 s, measured on a loaded 2-core machine), which
     # `import eval.evaluator` and a manipulation worker do without
     from mango_loco import make_env
@@ -104,8 +108,8 @@ class _Slot:
 class LocalEnvs:
     """All K envs in this process."""
 
-    def __init__(self, task, agent_conf, count, max_steps=None):
-        self._slots = [_Slot(env) for env in make_envs(task, agent_conf, count, max_steps)]
+    def __init__(self, task, agent_conf, count, max_steps=None, obs=None):
+        self._slots = [_Slot(env) for env in make_envs(task, agent_conf, count, max_steps, obs)]
         self.size = count
         self.info = env_info(self._slots[0].env)
 
@@ -141,15 +145,15 @@ def _reraise(w, kind, message, tb):
     raise RuntimeError(f"evaluation worker {w} failed: {kind}: {message}\n{tb}")
 
 
-def _serve(conn, task, agent_conf, count, max_steps):
+def _serve(conn, task, agent_conf, count, max_steps, obs):
     quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up
     with single_threaded_blas():  # a simulator process on a core of its own; see mango_core.blas
-        _serve_envs(conn, task, agent_conf, count, max_steps)
+        _serve_envs(conn, task, agent_conf, count, max_steps, obs)
 
 
-def _serve_envs(conn, task, agent_conf, count, max_steps):
+def _serve_envs(conn, task, agent_conf, count, max_steps, obs):
     try:
-        slots = LocalEnvs(task, agent_conf, count, max_steps)
+        slots = LocalEnvs(task, agent_conf, count, max_steps, obs)
         conn.send(("ok", slots.info))
     except BaseException as exc:  # the parent re-raises it
         conn.send(("error", _describe(exc)))
@@ -173,7 +177,7 @@ def _serve_envs(conn, task, agent_conf, count, max_steps):
 class WorkerEnvs:
     """K envs spread over ``workers`` spawned processes (env ``slot`` lives in worker ``slot % workers``)."""
 
-    def __init__(self, task, agent_conf, count, workers, max_steps=None):
+    def __init__(self, task, agent_conf, count, workers, max_steps=None, obs=None):
         ctx = mp.get_context("spawn")
         use_offscreen_gl()  # spawned children copy the environment at start
         self.workers, self.size = min(workers, count), count
@@ -183,7 +187,7 @@ class WorkerEnvs:
         for w in range(self.workers):
             parent, child = ctx.Pipe()
             local = len(range(w, count, self.workers))
-            proc = ctx.Process(target=_serve, args=(child, task, agent_conf, local, max_steps), daemon=True)
+            proc = ctx.Process(target=_serve, args=(child, task, agent_conf, local, max_steps, obs), daemon=True)
             proc.start()
             child.close()
             self._conns.append(parent)
@@ -301,10 +305,10 @@ def workers_pay(task: str, episodes: int, max_steps: int | None = None, scripted
     return episodes * horizon >= STEPS_BEFORE_WORKERS[key]
 
 
-def make_pool(task, agent_conf, count, workers=None, max_steps=None):
+def make_pool(task, agent_conf, count, workers=None, max_steps=None, obs=None):
     """K envs in ``workers`` processes (default: one per core, at most K); 0 or 1: in this process. The
-    evaluator passes 0 where ``workers_pay`` says the run is too short."""
+    evaluator passes 0 where ``workers_pay`` says the run is too short. ``obs``: as ``make_envs``."""
     workers = min(count, default_workers()) if workers is None else workers
     if workers <= 1:  # one worker would only add a pipe between the policy and its env
-        return LocalEnvs(task, agent_conf, count, max_steps)
-    return WorkerEnvs(task, agent_conf, count, workers, max_steps)
+        return LocalEnvs(task, agent_conf, count, max_steps, obs)
+    return WorkerEnvs(task, agent_conf, count, workers, max_steps, obs)

@@ -201,12 +201,13 @@ def torch_threads(n: int | None):
 def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 50, seed: int = 0, envs: int | None = None,
              video_dir=None, video_episodes: int = 0, max_steps: int | None = None, exclude_seeds=(), threads: int | None = 1,
              progress: bool = True, policy_name: str = "", goal_ids=None, videos: dict | None = None,
-             workers: int | None = None) -> GoalReport:
+             workers: int | None = None, obs: str | None = None) -> GoalReport:
     """Evaluate ``policy`` (see ``eval.policies``) on ``task``'s goals; records the first ``video_episodes``
     episodes (of every goal, for locomotion) as mp4s under ``video_dir`` and/or as frames into ``videos``.
     ``goal_ids`` picks locomotion goals (default all five); manipulation episodes always give all in order.
     The ``envs`` envs run in ``workers`` processes (default: one per core where the evaluation is long
-    enough to repay their start, ``env_pool.workers_pay``; 0: in this process)."""
+    enough to repay their start, ``env_pool.workers_pay``; 0: in this process). ``obs``: what a manipulation
+    env's agents observe (the run's ``obs``: ``pixels`` or ``state``)."""
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     family = family_of(task)
@@ -223,7 +224,7 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
         raise ValueError(f"--goals is for locomotion tasks; {task}'s episodes give all five goals in order")
     if workers is not None and workers < 0:
         raise ValueError(f"--workers must be >= 0, got {workers}")
-    pool = make_pool(task, agent_conf, count, workers, max_steps)
+    pool = make_pool(task, agent_conf, count, workers, max_steps, obs)
     goals = None
     if family == "loco":
         all_ids = list(range(1, pool.info.num_tasks + 1))
@@ -262,7 +263,8 @@ def evaluate_agent(agent, config: dict, episodes: int, seed: int = 0, progress: 
     was_training = agent.training
     try:
         return evaluate(policy, config["task"], config.get("agent_conf"), episodes, seed, progress=progress,
-                        exclude_seeds=config.get("dataset_seeds", ()), policy_name=config["algo"], **kwargs)
+                        exclude_seeds=config.get("dataset_seeds", ()), policy_name=config["algo"],
+                        obs=config.get("obs"), **kwargs)
     finally:
         agent.train(was_training)
 

@@ -30,9 +30,11 @@ def manip_frame(env, obs, infos) -> np.ndarray:
     big = env.render()
     scale = max(1, big.shape[0] // (2 * env.image_size))
     tiles = []
-    for a in env.possible_agents:
-        view = obs[a]["image"] if isinstance(obs[a], dict) else obs[a]
-        goal = infos[a].get("goal", np.zeros_like(view))
+    # agents that observe state vectors: their cameras drawn for the film alone, and no goal image (black)
+    drawn = env.agent_images() if getattr(env, "obs_mode", "pixels") == "state" else None
+    for i, a in enumerate(env.possible_agents):
+        view = drawn[i] if drawn is not None else obs[a]["image"] if isinstance(obs[a], dict) else obs[a]
+        goal = infos[a].get("goal", np.zeros_like(view)) if drawn is None else np.zeros_like(view)
         tiles.append(np.concatenate([view, goal], axis=1))
     grid = np.concatenate(tiles, axis=0)
     grid = np.kron(grid, np.ones((scale, scale, 1), dtype=np.uint8)) if scale > 1 else grid

@@ -35,6 +35,7 @@ from mango_core.io import atomic_path
 from mango_core.multiagent_dataset import MultiAgentDataset
 from mango_core.paths import split_path, task_file
 
+from .state_obs import PROPRIO_DIM, state_vectors
 from .tasks import TASKS
 
 FORMAT = "mangobench-manip-v2"
@@ -109,8 +110,9 @@ def read_episodes(path):
     return out, attrs
 
 
-def validate(path, arrays, attrs, name=None, nq=None, nv=None, image_size=64):
-    """Every check a manipulation file must pass; returns the episode ends. Errors name the file and the problem."""
+def validate(path, arrays, attrs, name=None, nq=None, nv=None, image_size=64, images=True):
+    """Every check a manipulation file must pass; returns the episode ends. Errors name the file and the problem.
+    ``images=False``: the images were not read (state observations) and are not checked."""
     fmt = str(attrs.get("format"))
     if fmt.startswith(FORMAT_PREFIX) and fmt != FORMAT:
         fail(path, f"is a {fmt} file, whose images were drawn with the old full-mesh agent cameras; regenerate it "
@@ -119,12 +121,14 @@ def validate(path, arrays, attrs, name=None, nq=None, nv=None, image_size=64):
         fail(path, f"format attribute is {attrs.get('format')!r}, expected {FORMAT!r}; not a manipulation dataset")
     if name is not None and attrs.get("name") != name:
         fail(path, f"holds task {attrs.get('name')!r}, expected {name!r}")
-    require_keys(path, arrays, keys())
+    require_keys(path, arrays, keys() if images else [k for k in keys() if not k.startswith("images/")])
     n = len(arrays["terminals"])
     for a in AGENTS:
-        check_shape(path, f"images/{a}", arrays[f"images/{a}"], (n, image_size, image_size, 3))
-        check_shape(path, f"proprio/{a}", arrays[f"proprio/{a}"], (n, None))
+        check_shape(path, f"proprio/{a}", arrays[f"proprio/{a}"], (n, PROPRIO_DIM))
         check_shape(path, f"actions/{a}", arrays[f"actions/{a}"], (n, 8))
+        if not images:
+            continue
+        check_shape(path, f"images/{a}", arrays[f"images/{a}"], (n, image_size, image_size, 3))
         if arrays[f"images/{a}"].dtype != np.uint8:
             fail(path, f"'images/{a}' has dtype {arrays[f'images/{a}'].dtype}, expected uint8")
     check_shape(path, "qpos", arrays["qpos"], (n, nq))
@@ -148,17 +152,17 @@ def validate(path, arrays, attrs, name=None, nq=None, nv=None, image_size=64):
     return ends
 
 
-def load(path, name=None):
-    """(arrays, attrs) of a validated manipulation dataset file."""
+def load(path, name=None, images=True):
+    """(arrays, attrs) of a validated manipulation dataset file; ``images=False`` leaves the images unread."""
     path = Path(path).expanduser()
-    arrays, attrs = read_h5(path)
+    arrays, attrs = read_h5(path, keys=None if images else [k for k in keys() if not k.startswith("images/")])
     task = name or attrs.get("name")
     if task not in TASKS:
         fail(path, f"holds task {task!r}, not a manipulation task ({', '.join(TASKS)})")
     # the state's widths are the file's own: loading a dataset (training; the GPU machine has no robosuite) must
     # not import the task's model, which checks a state's width where it restores one
     nq, nv = (arrays[k].shape[1] if k in arrays and arrays[k].ndim == 2 else None for k in ("qpos", "qvel"))
-    validate(path, arrays, attrs, name=task, nq=nq, nv=nv)
+    validate(path, arrays, attrs, name=task, nq=nq, nv=nv, images=images)
     return arrays, attrs
 
 
@@ -193,17 +197,31 @@ def is_manip_file(path) -> bool:
     return str(attrs.get("format")).startswith(FORMAT_PREFIX)  # older versions too: load() names the fix
 
 
-def load_multiagent(name_or_path, split: str = "train"):
-    """The ``mango_core.multiagent_dataset.MultiAgentDataset`` of a manipulation file: each agent observes its own camera,
-    (T, 64, 64, 3) uint8; no separate global observation (the agents' images together are the global one)."""
+OBS = ("pixels", "state")  # what the agents of a loaded dataset observe
+
+
+def load_multiagent(name_or_path, split: str = "train", obs: str = "pixels"):
+    """The ``mango_core.multiagent_dataset.MultiAgentDataset`` of a manipulation file. ``obs="pixels"``: each agent
+    observes its own camera, (T, 64, 64, 3) uint8, and there is no separate global observation (the agents'
+    images together are the global one). ``obs="state"``: each agent observes its state vector (T, D) float32
+    (``state_obs.state_vectors`` of the stored ``qpos`` and its ``proprio``), the global observation is both
+    agents' vectors side by side, and the images are not read."""
+    if obs not in OBS:
+        raise ValueError(f"obs must be {' or '.join(OBS)} for a manipulation dataset, got {obs!r}")
     path = find_file(name_or_path, split)
-    arrays, attrs = load(path)
+    arrays, attrs = load(path, images=obs == "pixels")
+    if obs == "state":
+        local = list(state_vectors(arrays["qpos"], [arrays[f"proprio/{a}"] for a in AGENTS]))
+        observations = np.concatenate(local, axis=-1)
+    else:
+        local, observations = [arrays[f"images/{a}"] for a in AGENTS], None
     return MultiAgentDataset(
-        name=attrs["name"], agent_conf=AGENT_CONF, agents=list(AGENTS), observations=None,
-        local_observations=[arrays[f"images/{a}"] for a in AGENTS],
+        name=attrs["name"], agent_conf=AGENT_CONF, agents=list(AGENTS), observations=observations,
+        local_observations=local,
         local_actions=[arrays[f"actions/{a}"] for a in AGENTS],
         terminals=arrays["terminals"].astype(np.float32),
-        meta={**attrs, "path": str(path), "task": attrs["name"], "episode_seeds": arrays["episode_seeds"].tolist()},
+        meta={**attrs, "path": str(path), "task": attrs["name"], "episode_seeds": arrays["episode_seeds"].tolist(),
+              "obs": obs},
     )
 
 

@@ -5,6 +5,10 @@ becomes active once the active one holds; goals that hold together at one step a
 (``credit.py``); ``success`` is 1 once the last goal has been reached. Each goal's
 image is what each agent's camera saw when the scripted expert, run from this episode's own initial
 state (same seed), first satisfied that goal's predicate; snapshots are cached per seed.
+
+``obs`` picks what an agent observes: ``"pixels"`` (its camera), ``"pixels+proprio"`` (the camera and its
+proprioception) or ``"state"`` (``state_obs.py``: its proprioception and the objects' poses, no camera drawn;
+the goal is the same vector at the goal state).
 """
 
 from __future__ import annotations
@@ -22,11 +26,23 @@ from .arena import AGENT_CAMERAS, GLOBAL_CAMERA
 from .expert import run_expert_episode
 from .light_meshes import light_model
 from .render import Camera
+from .state_obs import PROPRIO_DIM, state_dim, state_vectors
 from .tasks import task_spec
 
 AGENTS = ("agent_0", "agent_1")
-PROPRIO_DIM = 23  # joint qpos 7, joint qvel 7, finger qpos 2, gripper-site position 3, quaternion (wxyz) 4
+OBS_MODES = ("pixels", "pixels+proprio", "state")
 RESET_OPTIONS = ("goal", "sequential", "goals", "images")
+
+
+def observation_mode(obs, proprio=False) -> str:
+    """``obs`` checked, with the older ``proprio=True`` read as ``obs="pixels+proprio"``."""
+    if obs is None:
+        return "pixels+proprio" if proprio else "pixels"
+    if obs not in OBS_MODES:
+        raise ValueError(f"obs must be one of {', '.join(OBS_MODES)}, got {obs!r}")
+    if proprio and obs != "pixels+proprio":
+        raise ValueError(f"proprio=True is obs='pixels+proprio', which obs={obs!r} contradicts; pass obs alone")
+    return obs
 
 
 def _is_int(value) -> bool:
@@ -37,8 +53,9 @@ class BimanualEnv(ParallelEnv):
     metadata = {"name": "mango_manip", "render_modes": ["rgb_array"], "is_parallelizable": True}
 
     def __init__(self, name, image_size=64, render_size=(256, 256), proprio=False, effects=False, goals=True,
-                 max_episode_steps=None, light=True):
+                 max_episode_steps=None, light=True, obs=None):
         spec = task_spec(name)
+        self.obs_mode = observation_mode(obs, proprio)  # before the model is built: a typo costs no 10 s
         max_episode_steps = spec.horizon if max_episode_steps is None else max_episode_steps
         if not (_is_int(max_episode_steps) and 1 <= max_episode_steps <= spec.horizon):
             raise ValueError(f"max_episode_steps must be an integer in 1..{spec.horizon}, got {max_episode_steps!r}")
@@ -52,7 +69,8 @@ class BimanualEnv(ParallelEnv):
         self.task = spec.task_class()
         self.task_name = name
         self.goal_names = spec.goal_names
-        self.image_size, self.render_size, self.proprio, self.effects = image_size, tuple(render_size), proprio, effects
+        self.proprio = self.obs_mode == "pixels+proprio"
+        self.image_size, self.render_size, self.effects = image_size, tuple(render_size), effects
         self.compute_goals = goals  # False skips the expert snapshot rollout on reset (dataset generation)
         self.light = light  # agent cameras draw the light meshes (light_meshes.py); False: the full ones
         self.max_episode_steps = max_episode_steps
@@ -60,13 +78,16 @@ class BimanualEnv(ParallelEnv):
         self.possible_agents = list(AGENTS)
         self.agents = []
         image = Box(0, 255, (image_size, image_size, 3), np.uint8)
-        obs = Dict({"image": image, "proprio": Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float64)}) if proprio else image
-        self._obs_spaces = {a: obs for a in AGENTS}
+        space = {"pixels": image, "state": Box(-np.inf, np.inf, (state_dim(self.model.nq),), np.float32),
+                 "pixels+proprio": Dict({"image": image, "proprio": Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float64)})}
+        self._obs_spaces = {a: space[self.obs_mode] for a in AGENTS}
         self._act_spaces = {a: Box(-1.0, 1.0, (8,), np.float32) for a in AGENTS}
         self._agent_cam = self._global_cam = None
         self._goal_cache = {}
+        self._goal_states = {}  # seed -> (states, state vectors) where the expert first reached each goal
         self.draw_images = True  # False (reset option "images"): black observations, the cameras left undrawn
-        self.goal_images = None  # (5, 2, H, W, 3) uint8 for the current episode
+        self.goal_images = None  # (5, 2, H, W, 3) uint8 for the current episode (pixel observations)
+        self.goal_observations = None  # what infos["goal"] shows: the goal images, or (5, 2, D) state vectors
         self.seed_value = None
         self._np_random = np.random.default_rng()
 
@@ -122,7 +143,14 @@ class BimanualEnv(ParallelEnv):
             self._global_cam = Camera(self.model, *self.render_size, effects=True)
         return self._global_cam.render(self.data, GLOBAL_CAMERA)
 
+    def state_observation(self) -> np.ndarray:
+        """Both agents' state vectors now, (2, D) float32 (``state_obs.state_vectors``)."""
+        return state_vectors(self.data.qpos, [self.proprioception(i) for i in range(len(AGENTS))])
+
     def _observe(self):
+        if self.obs_mode == "state":
+            vectors = self.state_observation()
+            return {a: vectors[i] for i, a in enumerate(AGENTS)}
         # a scripted controller reads the simulator: drawing the cameras it ignores was 70% of its evaluation
         images = self.agent_images() if self.draw_images else np.zeros((2, self.image_size, self.image_size, 3), np.uint8)
         if not self.proprio:
@@ -140,18 +168,48 @@ class BimanualEnv(ParallelEnv):
         if images is not None:
             self._goal_cache[seed] = images
             return images
-        snaps = []
+        images = self._run_expert(seed, draw=True)
+        self._goal_cache[seed] = images
+        goal_cache.save(cached_at, images)
+        return images
+
+    def expert_goal_states(self, seed):
+        """The same expert run as ``expert_goal_images``: ``(states, vectors)``, the simulator state ``qpos || qvel``
+        (n_goals, nq + nv) float64 and both agents' state vectors (n_goals, 2, D) float32 at the step where each
+        goal was first credited; cached per seed, in memory and on disk."""
+        if seed in self._goal_states:
+            return self._goal_states[seed]
+        n, width = len(self.goal_names), self.model.nq + self.model.nv
+        cached_at = goal_cache.states_file(self.task_name, seed)
+        got = goal_cache.load_states(cached_at, (n, width), (n, len(AGENTS), state_dim(self.model.nq)))
+        if got is None:
+            self._run_expert(seed, draw=False)
+            got = self._goal_states[seed]
+            goal_cache.save_states(cached_at, *got)
+        self._goal_states[seed] = got
+        return got
+
+    def _run_expert(self, seed, draw):
+        """The noise-free expert from ``seed``'s initial state; where each goal is first credited (in order) its
+        state and state vectors go to ``_goal_states`` and, with ``draw``, both agents' images are returned."""
+        states, vectors, snaps = [], [], []
+
+        def reached(k):
+            # as the env observes after a step: its state vectors are what an agent's observation there would be
+            states.append(self.state())
+            vectors.append(self.state_observation())
+            if draw:
+                snaps.append(self.agent_images())
+
         first, _, _ = run_expert_episode(self.task, seed, max_steps=self.task.spec.horizon, settle_steps=None,
-                                         on_reached=lambda k: snaps.append(self.agent_images()))
+                                         on_reached=reached)
         if None in first:
             raise RuntimeError(
                 f"the {self.task_name} expert did not reach goal {self.goal_names[first.index(None)]!r} from seed "
                 f"{seed}; use another seed"
             )
-        images = np.stack(snaps)
-        self._goal_cache[seed] = images
-        goal_cache.save(cached_at, images)
-        return images
+        self._goal_states[seed] = (np.stack(states), np.stack(vectors))
+        return np.stack(snaps) if draw else None
 
     def set_goal(self, k):
         if not (_is_int(k) and 0 <= k < len(self.goal_names)):
@@ -170,8 +228,8 @@ class BimanualEnv(ParallelEnv):
                 "holds": list(holds),
                 "reached": list(self.reached),
             }
-            if self.goal_images is not None:
-                infos[a]["goal"] = self.goal_images[k, i]
+            if self.goal_observations is not None:
+                infos[a]["goal"] = self.goal_observations[k, i]
         return infos
 
     # PettingZoo API ----------------------------------------------------------------------------------
@@ -187,7 +245,11 @@ class BimanualEnv(ParallelEnv):
         self.seed_value = int(seed)
         self.set_goal(options.get("goal", 0))  # checked before the goal images' expert rollout
         want_goals = options.get("goals", self.compute_goals)
-        self.goal_images = self.expert_goal_images(self.seed_value) if want_goals else None
+        if self.obs_mode == "state":
+            self.goal_images = None
+            self.goal_observations = self.expert_goal_states(self.seed_value)[1] if want_goals else None
+        else:
+            self.goal_images = self.goal_observations = self.expert_goal_images(self.seed_value) if want_goals else None
         self.task.reset(seed=self.seed_value)
         self.start_goal = self.active_goal
         self.sequential = bool(options.get("sequential", True))

@@ -12,9 +12,11 @@ import mango_manip
 from mango_manip import dataset_files as manip_files
 
 
-def load_dataset(name_or_path, agent_conf: str | None = None):
+def load_dataset(name_or_path, agent_conf: str | None = None, obs: str | None = None):
     """The dataset ``--dataset`` names (a task, or an ``.hdf5``/``.npz`` path) under ``agent_conf``
-    (``None``: the only factorization of a manipulation task, a pointmaze task or a `mango devdata` file)."""
+    (``None``: the only factorization of a manipulation task, a pointmaze task or a `mango devdata` file), its
+    agents observing ``obs``: ``pixels`` or ``state`` for manipulation (``None``: pixels), ``state`` (or
+    ``None``) for locomotion, whose datasets are state vectors."""
     path = Path(name_or_path)
     if path.suffix in (".pt", ".pth") and path.is_file():  # a run's checkpoint, given where its data goes
         raise ValueError(f"--dataset {path} is a checkpoint, not a dataset; --dataset wants a task name or a dataset "
@@ -23,7 +25,9 @@ def load_dataset(name_or_path, agent_conf: str | None = None):
         if agent_conf not in (None, manip_files.AGENT_CONF):
             raise ValueError(f"manipulation datasets have one factorization, {manip_files.AGENT_CONF} (one arm per "
                              f"agent), not {agent_conf!r}; leave --agent-conf out")
-        return manip_files.load_multiagent(name_or_path)
+        return manip_files.load_multiagent(name_or_path, obs=obs or "pixels")
+    if obs not in (None, "state"):
+        raise ValueError(f"--obs {obs}: locomotion datasets are state vectors; leave --obs out for {name_or_path}")
     # mango_loco imports gymnasium and ogbench's task list: not here, where a manipulation dataset loads without
     # them (the GPU check's machine has no simulators; benchmarks/gpu_check.sh)
     from mango_loco import load_dataset as load_loco
@@ -44,4 +48,4 @@ def task_of(ds) -> str:
 def dataset_of_config(config: dict):
     """The dataset a resolved run config (``config.json``, a checkpoint's ``config``) names: what
     ``baselines.train.train(..., resume=True)`` continues on."""
-    return load_dataset(config["dataset"], config.get("agent_conf"))
+    return load_dataset(config["dataset"], config.get("agent_conf"), config.get("obs"))

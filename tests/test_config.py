@@ -92,8 +92,8 @@ def test_a_preset_key_the_algorithm_lacks_is_refused(monkeypatch, section, key):
     """DP has no ``hidden``: a preset entry meant for another algorithm is an error, as is a typo."""
     real = presets.preset
 
-    def with_stray(task, algo):
-        p = real(task, algo)
+    def with_stray(task, algo, obs=None):
+        p = real(task, algo, obs)
         p[section] = {**p[section], key: 1}
         return p
 

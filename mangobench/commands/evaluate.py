@@ -77,7 +77,8 @@ def resolve_policy(args):
         raise ValueError(f"{args.run or args.checkpoint} was trained for agent_conf {config.get('agent_conf')}, "
                          f"not {args.agent_conf}; drop --agent-conf")
     policy = policy_for(agent, config["agents"], config["action_dims"])
-    meta = {"policy": config["algo"], "step": step, "source": str(args.run or args.checkpoint)}
+    meta = {"policy": config["algo"], "step": step, "source": str(args.run or args.checkpoint),
+            "obs": (config.get("obs") or "pixels") if family_of(config["task"]) == "manip" else "state"}
     return policy, config["task"], config.get("agent_conf"), {**meta, "dataset_seeds": config.get("dataset_seeds", [])}
 
 
@@ -100,7 +101,8 @@ def run(args) -> int:
     exclude = meta.pop("dataset_seeds", [])
     recorded = (1 if args.video_episodes is None else args.video_episodes) if video_dir else 0
     report = evaluate(policy, task, conf, args.episodes, args.seed, args.envs, video_dir, recorded, args.max_steps,
-                      exclude, args.threads or None, not args.no_progress, meta["policy"], workers=args.workers)
+                      exclude, args.threads or None, not args.no_progress, meta["policy"], workers=args.workers,
+                      obs=meta.get("obs"))
     print("\n".join(report.lines()))
     if args.out:
         paths = write_outputs(report, args.out, {**meta, "seed": args.seed, "max_steps": args.max_steps})

@@ -99,7 +99,7 @@ def run(args):
             check_folder_path(args.out, "--out")
         training.agent_class(args.algo)  # unknown algo: fail before loading data
         check_for_dataset(args.dataset, overrides)
-        ds = load_dataset(args.dataset, args.agent_conf)
+        ds = load_dataset(args.dataset, args.agent_conf, overrides.get("obs"))
         config = training.resolve_config(args.dataset, ds.agent_conf, args.algo, task_of(ds), overrides)
         out = args.out or f"runs/{config['task']}-{ds.agent_conf}-{args.algo}-s{config['seed']}"
         result = training.train(config, Path(out), ds, progress=not args.no_progress, evaluate=evaluate_agent)
@@ -115,13 +115,15 @@ def check_for_dataset(dataset, overrides: dict):
     import mango_manip
     from mango_manip.dataset_files import is_manip_file
 
-    pixels = str(dataset) in mango_manip.TASKS or is_manip_file(dataset)  # manipulation data is images
+    manip = str(dataset) in mango_manip.TASKS or is_manip_file(dataset)
+    pixels = manip and overrides.get("obs") in (None, "pixels")  # manipulation data is images unless --obs state
     p_aug = overrides.get("p_aug")
     if not pixels and isinstance(p_aug, (int, float)) and 0 < p_aug <= 1:  # out of range: the range check says so
-        raise ValueError(f"--set p_aug={p_aug}: random crops need image observations, and {dataset} holds state "
+        held = "--obs state reads" if manip else f"{dataset} holds"
+        raise ValueError(f"--set p_aug={p_aug}: random crops need image observations, and {held} state "
                          "vectors; leave p_aug out (0) for it")
     limit = overrides.get("eval_max_steps")
-    if pixels and isinstance(limit, int):
+    if manip and isinstance(limit, int):
         from mango_core.hdf5 import read_h5
         from mango_manip.tasks import task_spec
 

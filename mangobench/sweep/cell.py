@@ -129,7 +129,7 @@ def _train(identity: dict, dataset: str, run_dir: Path, resume: bool, eval_worke
         check_for_dataset(dataset, {"eval_max_steps": identity["eval"].get("max_steps")})
     except ValueError as exc:
         raise ValueError(f"[eval] max_steps: {exc}") from None
-    ds = load_dataset(dataset, identity["agent_conf"])
+    ds = load_dataset(dataset, identity["agent_conf"], settings.get("obs"))
     config = training.resolve_config(dataset, ds.agent_conf, identity["algo"], task_of(ds), overrides)
     return training.train(config, run_dir, ds, progress=False, evaluate=periodic)
 

@@ -1,0 +1,194 @@
+"""Manipulation from state (``make_env(name, obs="state")``, ``mango train --obs state``): the vector's layout,
+its agreement with stored datasets, the goal vectors, and the train + evaluate path. One lift-barrier env per
+module; real simulator, real dataset (tests/conftest.py's small_lift_barrier)."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import json
+
+import numpy as np
+import pytest
+
+import mango_manip
+from mango_manip import dataset_files, state_obs
+from mango_manip.expert import make_expert
+
+PROPRIO, POSE = state_obs.PROPRIO_DIM, state_obs.POSE_DIM
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = mango_manip.make_env("lift-barrier", obs="state")
+    yield e
+    e.close()
+
+
+def test_each_agent_observes_its_proprioception_and_the_bar_s_pose_and_no_camera_is_drawn(env):
+    obs, infos = env.reset(seed=3)
+    for _ in range(5):
+        obs, *_, infos = env.step({a: np.full(8, 0.3, np.float32) for a in env.possible_agents})
+    qpos = env.data.qpos
+    assert qpos.shape == (25,) and state_obs.state_dim(25) == PROPRIO + POSE == 30
+    for i, a in enumerate(env.possible_agents):
+        assert obs[a].shape == (30,) and obs[a].dtype == np.float32 and env.observation_space(a).contains(obs[a])
+        np.testing.assert_array_equal(obs[a][:PROPRIO], env.proprioception(i).astype(np.float32))
+        np.testing.assert_array_equal(obs[a][PROPRIO:], qpos[18:25].astype(np.float32))  # bar position, quaternion
+        assert infos[a]["goal"].shape == (30,) and infos[a]["goal"].dtype == np.float32
+    assert not np.array_equal(obs["agent_0"], obs["agent_1"])  # each its own arm; the bar's pose they share
+    np.testing.assert_array_equal(obs["agent_0"][PROPRIO:], obs["agent_1"][PROPRIO:])
+    assert env._agent_cam is None and env.goal_images is None  # nothing drawn, goals included
+
+
+def test_the_free_joints_of_every_task_follow_the_two_arms_in_qpos_in_the_order_of_its_objects():
+    """What state_obs reads without the model (training machines have no simulator), checked on the models."""
+    import mujoco
+
+    from mango_manip.tasks import task_spec
+
+    for name, objects in (("lift-barrier", ["bar"]), ("place-food", ["pot", "lid", "food"])):
+        task = task_spec(name).task_class()
+        try:
+            m = task.sim.model._model
+            arm = [j for r in task.robots for j in (*r._ref_joint_pos_indexes, *r._ref_gripper_joint_pos_indexes["right"])]
+            assert sorted(arm) == list(range(state_obs.ROBOT_QPOS))
+            free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+            assert [int(m.jnt_qposadr[j]) for j in free] == [18 + POSE * k for k in range(len(objects))]
+            assert [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in free] == [f"{o}_joint0" for o in objects]
+            assert state_obs.num_objects(m.nq) == len(objects) and m.nq == 18 + POSE * len(objects)
+        finally:
+            task.close()
+    assert state_obs.state_dim(39) == 44  # place-food: 23 + pot, lid, food
+
+
+def test_a_dataset_loads_as_the_vectors_the_env_observes_on_the_same_states(env, small_lift_barrier):
+    ds = dataset_files.load_multiagent(small_lift_barrier, obs="state")
+    arrays, _ = dataset_files.load(small_lift_barrier)
+    assert [o.shape for o in ds.local_observations] == [(len(ds), 30)] * 2 and ds.meta["obs"] == "state"
+    np.testing.assert_array_equal(ds.observations, np.concatenate(ds.local_observations, axis=1))
+    # replayed from the episode's seed with its stored actions, the env observes each row's vector exactly
+    first_end = int(arrays["episode_ends"][0])
+    obs, _ = env.reset(seed=int(arrays["episode_seeds"][0]), options={"goals": False})
+    for t in range(first_end + 1):
+        for i, a in enumerate(env.possible_agents):
+            np.testing.assert_array_equal(obs[a], ds.local_observations[i][t], err_msg=f"row {t}, {a}")
+        obs, *_ = env.step({a: arrays[f"actions/{a}"][t] for a in env.possible_agents})
+    # a stored state restored: the same vector, but for the gripper pose, which a step leaves as MuJoCo's
+    # kinematics of its last physics substep (2 ms earlier) and set_state recomputes at the state itself
+    gripper = slice(16, PROPRIO)
+    for row in (0, 40, len(ds) - 1):
+        env.set_state(np.r_[arrays["qpos"][row], arrays["qvel"][row]])
+        restored = env.state_observation()
+        for i in range(2):
+            stored = ds.local_observations[i][row]
+            np.testing.assert_array_equal(np.delete(restored[i], gripper), np.delete(stored, gripper))
+            np.testing.assert_allclose(restored[i][gripper], stored[gripper], atol=1e-3)
+
+
+def test_each_goal_vector_is_the_observation_where_the_expert_was_first_credited_with_it(env):
+    obs, infos = env.reset(seed=0)
+    states, vectors = env.expert_goal_states(0)
+    assert states.shape == (5, 49) and states.dtype == np.float64 and vectors.shape == (5, 2, 30)
+    np.testing.assert_array_equal(infos["agent_1"]["goal"], vectors[0, 1])
+    expert = make_expert(env, seed=0)
+    credited = {}
+    for _ in range(env.max_episode_steps):
+        obs, _, terms, _, infos = env.step(expert.act())
+        for k, done in enumerate(infos["agent_0"]["reached"]):
+            if done and k not in credited:
+                credited[k] = (obs, env.state())
+        if terms["agent_0"]:
+            break
+    assert sorted(credited) == [0, 1, 2, 3, 4]
+    for k, (seen, state) in credited.items():
+        np.testing.assert_array_equal(state, states[k])
+        for i, a in enumerate(env.possible_agents):
+            np.testing.assert_array_equal(seen[a], vectors[k, i])
+    assert not np.array_equal(vectors[0], vectors[4])
+
+
+def test_goal_states_come_back_from_the_disk_cache_and_a_bad_file_is_computed_again(env, tmp_path, monkeypatch):
+    import mango_manip.env as env_module
+
+    monkeypatch.setenv("MANGOBENCH_CACHE", str(tmp_path))
+    env._goal_states.clear()
+    states, vectors = env.expert_goal_states(12)
+    (cached,) = tmp_path.rglob("seed-12.npz")
+    assert cached.parent.parent.name == "goal-states"
+
+    def no_expert(*args, **kwargs):
+        raise AssertionError("the expert ran although the seed's goal states are cached")
+
+    env._goal_states.clear()
+    monkeypatch.setattr(env_module, "run_expert_episode", no_expert)
+    again = env.expert_goal_states(12)
+    np.testing.assert_array_equal(again[0], states)
+    np.testing.assert_array_equal(again[1], vectors)
+    cached.write_bytes(cached.read_bytes()[:300])
+    env._goal_states.clear()
+    with pytest.raises(AssertionError, match="the expert ran"):
+        env.expert_goal_states(12)
+    env._goal_states.clear()
+
+
+def test_observation_modes_and_their_refusals():
+    with pytest.raises(ValueError, match="obs must be one of pixels, pixels\\+proprio, state, got 'depth'"):
+        mango_manip.make_env("lift-barrier", obs="depth")
+    with pytest.raises(ValueError, match="proprio=True is obs='pixels\\+proprio'"):
+        mango_manip.make_env("lift-barrier", obs="state", proprio=True)
+    with pytest.raises(ValueError, match="proprioception of agent 1 has shape"):
+        state_obs.state_vectors(np.zeros(25), [np.zeros(23), np.zeros(22)])
+    with pytest.raises(ValueError, match="a qpos of 20 entries is not two Pandas"):
+        state_obs.state_vectors(np.zeros(20), [np.zeros(23)] * 2)
+
+
+def test_train_from_state_records_the_mode_and_the_evaluator_acts_from_state(small_lift_barrier, tmp_path):
+    """`mango train --obs state` (the MLPs on the vectors, no crops) and `run_goals.py --run` on its checkpoint,
+    which evaluates in state mode because the checkpoint says so."""
+    from baselines.checkpoints import load_agent
+    from mangobench.cli import main as mango
+    from mangobench.commands.evaluate import main as run_goals
+
+    run = tmp_path / "lb-state"
+    assert mango(["train", "--dataset", str(small_lift_barrier), "--algo", "gcmbc", "--obs", "state", "--steps", "3",
+                  "--batch-size", "8", "--hidden", "16", "--layers", "1", "--final-eval-episodes", "0",
+                  "--log-every", "1", "--out", str(run), "--no-progress"]) == 0
+    agent, config, step = load_agent(run)
+    assert step == 3 and config["obs"] == "state" and config["obs_dims"] == [30, 30]
+    assert config["agent"]["encoder"] == "mlp" and config["agent"]["p_aug"] == 0.0
+    assert tuple(agent.spec.obs_shape) == (30,) and tuple(agent.spec.global_obs_shape) == (60,)
+    out = tmp_path / "goals.json"
+    assert run_goals(["--run", str(run), "--episodes", "2", "--envs", "1", "--workers", "0", "--max-steps", "3",
+                      "--out", str(out), "--no-progress"]) == 0
+    report = json.loads(out.read_text())
+    assert report["obs"] == "state" and report["episodes"] == 2 and set(report["per_goal"]) == {"1", "2", "3", "4", "5"}
+
+
+def test_the_state_presets_are_the_mlp_ones_and_pixels_stay_the_default(small_lift_barrier):
+    from baselines import train as training
+
+    # OGBench's state HIQL: the low actor leaves the goal representation to the value loss
+    cfg = training.resolve_config(str(small_lift_barrier), "2x1arm", "ihiql", "lift-barrier", {"obs": "state"})
+    assert cfg["obs"] == "state" and not cfg["agent"]["low_actor_rep_grad"] and cfg["agent"]["encoder"] == "mlp"
+    assert cfg["steps"] == 15000 and cfg["batch_size"] == 256 and cfg["agent"]["subgoal_steps"] == 10
+    pixels = training.resolve_config(str(small_lift_barrier), "2x1arm", "ihiql", "lift-barrier")
+    assert pixels["obs"] == "pixels" and pixels["agent"]["encoder"] == "impala_small" and pixels["agent"]["low_actor_rep_grad"]
+    loco = training.resolve_config("pointmaze-medium-navigate-v0", "2x1", "gcmbc", "pointmaze-medium-navigate-v0")
+    assert loco["obs"] == "state"
+    with pytest.raises(ValueError, match="--obs pixels: pointmaze-medium-navigate-v0 is a locomotion task"):
+        training.resolve_config("pointmaze-medium-navigate-v0", "2x1", "gcmbc", "pointmaze-medium-navigate-v0",
+                                {"obs": "pixels"})
+
+
+def test_state_training_refuses_random_crops_and_locomotion_refuses_pixels(small_lift_barrier, capsys):
+    from mangobench.cli import main as mango
+    from mangobench.loading import load_dataset
+
+    assert mango(["train", "--dataset", str(small_lift_barrier), "--algo", "gcmbc", "--obs", "state",
+                  "--set", "p_aug=0.5", "--steps", "1"]) == 2
+    assert "random crops need image observations, and --obs state reads state vectors" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="locomotion datasets are state vectors"):
+        load_dataset("pointmaze-medium-navigate-v0", None, "pixels")
+    with pytest.raises(ValueError, match="obs must be pixels or state for a manipulation dataset"):
+        dataset_files.load_multiagent(small_lift_barrier, obs="pixels+proprio")
