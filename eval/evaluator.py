@@ -8,7 +8,9 @@ Goals are numbered 1..5 in both families.
   * Manipulation: one episode gives the five goals in order (goal k+1 once goal k's predicate holds);
     ``--episodes`` episodes; per goal the fraction of episodes that reached it, the mean number of goals
     reached, and whole-task success (goal 5). Episode seeds come from their own stream
-    (``mango_core.seeds.eval_seeds``), never one of the dataset's episode seeds.
+    (``mango_core.seeds.eval_seeds``), never one of the dataset's episode seeds. ``stage_start=K`` starts each
+    episode at goal K's stage instead (the expert's state where goal K-1 was first reached, goal K active) and
+    reports goals K..5.
 K envs run in lockstep with one batched policy call per step, in W worker processes (by default one per core
 when the evaluation is long enough to repay their start, else this process; eval/env_pool.py); an episode's
 outcome does not depend on K or W. The trainer's periodic evaluation calls ``evaluate_agent``.
@@ -48,6 +50,7 @@ class GoalReport:
     per_goal: dict = field(default_factory=dict)
     policy: str = ""
     seeds: list = field(default_factory=list)
+    stage_start: int = 1  # manipulation: the goal whose stage each episode started at (1: the ordinary start)
 
     def rate(self, k: int) -> float:
         return float(np.mean(self.per_goal[k]))
@@ -73,6 +76,8 @@ class GoalReport:
                "goal_names": {str(k): n for k, n in zip(sorted(self.per_goal), self.goal_names)}, "mean": self.mean}
         if self.family == "manip":
             out.update(goals_reached=self.goals_reached, task_success=self.task_success)
+            if self.stage_start > 1:
+                out["stage_start"] = self.stage_start
         return out
 
     def lines(self) -> list[str]:
@@ -83,6 +88,8 @@ class GoalReport:
                     for k in sorted(self.per_goal)]
             return out + [f"  mean over goals: {100 * self.mean:5.1f}%"]
         out = [f"{self.task} {self.policy}: {n} episode{'s' * (n != 1)}, the goals given in order".replace("  ", " ")]
+        if self.stage_start > 1:
+            out[0] += f", each from the start of goal {self.stage_start} ({self.goal_names[0]}): the expert's state there"
         out += [f"  goal {k} {name:<8s}: success {100 * self.rate(k):5.1f}%" for k, name in zip(sorted(self.per_goal), self.goal_names)]
         out.append(f"  goals reached: {self.goals_reached:.2f} of {len(self.per_goal)} per episode")
         return out + [f"  whole task: success {100 * self.task_success:5.1f}%"]
@@ -155,18 +162,26 @@ def run_episodes(pool, policy, resets, record=(), frame=None, bar=None):
 SCRIPTED_RESET = {"goal": 0, "goals": False, "images": False}
 
 
-def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None):
-    """Sequential-goal episodes of a manipulation task: (GoalReport, videos)."""
+def evaluate_manip(pool, policy, episodes, seed, exclude_seeds=(), video_episodes=0, bar=None, stage_start=1):
+    """Sequential-goal episodes of a manipulation task, each from goal ``stage_start``'s stage (1..5; 1: the
+    ordinary reset): (GoalReport of goals ``stage_start``..5, videos)."""
     info = pool.info
+    n = len(info.goal_names)
+    if not (isinstance(stage_start, int) and 1 <= stage_start <= n):
+        raise ValueError(f"--stage-start must be a goal number in 1..{n} ({', '.join(info.goal_names)}), got {stage_start!r}")
     seeds = eval_seeds(episodes, seed, exclude_seeds)
+    # from a stage's start the env's option (0-based) makes that goal the active one
+    start = {"stage_start": stage_start - 1} if stage_start > 1 else {"goal": 0}
     # a scripted controller reads the simulator, neither the goal images nor its cameras: its episodes skip the
     # expert rollout that makes the goals (about as long as a short episode) and the camera drawing, except
     # those filmed, whose frames show both
     scripted = getattr(policy, "runs_beside_env", False)
-    resets = [(s, SCRIPTED_RESET if scripted and i >= video_episodes else {"goal": 0}) for i, s in enumerate(seeds)]
+    unfilmed = {**start, "goals": False, "images": False}  # from goal 1: SCRIPTED_RESET
+    resets = [(s, unfilmed if scripted and i >= video_episodes else start) for i, s in enumerate(seeds)]
     outcomes, videos = run_episodes(pool, policy, resets, range(video_episodes), manip_frame, bar)
-    report = GoalReport(info.task_name, "2x1arm", "manip", list(info.goal_names), seeds=seeds)
-    for k in range(len(info.goal_names)):
+    report = GoalReport(info.task_name, "2x1arm", "manip", list(info.goal_names[stage_start - 1:]), seeds=seeds,
+                        stage_start=stage_start)
+    for k in range(stage_start - 1, n):  # the goals before the stage's start were given, not reached
         report.per_goal[k + 1] = [float(infos["agent_0"]["reached"][k]) for _, infos in outcomes]
     return report, videos
 
@@ -201,13 +216,14 @@ def torch_threads(n: int | None):
 def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 50, seed: int = 0, envs: int | None = None,
              video_dir=None, video_episodes: int = 0, max_steps: int | None = None, exclude_seeds=(), threads: int | None = 1,
              progress: bool = True, policy_name: str = "", goal_ids=None, videos: dict | None = None,
-             workers: int | None = None, obs: str | None = None) -> GoalReport:
+             workers: int | None = None, obs: str | None = None, stage_start: int = 1) -> GoalReport:
     """Evaluate ``policy`` (see ``eval.policies``) on ``task``'s goals; records the first ``video_episodes``
     episodes (of every goal, for locomotion) as mp4s under ``video_dir`` and/or as frames into ``videos``.
     ``goal_ids`` picks locomotion goals (default all five); manipulation episodes always give all in order.
     The ``envs`` envs run in ``workers`` processes (default: one per core where the evaluation is long
     enough to repay their start, ``env_pool.workers_pay``; 0: in this process). ``obs``: what a manipulation
-    env's agents observe (the run's ``obs``: ``pixels`` or ``state``)."""
+    env's agents observe (the run's ``obs``: ``pixels`` or ``state``); ``stage_start``: the goal (1..5) whose
+    stage each manipulation episode starts at (``evaluate_manip``)."""
     if episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {episodes}")
     family = family_of(task)
@@ -222,6 +238,8 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
         raise ValueError(f"--envs must be >= 1, got {envs}")
     if goal_ids is not None and family == "manip":
         raise ValueError(f"--goals is for locomotion tasks; {task}'s episodes give all five goals in order")
+    if stage_start != 1 and family != "manip":
+        raise ValueError(f"--stage-start is for manipulation tasks; each of {task}'s goals starts from a fresh reset")
     if workers is not None and workers < 0:
         raise ValueError(f"--workers must be >= 0, got {workers}")
     pool = make_pool(task, agent_conf, count, workers, max_steps, obs)
@@ -238,7 +256,8 @@ def evaluate(policy, task: str, agent_conf: str | None = None, episodes: int = 5
     try:
         with torch_threads(threads):
             if family == "manip":
-                report, clips = evaluate_manip(pool, policy, episodes, seed, exclude_seeds, video_episodes, bar)
+                report, clips = evaluate_manip(pool, policy, episodes, seed, exclude_seeds, video_episodes, bar,
+                                               stage_start)
                 videos.update({f"{task}_ep{i}": c for i, c in enumerate(clips)})
             else:
                 info = pool.info

@@ -8,7 +8,8 @@ state (same seed), first satisfied that goal's predicate; snapshots are cached p
 
 ``obs`` picks what an agent observes: ``"pixels"`` (its camera), ``"pixels+proprio"`` (the camera and its
 proprioception) or ``"state"`` (``state_obs.py``: its proprioception and the objects' poses, no camera drawn;
-the goal is the same vector at the goal state).
+the goal is the same vector at the goal state). ``reset(options={"stage_start": k})`` starts an episode at
+goal k's stage: in the expert's state where goal k-1 was first credited, with goal k active.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from .tasks import task_spec
 
 AGENTS = ("agent_0", "agent_1")
 OBS_MODES = ("pixels", "pixels+proprio", "state")
-RESET_OPTIONS = ("goal", "sequential", "goals", "images")
+RESET_OPTIONS = ("goal", "sequential", "goals", "images", "stage_start")
 
 
 def observation_mode(obs, proprio=False) -> str:
@@ -244,6 +245,7 @@ class BimanualEnv(ParallelEnv):
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         self.seed_value = int(seed)
         self.set_goal(options.get("goal", 0))  # checked before the goal images' expert rollout
+        stage_start = self._stage_start(options)
         want_goals = options.get("goals", self.compute_goals)
         if self.obs_mode == "state":
             self.goal_images = None
@@ -251,6 +253,8 @@ class BimanualEnv(ParallelEnv):
         else:
             self.goal_images = self.goal_observations = self.expert_goal_images(self.seed_value) if want_goals else None
         self.task.reset(seed=self.seed_value)
+        if stage_start:
+            self._start_at(self.expert_goal_states(self.seed_value)[0][stage_start - 1])
         self.start_goal = self.active_goal
         self.sequential = bool(options.get("sequential", True))
         self.draw_images = bool(options.get("images", True))
@@ -260,6 +264,28 @@ class BimanualEnv(ParallelEnv):
         self.steps = 0
         self.agents = list(AGENTS)
         return self._observe(), self._infos([False] * len(self.goal_names))
+
+    def _stage_start(self, options) -> int:
+        """``options["stage_start"]`` checked (0: the ordinary reset); k > 0 also makes goal k the active one."""
+        k = options.get("stage_start", 0)
+        n = len(self.goal_names)
+        if not (_is_int(k) and 0 <= k < n):
+            raise ValueError(f"options['stage_start'] must be an integer in 0..{n - 1} (the goal whose stage the "
+                             f"episode starts at: {', '.join(self.goal_names)}), got {k!r}")
+        if k and "goal" in options and options["goal"] != k:
+            raise ValueError(f"options['goal']={options['goal']!r} contradicts options['stage_start']={k}, which "
+                             f"makes goal {k} the active one; pass one of them")
+        if k:
+            self.set_goal(k)
+        return int(k)
+
+    def _start_at(self, state):
+        """Put the reset task in ``state``, the expert's; the arms' controllers read it afresh, since the first
+        control step after a reset acts on the joints they read at reset time (``control.py``)."""
+        self.set_state(state)
+        for robot in self.task.robots:
+            for part in robot.composite_controller.part_controllers.values():
+                part.update(force=True)
 
     def task_action(self, actions) -> np.ndarray:
         """Validate the agents' actions and concatenate them in robosuite's order (arm 0, arm 1)."""

@@ -201,6 +201,17 @@ def test_goal_images_deterministic_per_seed(env, reset0):
     assert all(not np.array_equal(cached[k], cached[k + 1]) for k in range(4))
 
 
+def test_a_stage_start_shows_its_goal_s_image_from_the_expert_s_state(env, reset0):
+    """``options={"stage_start": k}`` in pixel mode (tests/test_manip_state.py tests it in state mode)."""
+    obs, infos = env.reset(seed=0, options={"stage_start": 3})
+    np.testing.assert_array_equal(env.state(), env.expert_goal_states(0)[0][2])  # where goal 2 was first reached
+    assert infos["agent_0"]["goal_index"] == 3 and infos["agent_0"]["stage"] == 3
+    views = env.agent_images()
+    for i, a in enumerate(env.possible_agents):
+        np.testing.assert_array_equal(infos[a]["goal"], env.goal_images[3, i])
+        np.testing.assert_array_equal(obs[a], views[i])
+
+
 def test_goal_images_come_back_from_the_disk_cache_and_a_bad_file_is_drawn_again(env, tmp_path, monkeypatch):
     import mango_manip.env as env_module
 

@@ -143,26 +143,37 @@ def test_observation_modes_and_their_refusals():
         state_obs.state_vectors(np.zeros(20), [np.zeros(23)] * 2)
 
 
-def test_train_from_state_records_the_mode_and_the_evaluator_acts_from_state(small_lift_barrier, tmp_path):
-    """`mango train --obs state` (the MLPs on the vectors, no crops) and `run_goals.py --run` on its checkpoint,
-    which evaluates in state mode because the checkpoint says so."""
-    from baselines.checkpoints import load_agent
+@pytest.fixture(scope="module")
+def state_run(small_lift_barrier, tmp_path_factory):
+    """`mango train --obs state`: a 3-step GCMBC run (what such a checkpoint looks like, not a good policy)."""
     from mangobench.cli import main as mango
-    from mangobench.commands.evaluate import main as run_goals
 
-    run = tmp_path / "lb-state"
+    run = tmp_path_factory.mktemp("runs") / "lb-state"
     assert mango(["train", "--dataset", str(small_lift_barrier), "--algo", "gcmbc", "--obs", "state", "--steps", "3",
                   "--batch-size", "8", "--hidden", "16", "--layers", "1", "--final-eval-episodes", "0",
                   "--log-every", "1", "--out", str(run), "--no-progress"]) == 0
-    agent, config, step = load_agent(run)
+    return run
+
+
+def test_train_from_state_records_the_mode_and_the_evaluator_acts_from_state(state_run, tmp_path):
+    """The MLPs on the vectors, no crops; `run_goals.py --run` evaluates in state mode because the checkpoint
+    says so, and films the cameras it drew for the film alone."""
+    import imageio.v3 as iio
+
+    from baselines.checkpoints import load_agent
+    from mangobench.commands.evaluate import main as run_goals
+
+    agent, config, step = load_agent(state_run)
     assert step == 3 and config["obs"] == "state" and config["obs_dims"] == [30, 30]
     assert config["agent"]["encoder"] == "mlp" and config["agent"]["p_aug"] == 0.0
     assert tuple(agent.spec.obs_shape) == (30,) and tuple(agent.spec.global_obs_shape) == (60,)
     out = tmp_path / "goals.json"
-    assert run_goals(["--run", str(run), "--episodes", "2", "--envs", "1", "--workers", "0", "--max-steps", "3",
-                      "--out", str(out), "--no-progress"]) == 0
+    assert run_goals(["--run", str(state_run), "--episodes", "2", "--envs", "1", "--workers", "0", "--max-steps", "3",
+                      "--video-dir", str(tmp_path / "videos"), "--out", str(out), "--no-progress"]) == 0
     report = json.loads(out.read_text())
     assert report["obs"] == "state" and report["episodes"] == 2 and set(report["per_goal"]) == {"1", "2", "3", "4", "5"}
+    frames = iio.imread(tmp_path / "videos" / "lift-barrier_ep0.mp4")
+    assert frames.shape == (4, 256 + 22, 512, 3) and frames[:, 22:128, 256:384].std() > 5  # agent 0's drawn view
 
 
 def test_the_state_presets_are_the_mlp_ones_and_pixels_stay_the_default(small_lift_barrier):
@@ -192,3 +203,70 @@ def test_state_training_refuses_random_crops_and_locomotion_refuses_pixels(small
         load_dataset("pointmaze-medium-navigate-v0", None, "pixels")
     with pytest.raises(ValueError, match="obs must be pixels or state for a manipulation dataset"):
         dataset_files.load_multiagent(small_lift_barrier, obs="pixels+proprio")
+
+
+# per-stage resets ----------------------------------------------------------------------------------------------
+
+
+def test_a_stage_start_is_the_expert_s_state_where_the_previous_goal_was_first_credited(env):
+    states, vectors = env.expert_goal_states(0)
+    ordinary, _ = env.reset(seed=0, options={"stage_start": 0})
+    start = env.state()
+    for k in range(1, 5):
+        obs, infos = env.reset(seed=0, options={"stage_start": k})
+        np.testing.assert_array_equal(env.state(), states[k - 1])
+        info = infos["agent_0"]
+        assert info["goal_index"] == k and info["stage"] == k and info["goal_name"] == env.goal_names[k]
+        assert info["reached"] == [False] * 5 and info["success"] == 0.0  # goals before k count as given
+        for i, a in enumerate(env.possible_agents):
+            np.testing.assert_array_equal(infos[a]["goal"], vectors[k, i])
+            # the arm's controller reads the restored joints: its first step is relative to them, not to the reset's
+            arm = env.task.robots[i].composite_controller.part_controllers["right"]
+            np.testing.assert_array_equal(arm.joint_pos, states[k - 1][arm.qpos_index])
+    env.reset(seed=0, options={"stage_start": 0})
+    np.testing.assert_array_equal(env.state(), start)
+
+
+def test_a_bad_stage_start_is_refused(env):
+    for bad in (5, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match=r"options\['stage_start'\] must be an integer in 0..4 \(the goal whose stage"):
+            env.reset(seed=0, options={"stage_start": bad})
+    with pytest.raises(ValueError, match=r"options\['goal'\]=1 contradicts options\['stage_start'\]=2"):
+        env.reset(seed=0, options={"goal": 1, "stage_start": 2})
+    env.reset(seed=0, options={"goal": 2, "stage_start": 2})  # the same goal, said twice
+
+
+class HoldStill:
+    """Every joint where it is, grippers closed: from *hold*'s stage start that holds the lifted bar."""
+
+    def reset(self, slot, env, seed):
+        pass
+
+    def act(self, slots, observations, goals):
+        return [{a: np.r_[np.zeros(7), 1.0] for a in obs} for obs in observations]
+
+
+def test_the_evaluator_runs_each_episode_from_a_stage_start_and_reports_the_goals_from_there():
+    from eval.evaluator import evaluate
+
+    common = dict(episodes=2, seed=0, envs=1, workers=0, max_steps=30, progress=False, obs="state", policy_name="still")
+    held = evaluate(HoldStill(), "lift-barrier", stage_start=5, **common)
+    assert held.per_goal == {5: [1.0, 1.0]} and held.goal_names == ["hold"] and held.summary()["stage_start"] == 5
+    assert held.lines()[0].endswith("each from the start of goal 5 (hold): the expert's state there")
+    still = evaluate(HoldStill(), "lift-barrier", **common)  # from the ordinary start, holding still reaches nothing
+    assert sorted(still.per_goal) == [1, 2, 3, 4, 5] and still.mean == 0.0 and "stage_start" not in still.summary()
+    with pytest.raises(ValueError, match=r"--stage-start must be a goal number in 1..5 \(descend, dock, grab, lift, hold\), got 6"):
+        evaluate(HoldStill(), "lift-barrier", stage_start=6, **common)
+    with pytest.raises(ValueError, match="--stage-start is for manipulation tasks"):
+        evaluate(HoldStill(), "pointmaze-medium-navigate-v0", "2x1", stage_start=2, episodes=1, progress=False)
+
+
+def test_run_goals_stage_start_from_a_checkpoint(state_run, tmp_path):
+    from mangobench.commands.evaluate import main as run_goals
+
+    out = tmp_path / "from-lift.json"
+    assert run_goals(["--run", str(state_run), "--stage-start", "4", "--episodes", "1", "--envs", "1", "--workers", "0",
+                      "--max-steps", "2", "--out", str(out), "--no-progress"]) == 0
+    report = json.loads(out.read_text())
+    assert report["stage_start"] == 4 and set(report["per_goal"]) == {"4", "5"}
+    assert report["goal_names"] == {"4": "lift", "5": "hold"}

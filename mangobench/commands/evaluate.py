@@ -3,7 +3,7 @@ work). The two take the same options and write the same output; bad input exits 
 
     python eval/run_goals.py --run DIR | --checkpoint PATH | --policy expert|oracle|random --task NAME
         [--agent-conf C] [--episodes N] [--seed S] [--envs K] [--video-dir DIR] [--video-episodes V]
-        [--workers W] [--out FILE.json] [--threads T] [--max-steps T] [--device D]
+        [--workers W] [--out FILE.json] [--threads T] [--max-steps T] [--device D] [--stage-start K]
 """
 
 from __future__ import annotations
@@ -39,6 +39,10 @@ def add_arguments(p):
                    help="write the report as JSON to this .json file, and as CSV beside it (the same name, .csv)")
     p.add_argument("--threads", type=nonnegative_int, default=1, help="torch intra-op threads while acting (default 1; 0: torch's default)")
     p.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's, 500 / ogbench's)")
+    p.add_argument("--stage-start", type=positive_int, default=1, metavar="K",
+                   help="manipulation: start each episode at goal K's stage (1..5, numbered as the report numbers "
+                        "them): in the noise-free expert's state where goal K-1 was first reached, goal K active; "
+                        "reports goals K..5 (default 1: the ordinary start)")
     p.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the locomotion oracle")
     p.add_argument("--device", default="cpu")
     p.add_argument("--no-progress", action="store_true")
@@ -102,7 +106,7 @@ def run(args) -> int:
     recorded = (1 if args.video_episodes is None else args.video_episodes) if video_dir else 0
     report = evaluate(policy, task, conf, args.episodes, args.seed, args.envs, video_dir, recorded, args.max_steps,
                       exclude, args.threads or None, not args.no_progress, meta["policy"], workers=args.workers,
-                      obs=meta.get("obs"))
+                      obs=meta.get("obs"), stage_start=args.stage_start)
     print("\n".join(report.lines()))
     if args.out:
         paths = write_outputs(report, args.out, {**meta, "seed": args.seed, "max_steps": args.max_steps})
