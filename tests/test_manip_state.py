@@ -270,3 +270,28 @@ def test_run_goals_stage_start_from_a_checkpoint(state_run, tmp_path):
     report = json.loads(out.read_text())
     assert report["stage_start"] == 4 and set(report["per_goal"]) == {"4", "5"}
     assert report["goal_names"] == {"4": "lift", "5": "hold"}
+
+
+@pytest.mark.slow
+def test_tiny_state_gcmbc_learns_to_descend_and_dock(small_lift_barrier, tmp_path):
+    """GCMBC from state vectors, trained on 10 real expert episodes for 1500 steps (seconds of CPU), brings both
+    grippers to the descend and the dock poses (goals 1 and 2) from evaluation seeds it never saw, where a
+    random policy reaches neither. Measured on the test's data, 16 evaluation seeds, 60 steps, training seeds
+    0 / 1 / 2 (AMD EPYC, load average 10-12, 2026-12-23): descend 14 / 7 / 13 of 16, dock 13 / 6 / 13; 600
+    steps gave 2 / 0 / 7 descend. About 23 s of CPU for training and evaluation."""
+    from baselines import train as training
+    from conftest import train_run
+    from eval.evaluator import evaluate, evaluate_agent
+    from eval.policies import scripted_policy
+
+    cfg = training.resolve_config(str(small_lift_barrier), "2x1arm", "gcmbc", "lift-barrier", {
+        "obs": "state", "steps": 1500, "lr": 1e-3, "batch_size": 256, "hidden": 256, "layers": 2, "threads": 1,
+        "final_eval_episodes": 0, "log_every": 500, "save_every": 1500})
+    train_run(cfg, tmp_path / "run", progress=False)
+    agent, config, _ = training.load_agent(tmp_path / "run")
+    learned = evaluate_agent(agent, config, episodes=16, seed=1, max_steps=60, envs=2, workers=0)
+    random = evaluate(scripted_policy("random", "manip"), "lift-barrier", episodes=16, seed=1, max_steps=60, envs=2,
+                      progress=False, workers=0, obs="state")
+    print("\n".join(learned.lines() + random.lines()))
+    assert random.rate(1) == random.rate(2) == 0.0
+    assert learned.rate(1) >= 4 / 16 and learned.rate(2) >= 2 / 16, learned.lines()
