@@ -78,6 +78,25 @@ def read_checkpoint(path, device="cpu") -> dict:
     return ckpt
 
 
+def read_training_checkpoint(path) -> dict:
+    """``read_checkpoint`` of a checkpoint a run resumes from: an export (no optimizer state) is refused."""
+    ckpt = read_checkpoint(path)
+    if ckpt.get("format") == EXPORT_FORMAT:
+        raise ValueError(f"{checkpoint_path(path)} is an export (`mango export`: float16 acting networks, no optimizer "
+                         "state), not a training checkpoint, so the run cannot be resumed; evaluate it with "
+                         "eval/run_goals.py --checkpoint, or train a new run with another --out")
+    if "optimizer" not in ckpt:
+        raise ValueError(f"{checkpoint_path(path)} holds no optimizer state, so the run cannot be resumed; train a new "
+                         "run with another --out")
+    return ckpt
+
+
+def is_run_folder(path) -> bool:
+    """Whether ``path`` is a folder `mango train` writes a run in (its checkpoint or its config is there)."""
+    path = Path(path)
+    return (path / CHECKPOINT).is_file() or (path / "config.json").is_file()
+
+
 def check_run_folder(path, ckpt: dict):
     """A run folder's config.json and its checkpoint must describe the same run (a checkpoint copied in
     from another run would otherwise be evaluated or resumed under the wrong name)."""

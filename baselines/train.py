@@ -25,8 +25,8 @@ from mango_core.io import atomic_path
 
 from .algos import agent_class
 from .checkpoints import (  # noqa: F401  (the run API)
-    CHECKPOINT, agent_config, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, restore_generators,
-    save_checkpoint,
+    CHECKPOINT, agent_config, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, read_training_checkpoint,
+    restore_generators, save_checkpoint,
 )
 from .common import Spec
 from .config import TrainConfig, check_precision, config_from_dict, field_names
@@ -213,7 +213,7 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
 
 def _saved_run(ckpt_path: Path, config: dict) -> tuple[dict, dict]:
     """(checkpoint, config to continue with): the saved config, with the settings a resume may change."""
-    ckpt = read_checkpoint(ckpt_path)
+    ckpt = read_training_checkpoint(ckpt_path)
     check_run_folder(ckpt_path, ckpt)
     saved = ckpt["config"]
     check_dims(ckpt_path, saved)

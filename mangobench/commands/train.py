@@ -81,7 +81,7 @@ def run(args):
     if args.resume:
         if not args.out:
             raise ValueError("--resume needs --out DIR (the run folder to continue)")
-        ckpt = training.read_checkpoint(args.out)
+        ckpt = training.read_training_checkpoint(args.out)
         check_resume_flags(args, overrides, ckpt)
         changed = {k: getattr(args, k) for k in training.CHANGEABLE_ON_RESUME if getattr(args, k) is not None}
         result = training.train(changed, args.out, dataset_of_config(ckpt["config"]), resume=True,
