@@ -65,7 +65,8 @@ TRAIN_PRECISION = OneOf(PRECISIONS)
 
 def setting(default, help: str, rule=None, type=None, **more):
     """A config field: its default, its help text (the CLI's and the docs'), its range rule (checked for each
-    element of a tuple) and its type (the default's unless given: ``None`` defaults need one)."""
+    element of a tuple) and its type (the default's unless given: ``None`` defaults need one). A tuple's
+    ``items=`` (int or float) is its elements' type, ``length=`` its number of elements, where fixed."""
     kind = type or builtins.type(default)
     return dataclasses.field(default=default, metadata={"help": help, "rule": rule, "type": kind, **more})
 
@@ -238,7 +239,7 @@ def config_from_dict(cls, values: dict):
 
 def checked(f: dataclasses.Field, value):
     """``value`` as field ``f``'s type, checked against its range rule (each element of a tuple)."""
-    value = _typed(f.name, value, f.metadata.get("type", type(f.default)), f.default)
+    value = _typed(f.name, value, f.metadata.get("type", type(f.default)), f.default, f.metadata)
     rule = f.metadata.get("rule")
     if rule is not None and value is not None:
         for v in value if isinstance(value, tuple) else (value,):
@@ -248,7 +249,7 @@ def checked(f: dataclasses.Field, value):
     return value
 
 
-def _typed(key, value, kind, default):
+def _typed(key, value, kind, default, metadata=None):
     def wrong(what):
         return ValueError(f"setting {key} must be {what}, got {value!r} (e.g. --set {key}={_example(default, kind)})")
 
@@ -270,8 +271,23 @@ def _typed(key, value, kind, default):
     elif kind is tuple:
         if not isinstance(value, (list, tuple)) or any(isinstance(v, (list, tuple, dict)) for v in value):
             raise wrong("a list")
+        items, length = (metadata or {}).get("items"), (metadata or {}).get("length")
+        if items is not None or length is not None:
+            what = f"a list of {length or ''} {'integers' if items is int else 'numbers'}".replace("  ", " ")
+            if length is not None and len(value) != length:
+                raise wrong(what)
+            if items is not None and not all(_is_a(v, items) for v in value):
+                raise wrong(what)
+            value = [float(v) if items is float else v for v in value]
         value = tuple(value)
     return value
+
+
+def _is_a(value, kind) -> bool:
+    """An int (not a bool) for ``kind`` int; any number but NaN for float."""
+    if isinstance(value, bool):
+        return False
+    return isinstance(value, int) if kind is int else isinstance(value, (int, float)) and value == value
 
 
 def _example(default, kind):

@@ -46,12 +46,12 @@ class DPConfig(EncoderConfig):
 
     lr: float = setting(1e-4, "AdamW learning rate (DP's)", POSITIVE)
     weight_decay: float = setting(1e-6, "AdamW weight decay", AMOUNT)
-    betas: tuple = setting((0.95, 0.999), "AdamW betas", PROBABILITY)
+    betas: tuple = setting((0.95, 0.999), "AdamW betas", PROBABILITY, items=float, length=2)
     lr_warmup_steps: int = setting(500, "linear warm-up steps before the cosine decay", COUNT_OR_ZERO)
     horizon: int = setting(16, "actions per denoised chunk H (a multiple of 2^(levels - 1))", COUNT)
     n_obs_steps: int = setting(2, "camera frames the policy is conditioned on", COUNT)
     n_action_steps: int = setting(8, "actions of each chunk executed before planning again", COUNT)
-    down_dims: tuple = setting((256, 512, 1024), "U-Net channels per level (multiples of n_groups)", COUNT)
+    down_dims: tuple = setting((256, 512, 1024), "U-Net channels per level (multiples of n_groups)", COUNT, items=int)
     kernel_size: int = setting(5, "the U-Net's Conv1d kernel size", COUNT)
     n_groups: int = setting(8, "GroupNorm groups per agent", COUNT)
     step_embed_dim: int = setting(128, "width of the diffusion-step embedding", COUNT)
@@ -60,6 +60,9 @@ class DPConfig(EncoderConfig):
     ema_power: float = setting(0.75, "power of the EMA weights' decay schedule", PROBABILITY)
     ema_max_decay: float = setting(0.9999, "cap of the EMA decay", PROBABILITY)
     goal_conditioned: bool = setting(True, "condition on the goal image (false: the authors' plain DP)")
+
+    def __post_init__(self):  # the settings that must fit together, checked where the config is made
+        check_config(self)
 
 
 def check_config(cfg: DPConfig):
@@ -221,7 +224,6 @@ class DP(Agent):
 
     def __init__(self, spec, cfg: DPConfig):
         super().__init__(spec, cfg)
-        check_config(cfg)
         # diffusers takes seconds to import (and pulls in huggingface_hub): only DP needs it
         from diffusers.schedulers import DDIMScheduler, DDPMScheduler
 

@@ -10,12 +10,44 @@ import sys
 import torch
 
 
+def usable_devices() -> list[str]:
+    """The devices a run may name here: cpu, and cuda with its indices where torch sees CUDA devices."""
+    if not torch.cuda.is_available():
+        return ["cpu"]
+    return ["cpu", "cuda", *(f"cuda:{i}" for i in range(torch.cuda.device_count()))]
+
+
 def check_device(device) -> torch.device:
-    """``device`` as a torch device, refused in one line where torch cannot use it."""
-    device = torch.device(device)
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda requested but torch sees no CUDA device; use --device cpu")
-    return device
+    """``device`` as a torch device, refused in one line naming the devices torch can use here: a name torch
+    does not know (``nonsense``, ``""``), a kind MangoBench does not train on (``mps``, ``meta``) or a CUDA device
+    torch does not see."""
+    parsed, problem = _parsed_device(device)
+    if problem:
+        raise ValueError(f"--device {device!r} {problem}")
+    return parsed
+
+
+def device_flag(text: str) -> str:
+    """``check_device`` as an argparse type: a bad --device is the parser's one-line error."""
+    import argparse
+
+    _, problem = _parsed_device(text)
+    if problem:
+        raise argparse.ArgumentTypeError(f"{text!r} {problem}")
+    return text
+
+
+def _parsed_device(device) -> tuple[torch.device | None, str | None]:
+    usable = usable_devices()
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError):
+        parsed = None
+    if parsed is not None and parsed.type == "cuda" and not torch.cuda.is_available():
+        return None, "requested but torch sees no CUDA device; use --device cpu"
+    if parsed is None or parsed.type not in ("cpu", "cuda") or (parsed.type == "cuda" and str(parsed) not in usable):
+        return None, f"is not a device torch can use here; use {' or '.join(usable)}"
+    return parsed, None
 
 
 def prepare_process(device, deterministic: bool = False, threads: int = 0, precision: str = "fp32"):

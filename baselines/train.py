@@ -52,7 +52,20 @@ def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, override
     train_over, agent_over = split_overrides(overrides or {}, cls.Config, algo)
     train = dataclasses.asdict(config_from_dict(TrainConfig, {**p["train"], **train_over}))
     agent = dataclasses.asdict(config_from_dict(cls.Config, {**p["agent"], **agent_over}))
+    check_encoder_settings(agent, agent_over)
     return {"dataset": str(dataset), "agent_conf": agent_conf, "algo": algo, "task": task, **train, "agent": agent}
+
+
+def check_encoder_settings(agent: dict, given: dict):
+    """The image encoders' settings, given to a run whose encoder would not read them, are refused: recorded in
+    its config and ignored, they would misdescribe the run."""
+    from .encoders import ENCODERS
+
+    for key in ("encoder_dim", "encoder_layer_norm"):
+        if key in given and agent.get("encoder") == "mlp":
+            readers = " and ".join(name for name in ENCODERS if name != "mlp")
+            raise ValueError(f"setting {key}={json.dumps(given[key])} is read only by the {readers} image encoder, and "
+                             f"this run's encoder is mlp (state vectors); leave {key} out")
 
 
 def split_overrides(overrides: dict, agent_config, algo: str) -> tuple[dict, dict]:

@@ -40,8 +40,14 @@ def add_arguments(p):
     p.add_argument("--threads", type=nonnegative_int, default=1, help="torch intra-op threads while acting (default 1; 0: torch's default)")
     p.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's, 500 / ogbench's)")
     p.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the locomotion oracle")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", type=_device, help="cpu or cuda[:N] (where torch sees a GPU)")
     p.add_argument("--no-progress", action="store_true")
+
+
+def _device(text):
+    from baselines.runtime import device_flag  # torch: only when the command runs, not for `mango --help`
+
+    return device_flag(text)
 
 
 def resolve_policy(args):

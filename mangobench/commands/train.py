@@ -138,9 +138,10 @@ def check_for_dataset(dataset, overrides: dict):
 
 def check_resume_flags(args, overrides: dict, ckpt: dict):
     """``--resume`` continues the saved run: a flag that disagrees with its config is an error, not ignored."""
-    from baselines.train import CHANGEABLE_ON_RESUME
+    from baselines.train import CHANGEABLE_ON_RESUME, agent_class, split_overrides
 
     saved = ckpt["config"]
+    split_overrides(overrides, agent_class(saved["algo"]).Config, saved["algo"])  # a key no run has: "unknown setting"
     named = {"dataset": args.dataset, "agent_conf": args.agent_conf, "algo": args.algo}
     for key, value in {**named, **overrides}.items():
         if value is None or key in CHANGEABLE_ON_RESUME:
