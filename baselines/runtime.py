@@ -17,11 +17,11 @@ def usable_devices() -> list[str]:
     return ["cpu", "cuda", *(f"cuda:{i}" for i in range(torch.cuda.device_count()))]
 
 
-def check_device(device) -> torch.device:
+def check_device(device, here: bool = True) -> torch.device:
     """``device`` as a torch device, refused in one line naming the devices torch can use here: a name torch
     does not know (``nonsense``, ``""``), a kind MangoBench does not train on (``mps``, ``meta``) or a CUDA device
-    torch does not see."""
-    parsed, problem = _parsed_device(device)
+    torch does not see. ``here=False``: only the name (a cluster's machines may have GPUs this one lacks)."""
+    parsed, problem = _parsed_device(device, here)
     if problem:
         raise ValueError(f"--device {device!r} {problem}")
     return parsed
@@ -37,15 +37,15 @@ def device_flag(text: str) -> str:
     return text
 
 
-def _parsed_device(device) -> tuple[torch.device | None, str | None]:
-    usable = usable_devices()
+def _parsed_device(device, here: bool = True) -> tuple[torch.device | None, str | None]:
+    usable = usable_devices() if here else ["cpu", "cuda", "cuda:N"]
     try:
         parsed = torch.device(device)
     except (RuntimeError, TypeError):
         parsed = None
-    if parsed is not None and parsed.type == "cuda" and not torch.cuda.is_available():
+    if here and parsed is not None and parsed.type == "cuda" and not torch.cuda.is_available():
         return None, "requested but torch sees no CUDA device; use --device cpu"
-    if parsed is None or parsed.type not in ("cpu", "cuda") or (parsed.type == "cuda" and str(parsed) not in usable):
+    if parsed is None or parsed.type not in ("cpu", "cuda") or (here and parsed.type == "cuda" and str(parsed) not in usable):
         return None, f"is not a device torch can use here; use {' or '.join(usable)}"
     return parsed, None
 

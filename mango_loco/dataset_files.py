@@ -171,11 +171,7 @@ def load_dataset(name_or_path, agent_conf: str | None = None, split: str = "trai
     """
     arrays, attrs = load_arrays(name_or_path, split, keys=VIEW_KEYS)
     name = attrs["name"]
-    saved = attrs.get("agent_conf")
-    if saved is not None and agent_conf not in (None, saved):
-        fail(attrs["path"], f"holds agent_conf {saved!r}, not {agent_conf!r}; pass --agent-conf {saved}")
-    agent_conf = tasks.default_conf(name, agent_conf if saved is None else saved)
-    tasks.check_conf(name, agent_conf)
+    agent_conf = _agent_conf(attrs["path"], name, attrs.get("agent_conf"), agent_conf)
     if attrs.get("small_default"):
         warnings.warn(
             f"{attrs['path']} is the {attrs.get('num_episodes')}-episode quickstart dataset; "
@@ -186,6 +182,34 @@ def load_dataset(name_or_path, agent_conf: str | None = None, split: str = "trai
     meta = {**attrs, "split": attrs.get("split", split)}
     return from_global_arrays(name, agent_conf, partition, arrays["observations"], arrays["actions"],
                               arrays["terminals"], meta=meta)
+
+
+def describe(name_or_path, agent_conf: str | None = None) -> tuple[str, str]:
+    """(task, agent_conf) that ``load_dataset`` would give, from the task's name or the file's labels, without
+    reading its arrays (a task name needs no file: loading it may make the quickstart one)."""
+    if str(name_or_path) in tasks.LOCO_TASKS:
+        return str(name_or_path), _agent_conf(name_or_path, str(name_or_path), None, agent_conf)
+    path = find_file(name_or_path)
+    if path.suffix == ".npz":
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                attrs = {k: str(f[k]) for k in NPZ_LABELS if k in f.files}
+        except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
+            fail(path, f"not a readable .npz file, probably truncated or corrupt ({str(exc).splitlines()[0][:120]})")
+    else:
+        attrs = read_h5(path, attrs_only=True)[1]
+    name = _name_of(path, attrs)
+    return name, _agent_conf(path, name, attrs.get("agent_conf"), agent_conf)
+
+
+def _agent_conf(path, name: str, saved: str | None, agent_conf: str | None) -> str:
+    """The factorization a dataset loads with: the file's own (``saved``, a `mango devdata` file's), the one
+    asked for, or the task's only one."""
+    if saved is not None and agent_conf not in (None, saved):
+        fail(path, f"holds agent_conf {saved!r}, not {agent_conf!r}; pass --agent-conf {saved}")
+    agent_conf = tasks.default_conf(name, agent_conf if saved is None else saved)
+    tasks.check_conf(name, agent_conf)
+    return agent_conf
 
 
 # ------------------------------------------------------------------------------------------- statistics

@@ -9,12 +9,35 @@ from __future__ import annotations
 from pathlib import Path
 
 import mango_manip
+from mango_core.hdf5 import read_h5
 from mango_manip import dataset_files as manip_files
 
 
 def load_dataset(name_or_path, agent_conf: str | None = None):
     """The dataset ``--dataset`` names (a task, or an ``.hdf5``/``.npz`` path) under ``agent_conf``
     (``None``: the only factorization of a manipulation task, a pointmaze task or a `mango devdata` file)."""
+    if _is_manip(name_or_path, agent_conf):
+        return manip_files.load_multiagent(name_or_path)
+    from mango_loco import load_dataset as load_loco
+
+    return load_loco(name_or_path, agent_conf)
+
+
+def describe_dataset(name_or_path, agent_conf: str | None = None) -> tuple[str, str]:
+    """(task, agent_conf) of the dataset ``load_dataset`` would give (``task_of`` it), from its name or its
+    file's attributes without loading any data: what the settings' checks need before the data loads."""
+    if _is_manip(name_or_path, agent_conf):
+        if str(name_or_path) in mango_manip.TASKS:
+            return str(name_or_path), manip_files.AGENT_CONF
+        return str(read_h5(Path(name_or_path).expanduser(), attrs_only=True)[1].get("name")), manip_files.AGENT_CONF
+    from mango_loco.dataset_files import describe
+
+    return describe(name_or_path, agent_conf)
+
+
+def _is_manip(name_or_path, agent_conf) -> bool:
+    """Whether a dataset is a manipulation one (refusing a factorization it lacks); a checkpoint, or a name that is
+    neither a file nor a task, is refused here."""
     path = Path(name_or_path)
     if path.suffix in (".pt", ".pth") and path.is_file():  # a run's checkpoint, given where its data goes
         raise ValueError(f"--dataset {path} is a checkpoint, not a dataset; --dataset wants a task name or a dataset "
@@ -23,16 +46,15 @@ def load_dataset(name_or_path, agent_conf: str | None = None):
         if agent_conf not in (None, manip_files.AGENT_CONF):
             raise ValueError(f"manipulation datasets have one factorization, {manip_files.AGENT_CONF} (one arm per "
                              f"agent), not {agent_conf!r}; leave --agent-conf out")
-        return manip_files.load_multiagent(name_or_path)
+        return True
     # mango_loco imports gymnasium and ogbench's task list: not here, where a manipulation dataset loads without
     # them (the GPU check's machine has no simulators; benchmarks/gpu_check.sh)
-    from mango_loco import load_dataset as load_loco
     from mango_loco.tasks import LOCO_TASKS
 
     if not path.exists() and str(name_or_path) not in LOCO_TASKS and not path.suffix:
         raise ValueError(f"unknown dataset {name_or_path!r}: not a file, nor a task "
                          f"({', '.join(mango_manip.TASKS)}, or a locomotion task from `mango envs`)")
-    return load_loco(name_or_path, agent_conf)
+    return False
 
 
 def task_of(ds) -> str:

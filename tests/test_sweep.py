@@ -1,6 +1,6 @@
 """`mango sweep`: sweeps/smoke.toml on a local Ray with 2 CPUs and its report; a driver (joined with --address)
 killed with SIGKILL and rerun: only the unfinished cells run, and every cell ends bit-identical to the
-uninterrupted sweep's; a cell with a bad setting failing alone; a changed spec refused; the one-line message
+uninterrupted sweep's; a cell whose data fails to load failing alone; a changed spec refused; the one-line message
 without Ray, and for an address where no Ray answers.
 
 The module shares one Ray session (2 CPUs) and one uninterrupted smoke sweep between its tests; every sweep runs
@@ -195,19 +195,29 @@ def test_killed_driver_rerun_runs_only_unfinished_cells_and_ends_bit_identical(s
         assert all(torch.equal(reference[k], resumed[k]) for k in reference), c
 
 
-def test_a_cell_with_a_bad_setting_fails_alone(smoke, work):
+def test_a_cell_whose_data_fails_to_load_fails_alone(smoke, work):
+    """What the driver cannot check before Ray starts (a dataset file's arrays: only its labels are read up
+    front) fails its cell alone; the sweep goes on, and a rerun retries that cell only."""
+    import numpy as np
+
+    good_data = work / "runs" / "data" / "smoke-pointmaze-medium-2x1.npz"
+    with np.load(good_data) as f:
+        arrays = dict(f)
+    np.savez(work / "runs" / "data" / "cut.npz", **{**arrays, "observations": arrays["observations"][:, :3]})
     spec = spec_variant(work, "bad.toml", ('name = "smoke"', 'name = "bad"'), ('algos = ["gcmbc", "ihiql"]', 'algos = ["gcmbc"]'),
-                        ("seeds = [0, 1]", 'seeds = [0]\nsets = [{}, {hidden = "wide"}]'))
+                        ("seeds = [0, 1]", "seeds = [0]"),
+                        ('datasets = ["runs/data/smoke-pointmaze-medium-2x1.npz"]',
+                         'datasets = ["runs/data/smoke-pointmaze-medium-2x1.npz", "runs/data/cut.npz"]'))
     code, out, err = sweep_in(work, spec, "--out", "runs/sweeps/bad")
     assert code == 1, out + err
     folder = work / "runs" / "sweeps" / "bad"
-    good, bad = folder / "smoke-pointmaze-medium-2x1-gcmbc-s0", folder / "smoke-pointmaze-medium-2x1-gcmbc-hidden=wide-s0"
+    good, bad = folder / "smoke-pointmaze-medium-2x1-gcmbc-s0", folder / "cut-gcmbc-s0"
     assert "1 cell run, 0 finished before (skipped), 1 failed" in out
-    assert f"failed: {bad.name}: ValueError: setting hidden must be an integer, got 'wide'" in out
+    assert f"failed: {bad.name}: ValueError: " in out and "observations" in out
     assert status(good)["state"] == "done" and status(bad)["state"] == "failed"
     assert "Traceback" in (bad / "cell.log").read_text()  # the whole story is in the cell's log
     cells = {c["name"]: c for c in json.loads((folder / "sweep.json").read_text())["cells"]}
-    assert cells[bad.name]["state"] == "failed" and "hidden must be an integer" in cells[bad.name]["error"]
+    assert cells[bad.name]["state"] == "failed" and "observations" in cells[bad.name]["error"]
     reference = weights(smoke[0] / good.name)  # the same cell as the smoke sweep's, trained alike
     assert all(torch.equal(reference[k], weights(good)[k]) for k in reference)
 

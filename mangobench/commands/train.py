@@ -97,8 +97,7 @@ def run(args):
             from mango_core.io import check_folder_path
 
             check_folder_path(args.out, "--out")
-        training.agent_class(args.algo)  # unknown algo: fail before loading data
-        check_for_dataset(args.dataset, overrides)
+        check_settings(args.dataset, args.agent_conf, args.algo, overrides)  # all of it before the data loads
         ds = load_dataset(args.dataset, args.agent_conf)
         config = training.resolve_config(args.dataset, ds.agent_conf, args.algo, task_of(ds), overrides)
         out = args.out or f"runs/{config['task']}-{ds.agent_conf}-{args.algo}-s{config['seed']}"
@@ -106,6 +105,24 @@ def run(args):
         print(f"run folder: {out}")
     print(f"trained {result['step']} steps in {duration(result['train_wall_s'])} (evaluations not counted)")
     return 0
+
+
+def check_settings(dataset, agent_conf, algo, overrides: dict, known=None, device_here: bool = True) -> dict:
+    """Every check of a run's settings that needs no data, in one place: the algorithm, the dataset's task and
+    factorization (from its name or its file's attributes; ``known``: a (task, agent_conf) for a file not made
+    yet), each setting's name, type and range against the task's preset, what the dataset's family rules out,
+    and the device (``device_here=False``: its name only). `mango train` runs it before loading the data, and
+    `mango sweep` for every cell before Ray starts; returns the config the run would resolve."""
+    from baselines import train as training
+    from baselines.runtime import check_device
+    from mangobench.loading import describe_dataset
+
+    training.agent_class(algo)
+    task, agent_conf = known or describe_dataset(dataset, agent_conf)
+    check_for_dataset(dataset, overrides)
+    config = training.resolve_config(dataset, agent_conf, algo, task, overrides)
+    check_device(config["device"], here=device_here)
+    return config
 
 
 def check_for_dataset(dataset, overrides: dict):

@@ -107,28 +107,36 @@ def _checkpoint_step(run_dir: Path):
     return int(read_checkpoint(path)["step"]) if path.is_file() else None
 
 
+def check_cell(identity: dict, dataset: str, device: str | None = None, known=None, device_here: bool = True) -> dict:
+    """A cell's `mango train` settings (its spec's, its seed, no final evaluation: its [eval] is run_goals.py's;
+    ``device`` where the spec names none) through `mango train`'s checks (``commands.train.check_settings``),
+    and its evaluation's episode length: the driver checks every cell so before Ray starts, the worker before it
+    trains. Returns the overrides."""
+    from mangobench.commands.train import check_for_dataset, check_settings
+
+    overrides = {**({"device": device} if device else {}), **identity["settings"], "seed": identity["seed"],
+                 "final_eval_episodes": 0}
+    check_settings(dataset, identity["agent_conf"], identity["algo"], overrides, known, device_here)
+    try:  # the evaluation's episode length, checked before hours of training rather than after
+        check_for_dataset(dataset, {"eval_max_steps": identity["eval"].get("max_steps")})
+    except ValueError as exc:
+        raise ValueError(f"[eval] max_steps: {exc}") from None
+    return overrides
+
+
 def _train(identity: dict, dataset: str, run_dir: Path, resume: bool, eval_workers: int):
+    import torch
+
     from baselines import train as training
     from eval.evaluator import evaluate_agent
-    from mangobench.commands.train import check_for_dataset
     from mangobench.loading import dataset_of_config, load_dataset, task_of
 
     periodic = partial(evaluate_agent, workers=eval_workers)  # the cell's own CPUs, no process per core
     if resume:
         saved = training.read_checkpoint(run_dir)["config"]
         return training.train({}, run_dir, dataset_of_config(saved), resume=True, progress=False, evaluate=periodic)
-    settings = dict(identity["settings"])
-    if "device" not in settings:  # a cell Ray gave a GPU trains on it
-        import torch
-
-        settings["device"] = "cuda" if torch.cuda.is_available() else "cpu"
-    overrides = {**settings, "seed": identity["seed"], "final_eval_episodes": 0}
-    training.agent_class(identity["algo"])  # an unknown algo fails before the data loads
-    check_for_dataset(dataset, overrides)
-    try:  # the evaluation's episode length, checked before hours of training rather than after
-        check_for_dataset(dataset, {"eval_max_steps": identity["eval"].get("max_steps")})
-    except ValueError as exc:
-        raise ValueError(f"[eval] max_steps: {exc}") from None
+    # a cell Ray gave a GPU trains on it
+    overrides = check_cell(identity, dataset, device="cuda" if torch.cuda.is_available() else "cpu")
     ds = load_dataset(dataset, identity["agent_conf"])
     config = training.resolve_config(dataset, ds.agent_conf, identity["algo"], task_of(ds), overrides)
     return training.train(config, run_dir, ds, progress=False, evaluate=periodic)

@@ -101,6 +101,26 @@ def check_datasets(spec: Spec):
                                  "`mango devdata` or a [[devdata]] table) or correct [grid] datasets")
 
 
+def check_cells(spec: Spec, local: bool):
+    """Every cell's settings through `mango train`'s checks (``cell.check_cell``), before Ray starts: a bad one
+    is the spec's one-line error naming the cell, not a failed cell after Ray's start. ``local``: the cells
+    run on this machine, whose devices they may name (a cluster's may have others)."""
+    made = {str(Path(d["out"]).resolve()): (d["name"], d["agent_conf"]) for d in spec.devdata}
+    for c in spec.cells:
+        dataset = dataset_argument(c.identity["dataset"])
+        known = made.get(dataset) if not Path(dataset).exists() else None  # [[devdata]] makes it before the cells
+        try:
+            cells_on_disk.check_cell(c.identity, dataset, known=known, device_here=local)
+        except (ValueError, FileNotFoundError) as exc:
+            raise ValueError(f"{spec.path}: cell {c.name}: {exc}") from None
+
+
+def check_cpus(cpus: int, cores: int):
+    if cpus > cores:
+        raise ValueError(f"cells ask for {cpus} CPUs each ([resources] cpus or --cpus-per-cell), and this machine has "
+                         f"{cores}; give at most {cores}, or run on a cluster with --address")
+
+
 def existing_cells(spec: Spec, out: Path) -> dict:
     """name -> the cell's status in ``out`` (None where it has none yet); refuses a folder that holds other
     runs or cells of another spec, naming the difference."""
@@ -283,8 +303,11 @@ def run_sweep(spec: Spec, address=None, max_parallel=None, only=(), dry_run=Fals
     selected = select(spec.cells, only)
     statuses = existing_cells(spec, out)
     check_datasets(spec)
+    check_cells(spec, local=not address)
     cpus = cpus if cpus is not None else spec.resources["cpus"]
     gpus = gpus if gpus is not None else spec.resources["gpus"]
+    if not address:  # a local Ray has this machine's cores (a cluster's nodes are checked once Ray has joined it)
+        check_cpus(cpus, machine_cores())
     if gpus > 1 and gpus != int(gpus):
         raise ValueError(f"gpus per cell {gpus}: give a fraction below 1 (cells share a GPU) or a whole number")
     sweep = Sweep(spec, out, selected, statuses)

@@ -27,6 +27,7 @@ that gives an existing folder a different identity is refused with the differenc
 
 from __future__ import annotations
 
+import contextlib
 import fnmatch
 import hashlib
 import itertools
@@ -242,6 +243,12 @@ def load_spec(path, out=None) -> Spec:
 
 
 def _read_toml(path: Path) -> tuple[bytes, dict]:
+    if path.is_dir():
+        rerun = "SPEC.toml"
+        with contextlib.suppress(OSError, ValueError, AttributeError):  # a sweep folder names its spec
+            rerun = json.loads((path / "sweep.json").read_text())["spec"]
+        raise ValueError(f"{path} is a folder; `mango sweep` takes the sweep's TOML spec (sweeps/*.toml): to rerun "
+                         f"this sweep, `mango sweep {rerun} --out {path}`; to report it, `mango report {path}`")
     if not path.is_file():
         raise FileNotFoundError(f"sweep spec {path} does not exist; see sweeps/*.toml for examples")
     raw = path.read_bytes()
