@@ -203,7 +203,9 @@ def test_a_cell_whose_data_fails_to_load_fails_alone(smoke, work):
     good_data = work / "runs" / "data" / "smoke-pointmaze-medium-2x1.npz"
     with np.load(good_data) as f:
         arrays = dict(f)
-    np.savez(work / "runs" / "data" / "cut.npz", **{**arrays, "observations": arrays["observations"][:, :3]})
+    observations = arrays["observations"].copy()
+    observations[5, 0] = np.nan  # found only when the arrays load, in the cell
+    np.savez(work / "runs" / "data" / "cut.npz", **{**arrays, "observations": observations})
     spec = spec_variant(work, "bad.toml", ('name = "smoke"', 'name = "bad"'), ('algos = ["gcmbc", "ihiql"]', 'algos = ["gcmbc"]'),
                         ("seeds = [0, 1]", "seeds = [0]"),
                         ('datasets = ["runs/data/smoke-pointmaze-medium-2x1.npz"]',
@@ -213,11 +215,11 @@ def test_a_cell_whose_data_fails_to_load_fails_alone(smoke, work):
     folder = work / "runs" / "sweeps" / "bad"
     good, bad = folder / "smoke-pointmaze-medium-2x1-gcmbc-s0", folder / "cut-gcmbc-s0"
     assert "1 cell run, 0 finished before (skipped), 1 failed" in out
-    assert f"failed: {bad.name}: ValueError: " in out and "observations" in out
+    assert f"failed: {bad.name}: ValueError: " in out and "'observations' contains 1 NaN/inf value(s)" in out
     assert status(good)["state"] == "done" and status(bad)["state"] == "failed"
     assert "Traceback" in (bad / "cell.log").read_text()  # the whole story is in the cell's log
     cells = {c["name"]: c for c in json.loads((folder / "sweep.json").read_text())["cells"]}
-    assert cells[bad.name]["state"] == "failed" and "observations" in cells[bad.name]["error"]
+    assert cells[bad.name]["state"] == "failed" and "NaN/inf" in cells[bad.name]["error"]
     reference = weights(smoke[0] / good.name)  # the same cell as the smoke sweep's, trained alike
     assert all(torch.equal(reference[k], weights(good)[k]) for k in reference)
 
