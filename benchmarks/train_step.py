@@ -133,7 +133,7 @@ def parse_args():
     p = OneLineErrorParser(prog="train_step.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=5, help="timed steps per variant per round")
     p.add_argument("--repeats", type=int, default=3, help="interleaved rounds; figures are medians over rounds")
-    p.add_argument("--device", default="cpu", type=runtime.device_flag, help="cpu or cuda[:N] (where torch sees a GPU)")
+    p.add_argument("--device", default="cpu", help="cpu or cuda[:N] (where torch sees a GPU)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--breakdown", action="store_true", help="also time the phases of the 2x4 Table 6 step")
     p.add_argument("--cpu-time", action="store_true",
@@ -157,7 +157,12 @@ def parse_args():
                         "one; its first step, which compiles, is timed apart")
     p.add_argument("--glibc-default-malloc", action="store_true",
                    help="do not apply baselines.runtime.keep_freed_memory (for A/B runs in separate processes)")
-    return p.parse_args()
+    args = p.parse_args()
+    try:
+        runtime.check_device(args.device)
+    except ValueError as exc:  # a device torch cannot use here: the parser's one line, naming those it can
+        p.error(str(exc))
+    return args
 
 
 def setup(args):
