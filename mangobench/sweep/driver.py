@@ -115,12 +115,6 @@ def check_cells(spec: Spec, local: bool):
             raise ValueError(f"{spec.path}: cell {c.name}: {exc}") from None
 
 
-def check_cpus(cpus: int, cores: int):
-    if cpus > cores:
-        raise ValueError(f"cells ask for {cpus} CPUs each ([resources] cpus or --cpus-per-cell), and this machine has "
-                         f"{cores}; give at most {cores}, or run on a cluster with --address")
-
-
 def existing_cells(spec: Spec, out: Path) -> dict:
     """name -> the cell's status in ``out`` (None where it has none yet); refuses a folder that holds other
     runs or cells of another spec, naming the difference."""
@@ -306,8 +300,10 @@ def run_sweep(spec: Spec, address=None, max_parallel=None, only=(), dry_run=Fals
     check_cells(spec, local=not address)
     cpus = cpus if cpus is not None else spec.resources["cpus"]
     gpus = gpus if gpus is not None else spec.resources["gpus"]
-    if not address:  # a local Ray has this machine's cores (a cluster's nodes are checked once Ray has joined it)
-        check_cpus(cpus, machine_cores())
+    cores = machine_cores()
+    if not address and cpus > cores:  # a local Ray has this machine's cores (a cluster's: checked once joined)
+        raise ValueError(f"cells ask for {cpus} CPUs each ([resources] cpus or --cpus-per-cell), and this machine has "
+                         f"{cores}; give at most {cores}, or run on a cluster with --address")
     if gpus > 1 and gpus != int(gpus):
         raise ValueError(f"gpus per cell {gpus}: give a fraction below 1 (cells share a GPU) or a whole number")
     sweep = Sweep(spec, out, selected, statuses)
@@ -323,7 +319,7 @@ def run_sweep(spec: Spec, address=None, max_parallel=None, only=(), dry_run=Fals
         check_reachable(address)  # before anything is made
     with driver_lock(out):
         make_devdata(spec, stream)
-        started_ray = start_ray(ray, address, machine_cores())
+        started_ray = start_ray(ray, address, cores)
         try:
             return _run(ray, sweep, max_parallel, refresh, cpus, gpus, stream)
         finally:
