@@ -180,8 +180,10 @@ def load_weights(agent, state: dict, path, config: dict):
                          f"({detail[1].strip() if len(detail) > 1 else detail[0][:120]})") from None
 
 
-def export_checkpoint(run_or_file, out, dtype=torch.float16) -> Path:
-    """Write the acting networks of a checkpoint (no targets, values or critics, no optimizer) in ``dtype``."""
+def export_checkpoint(run_or_file, out, dtype=torch.float16, overwrite: bool = False) -> Path:
+    """Write the acting networks of a checkpoint (no targets, values or critics, no optimizer) in ``dtype``:
+    never over a training checkpoint, and over an existing file or into a run folder only if ``overwrite``."""
+    check_export_path(run_or_file, out, overwrite)
     ckpt = read_checkpoint(run_or_file)
     agent, _, step = load_agent(run_or_file)
     left_out = agent.left_out_of_export
@@ -189,3 +191,20 @@ def export_checkpoint(run_or_file, out, dtype=torch.float16) -> Path:
     with atomic_path(out) as tmp:
         torch.save({"format": EXPORT_FORMAT, "step": step, "config": ckpt["config"], "agent": weights}, tmp)
     return Path(out)
+
+
+def check_export_path(run, out, overwrite: bool):
+    """An export replaces no training checkpoint (a run that could no longer resume), and, unless
+    ``overwrite``, neither an existing file nor writes into a run folder (where the trainer's files are)."""
+    target = Path(out).expanduser().resolve()
+    if target == checkpoint_path(run).resolve() or (target.name == CHECKPOINT and is_run_folder(target.parent)):
+        raise ValueError(f"{out} is a run's training checkpoint: the export would replace it and the run could no "
+                         "longer resume; write the export outside the run folder (e.g. exports/NAME.pt)")
+    if overwrite:
+        return
+    folder = next((p for p in target.parents if is_run_folder(p)), None)
+    if folder is not None:
+        raise ValueError(f"{out} is inside the run folder {folder}; write the export outside it (e.g. exports/NAME.pt), "
+                         "or pass --overwrite to write there")
+    if target.exists():
+        raise ValueError(f"{out} exists; give another file name, or pass --overwrite to replace it")

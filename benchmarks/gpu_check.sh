@@ -124,7 +124,7 @@ EOF
 cp "$RUN/metrics.csv" "$RESULTS/lb-ihiql-t6-metrics.csv"
 cp "$RUN/config.json" "$RESULTS/lb-ihiql-t6-config.json"
 cp "$RUN/gpu_check.json" "$RESULTS/gpu_check.json"
-"$PYTHON" -m mangobench.cli export "$RUN" "$RESULTS/lb-ihiql-t6.pt" || FAILED+=("export")
+"$PYTHON" -m mangobench.cli export "$RUN" "$RESULTS/lb-ihiql-t6.pt" --overwrite || FAILED+=("export")  # a rerun replaces its results
 
 section "the cost of --deterministic (IHIQL, same config, a short run each way)"
 for det in "" "--deterministic"; do
