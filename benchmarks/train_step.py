@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 
 import numpy as np
@@ -38,7 +39,6 @@ from baselines.common import Spec
 from baselines.config import check_precision
 from baselines.ihiql import IHIQL, IHIQLConfig
 from baselines.sampler import GoalSampler
-from mangobench.cli import OneLineErrorParser
 from mango_core.multiagent_dataset import MultiAgentDataset
 
 CONFS = {"2x4": (2, 21, 4), "4x2": (4, 17, 2)}  # agents, local obs dim, local action dim (Table 1)
@@ -130,10 +130,10 @@ def breakdown(agent, sampler, batch_size, steps):
 
 
 def parse_args():
-    p = OneLineErrorParser(prog="train_step.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=5, help="timed steps per variant per round")
     p.add_argument("--repeats", type=int, default=3, help="interleaved rounds; figures are medians over rounds")
-    p.add_argument("--device", default="cpu", help="cpu or cuda[:N] (where torch sees a GPU)")
+    p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     p.add_argument("--breakdown", action="store_true", help="also time the phases of the 2x4 Table 6 step")
     p.add_argument("--cpu-time", action="store_true",
@@ -157,18 +157,17 @@ def parse_args():
                         "one; its first step, which compiles, is timed apart")
     p.add_argument("--glibc-default-malloc", action="store_true",
                    help="do not apply baselines.runtime.keep_freed_memory (for A/B runs in separate processes)")
-    args = p.parse_args()
-    try:
-        runtime.check_device(args.device)
-    except ValueError as exc:  # a device torch cannot use here: the parser's one line, naming those it can
-        p.error(str(exc))
-    return args
+    return p.parse_args()
 
 
 def setup(args):
     """Device, clock, threads and allocator as the flags say."""
     global DEVICE, CLOCK
-    DEVICE = runtime.check_device(args.device)
+    try:
+        DEVICE = runtime.check_device(args.device)
+    except ValueError as exc:  # one line naming the devices torch can use here, before anything is built
+        print(f"train_step.py: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     if args.cpu_time:
         CLOCK = time.process_time
     if args.threads:
