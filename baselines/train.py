@@ -25,8 +25,8 @@ from mango_core.io import atomic_path
 
 from .algos import agent_class
 from .checkpoints import (  # noqa: F401  (the run API)
-    CHECKPOINT, agent_config, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, restore_generators,
-    save_checkpoint,
+    CHECKPOINT, agent_config, check_dims, check_run_folder, load_agent, load_weights, read_checkpoint, read_training_checkpoint,
+    restore_generators, save_checkpoint,
 )
 from .common import Spec
 from .config import TrainConfig, check_precision, config_from_dict, field_names
@@ -53,7 +53,20 @@ def resolve_config(dataset: str, agent_conf: str, algo: str, task: str, override
     train_over, agent_over = split_overrides(overrides or {}, cls.Config, algo)
     train = dataclasses.asdict(config_from_dict(TrainConfig, {**p["train"], **train_over, "obs": obs}))
     agent = dataclasses.asdict(config_from_dict(cls.Config, {**p["agent"], **agent_over}))
+    check_encoder_settings(agent, agent_over)
     return {"dataset": str(dataset), "agent_conf": agent_conf, "algo": algo, "task": task, **train, "agent": agent}
+
+
+def check_encoder_settings(agent: dict, given: dict):
+    """The image encoders' settings, given to a run whose encoder would not read them, are refused: recorded in
+    its config and ignored, they would misdescribe the run."""
+    from .encoders import ENCODERS
+
+    for key in ("encoder_dim", "encoder_layer_norm"):
+        if key in given and agent.get("encoder") == "mlp":
+            readers = " and ".join(name for name in ENCODERS if name != "mlp")
+            raise ValueError(f"setting {key}={json.dumps(given[key])} is read only by the {readers} image encoder, and "
+                             f"this run's encoder is mlp (state vectors); leave {key} out")
 
 
 def split_overrides(overrides: dict, agent_config, algo: str) -> tuple[dict, dict]:
@@ -214,7 +227,7 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
 
 def _saved_run(ckpt_path: Path, config: dict) -> tuple[dict, dict]:
     """(checkpoint, config to continue with): the saved config, with the settings a resume may change."""
-    ckpt = read_checkpoint(ckpt_path)
+    ckpt = read_training_checkpoint(ckpt_path)
     check_run_folder(ckpt_path, ckpt)
     saved = ckpt["config"]
     check_dims(ckpt_path, saved)

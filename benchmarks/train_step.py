@@ -193,7 +193,11 @@ def parse_args(argv=None):
 def setup(args):
     """Device, clock, threads and allocator as the flags say."""
     global DEVICE, CLOCK
-    DEVICE = torch.device(args.device)
+    try:
+        DEVICE = runtime.check_device(args.device)
+    except ValueError as exc:  # one line naming the devices torch can use here, before anything is built
+        print(f"train_step.py: error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     if args.cpu_time:
         CLOCK = time.process_time
     if args.threads:

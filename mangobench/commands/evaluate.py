@@ -44,8 +44,14 @@ def add_arguments(p):
                         "them): in the noise-free expert's state where goal K-1 was first reached, goal K active; "
                         "reports goals K..5 (default 1: the ordinary start)")
     p.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the locomotion oracle")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", type=_device, help="cpu or cuda[:N] (where torch sees a GPU)")
     p.add_argument("--no-progress", action="store_true")
+
+
+def _device(text):
+    from baselines.runtime import device_flag  # torch: only when the command runs, not for `mango --help`
+
+    return device_flag(text)
 
 
 def resolve_policy(args):

@@ -7,7 +7,9 @@ HELP = "write a run's acting networks as a small float16 checkpoint (for committ
 
 def add_arguments(parser):
     parser.add_argument("run", help="run folder written by `mango train` (or its checkpoint.pt)")
-    parser.add_argument("out", help="the .pt file to write")
+    parser.add_argument("out", help="the .pt file to write (outside every run folder; not an existing file)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing OUT, or write inside a run folder (never over a training checkpoint)")
 
 
 def run(args):
@@ -17,7 +19,8 @@ def run(args):
     if Path(args.out).suffix != ".pt":
         raise ValueError(f"{args.out}: the exported checkpoint's name must end in .pt")
     check_writable_file(args.out, "output")  # a folder, a file in the way or /proc: refused before the run loads
-    path = export_checkpoint(args.run, args.out)
+    path = export_checkpoint(args.run, args.out, overwrite=args.overwrite)  # its path is checked first
     agent, config, step = load_agent(path)  # the export loads back, or this fails
     print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {config['algo']} on {config['task']} at step {step}")
     return 0
+
