@@ -169,7 +169,7 @@ def test_a_scripted_policy_s_episodes_skip_the_goal_images_and_cameras_except_th
 
 
 def test_video_tiles_show_each_agent_s_current_view_and_goal_and_the_caption_follows_the_goal(pool, script):
-    from eval.video import BAR, manip_frame, with_caption
+    from eval.video import BAR, LABEL, labelled_tile, manip_frame, with_caption
 
     (seed,) = eval_seeds(1, 0)
     pool._slots[0].env.expert_goal_images(seed)  # the real goal images (the expert's run from the seed), cached
@@ -180,17 +180,27 @@ def test_video_tiles_show_each_agent_s_current_view_and_goal_and_the_caption_fol
     goals = clip[0][2]
     assert all(not np.array_equal(goals[k], goals[k + 1]) for k in range(2))
     names = pool.info.goal_names
+    tile = LABEL + 128  # each 64x64 image drawn at 2x under its label strip
+    blank = np.zeros((64, 64, 3), np.uint8)
     for t, (image, obs, _) in enumerate(clip):
-        assert image.shape == (BAR + 256, 512, 3) and image.dtype == np.uint8
+        assert image.shape == (BAR + 2 * tile, 512, 3) and image.dtype == np.uint8
         k = 0 if t < 2 else 1 if t < 4 else 2  # the script: goal 1 reached at step 2, goal 2 at step 4
-        grid = image[BAR:, 256:]  # agents' tiles, each 64x64 image drawn at 2x
+        grid = image[BAR:, 256:]
         for i, a in enumerate(("agent_0", "agent_1")):
-            view = grid[128 * i:128 * (i + 1), :128]
-            goal = grid[128 * i:128 * (i + 1), 128:256]
-            assert np.array_equal(view[::2, ::2], obs[a]) and np.array_equal(view[1::2, 1::2], obs[a]), (t, a)
-            assert np.array_equal(goal[::2, ::2], goals[k, i]), (t, a)
-        caption = f"goal {k + 1}/5 {names[k]}   reached {k}/5   step {t}      views | goals"
+            view = grid[tile * i + LABEL:tile * (i + 1), :128]
+            goal = grid[tile * i + LABEL:tile * (i + 1), 128:256]
+            for dy in (0, 1):  # nearest-neighbour: every pixel a 2x2 block of the agent's image
+                for dx in (0, 1):
+                    assert np.array_equal(view[dy::2, dx::2], obs[a]), (t, a)
+                    assert np.array_equal(goal[dy::2, dx::2], goals[k, i]), (t, a)
+            for j, what in enumerate(("view", "goal")):  # each tile under its own label
+                label = grid[tile * i:tile * i + LABEL, 128 * j:128 * (j + 1)]
+                assert np.array_equal(label, labelled_tile(blank, 2, f"agent {i} {what}")[:LABEL]), (t, a, what)
+                assert label.any()
+        caption = f"goal {k + 1}/5 {names[k]}   reached {k}/5   step {t}"
         assert np.array_equal(image[:BAR], with_caption(np.zeros((1, 512, 3), np.uint8), caption)[:BAR]), t
+    labels = [labelled_tile(blank, 2, f"agent {i} {w}")[:LABEL] for i in (0, 1) for w in ("view", "goal")]
+    assert all(not np.array_equal(labels[0], other) for other in labels[1:])  # the labels say different things
     assert not np.array_equal(clip[0][1]["agent_0"], clip[0][1]["agent_1"])  # a swapped tile would be seen
     assert all(not np.array_equal(clip[t][1]["agent_0"], clip[t + 1][1]["agent_0"]) for t in range(MAX_STEPS))
     assert not np.array_equal(clip[1][0][:BAR], clip[2][0][:BAR])  # the caption changed with the goal
