@@ -57,7 +57,7 @@ COUNT_OR_ZERO = AtLeast(0)  # 0 means "none", "off" or "torch's default"; seeds
 AMOUNT = Amount()
 POSITIVE = Amount(positive=True)
 PROBABILITY = Amount(at_most=1.0)  # probabilities and rates
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("auto", "fp32", "bf16")
 
 
 TRAIN_PRECISION = OneOf(PRECISIONS)
@@ -88,9 +88,9 @@ class TrainConfig:
     final_eval_episodes: int = setting(50, "episodes per goal at the end (0: none)", COUNT_OR_ZERO)
     save_every: int = setting(10000, "write the checkpoint every N steps", COUNT)
     threads: int = setting(0, "torch intra-op threads (0: torch's default)", COUNT_OR_ZERO)
-    precision: str = setting("fp32", "fp32 or bf16: bfloat16 autocast of the hidden-layer matmuls, ~2x faster on "
-                             "GPUs and AVX512-BF16 CPUs; parameters, optimizer and losses stay float32",
-                             TRAIN_PRECISION)
+    precision: str = setting("auto", "auto, fp32 or bf16: bfloat16 autocast of the hidden-layer matmuls (parameters, "
+                             "optimizer and losses stay float32); auto picks bf16 where the GPU or CPU (AVX512-BF16 or "
+                             "AMX) runs it natively, fp32 elsewhere, and the run records the choice", TRAIN_PRECISION)
     eval_max_steps: int | None = setting(None, "episode length of the trainer's evaluations (manipulation CPU runs: "
                                          "250)", COUNT, type=int)
     deterministic: bool = setting(False, "deterministic GPU kernels (cuDNN without autotuning, torch's deterministic "

@@ -71,15 +71,39 @@ def keep_freed_memory() -> bool:
     return _ALLOCATOR_TUNED
 
 
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU has bfloat16 instructions (AVX512-BF16 or AMX-BF16, from /proc/cpuinfo's flags); elsewhere
+    (no /proc/cpuinfo) oneDNN emulates bfloat16, so False."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line.split(":", 1)[1].split() for line in f if line.startswith("flags")), [])
+    except OSError:
+        return False
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
 def bf16_is_native(device: torch.device | str = "cpu") -> bool:
-    """Whether bfloat16 matmuls and convolutions run natively here (GPU, or a CPU with AVX512-BF16 / AMX)."""
+    """Whether bfloat16 matmuls and convolutions run natively here (a GPU that supports it, or a CPU with
+    AVX512-BF16 / AMX); elsewhere they are emulated, many times slower than fp32."""
     device = torch.device(device)
     if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
-    try:
-        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):
-        return False
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    return cpu_has_native_bf16()
+
+
+def choose_precision(precision: str, device="cpu") -> str:
+    """``precision`` as the run will train: ``"auto"`` becomes bf16 where it is native, else fp32."""
+    if precision != "auto":
+        return precision
+    return "bf16" if bf16_is_native(device) else "fp32"
+
+
+def why_precision(chosen: str, device="cpu") -> str:
+    """Why ``--precision auto`` chose ``chosen`` on ``device``, for the trainer's header."""
+    where = "this GPU" if torch.device(device).type == "cuda" else "this CPU"
+    if chosen == "bf16":
+        return f"auto: {where} runs bfloat16 natively"
+    return f"auto: {where} has no native bfloat16" + ("" if where == "this GPU" else " (AVX512-BF16 or AMX)")
 
 
 def warn_if_bf16_emulated(device="cpu") -> bool:
@@ -87,5 +111,5 @@ def warn_if_bf16_emulated(device="cpu") -> bool:
     if bf16_is_native(device):
         return False
     print("warning: --precision bf16: this CPU has no native bfloat16 (AVX512-BF16 or AMX), so matmuls and "
-          "convolutions are emulated and slower than fp32; use --precision fp32", file=sys.stderr)
+          "convolutions are emulated and slower than fp32; use --precision auto or fp32", file=sys.stderr)
     return True

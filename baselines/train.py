@@ -15,6 +15,8 @@ import dataclasses
 import json
 import os
 import platform
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -32,7 +34,7 @@ from .common import Spec
 from .config import TrainConfig, check_precision, config_from_dict, field_names
 from .compiled import use_compiled_update
 from .presets import preset
-from .runtime import prepare_process
+from .runtime import choose_precision, prepare_process, why_precision
 from .sampler import GoalSampler
 
 AGENT_RNG_STREAM = 0x5EED_A6E7  # the agent's generator draws a stream apart from the sampler's (same seed)
@@ -74,7 +76,8 @@ def split_overrides(overrides: dict, agent_config, algo: str) -> tuple[dict, dic
 
 def build(config: dict, ds):
     """(agent with optimizer, sampler) for a resolved config; the seed fixes initialization and sampling."""
-    precision = check_precision(config.get("precision", "fp32"))  # runs from before the option: fp32
+    # runs from before the option: fp32; "auto" resolved here for callers that skip train()
+    precision = choose_precision(check_precision(config.get("precision", "fp32")), config["device"])
     device = prepare_process(config["device"], config.get("deterministic", False), config.get("threads", 0), precision)
     torch.manual_seed(config["seed"])
     sampler = GoalSampler(ds, device=device, seed=config["seed"])
@@ -147,8 +150,10 @@ class _CSV:
             w.writerow(row)
 
 
-# --steps may extend a run; --threads may follow the machine (bit-exact resume needs the same count)
-CHANGEABLE_ON_RESUME = ("steps", "threads")
+# --steps may extend a run; --threads may follow the machine (bit-exact resume needs the same count); the final
+# evaluation's size and the evaluations' episode length are not training settings (evaluation never touches the
+# sampler's or the agent's generators)
+CHANGEABLE_ON_RESUME = ("steps", "threads", "final_eval_episodes", "eval_max_steps")
 
 
 def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True, evaluate=None) -> dict:
@@ -166,6 +171,10 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
             return {**json.loads(done.read_text()), "already_finished": True}
     elif ckpt_path.exists():
         raise ValueError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
+    chosen = ""
+    if config.get("precision") == "auto":  # the run records what was chosen, and a resume keeps it
+        config = {**config, "precision": choose_precision("auto", config["device"])}
+        chosen = why_precision(config["precision"], config["device"])
     agent, sampler = build(config, ds)
     config = {**config, "agents": list(ds.agents), "obs_dims": sampler.obs_dims, "action_dims": sampler.action_dims,
               "spec": dataclasses.asdict(agent.spec), "dataset_seeds": list(ds.meta.get("episode_seeds", []))}
@@ -175,40 +184,100 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
         tmp.write_text(json.dumps(config, indent=2))
     logs = _Logs(run_dir, step if resume else None)
 
-    def run_eval(episodes):
+    def run_eval(episodes, shown=False):
         extra = {"max_steps": config["eval_max_steps"]} if config.get("eval_max_steps") else {}
+        if shown:
+            extra["progress"] = progress
         report = evaluate(agent, config, episodes, seed=config["seed"], **extra)
         logs.evaluation(step, report)
         return report
 
-    bar = tqdm(total=config["steps"], initial=step, desc=f"{config['algo']} {config['task']}", disable=not progress)
+    print(header(config, run_dir, step, chosen), flush=True)
+    bar = tqdm(total=config["steps"], initial=step, desc=f"{config['algo']} {config['task']}",
+               disable=not progress or step >= config["steps"])
     clock = _TrainClock(prior_wall, step)
+    machine = machine_name(config["device"])
     agent.train()
-    while step < config["steps"]:
-        info = agent.update(agent.make_batch(sampler, config["batch_size"]))
-        step += 1
-        bar.update(1)
-        if step % config["log_every"] == 0 or step == config["steps"]:
-            row = logs.step(step, info, clock)
-            bar.set_postfix({k.split("/")[0]: f"{v:.3g}" for k, v in row.items() if k.endswith("loss")})
-        if evaluate and config["eval_every"] and step % config["eval_every"] == 0 and step < config["steps"]:
-            with clock.paused():
-                report = run_eval(config["eval_episodes"])
-            bar.write(f"step {step}: eval mean success {100 * report.mean:.1f}%")
-        if step % config["save_every"] == 0 or step == config["steps"]:
-            save_checkpoint(ckpt_path, step, agent, sampler, config, train_wall_s=clock.train_wall())
+    with _interrupt_between_steps() as interrupted:
+        while step < config["steps"]:
+            info = agent.update(agent.make_batch(sampler, config["batch_size"]))
+            step += 1
+            bar.update(1)
+            if step % config["log_every"] == 0 or step == config["steps"]:
+                row = logs.step(step, info, clock)
+                bar.set_postfix({k.split("/")[0]: f"{v:.3g}" for k, v in row.items() if k.endswith("loss")})
+            if evaluate and config["eval_every"] and step % config["eval_every"] == 0 and step < config["steps"]:
+                with clock.paused():
+                    report = run_eval(config["eval_episodes"])
+                bar.write(f"step {step}: eval mean success {100 * report.mean:.1f}%")
+            if step % config["save_every"] == 0 or step == config["steps"]:
+                save_checkpoint(ckpt_path, step, agent, sampler, config, train_wall_s=clock.train_wall(), machine=machine)
+            if interrupted():
+                break
+        if interrupted():  # the step is whole: saved, --resume goes on from here bit-exactly
+            save_checkpoint(ckpt_path, step, agent, sampler, config, train_wall_s=clock.train_wall(), machine=machine)
+            bar.close()
+            logs.close()
+            raise KeyboardInterrupt(f"stopped at step {step} of {config['steps']}, checkpoint saved; "
+                                    f"`mango train --out {run_dir} --resume` continues it")
     bar.close()
     result = {"step": step, "batch_size": config["batch_size"], "train_wall_s": clock.train_wall(),
-              "device": str(config["device"]), "threads": torch.get_num_threads(), "machine": machine_name(config["device"])}
+              "device": str(config["device"]), "threads": torch.get_num_threads(), "machine": machine}
     if evaluate and config["final_eval_episodes"]:
         te = time.time()
-        report = run_eval(config["final_eval_episodes"])
+        try:
+            report = run_eval(config["final_eval_episodes"], shown=True)
+        except KeyboardInterrupt:
+            logs.close()
+            raise KeyboardInterrupt(f"trained {step} steps (saved), the final evaluation unfinished; `mango train "
+                                    f"--out {run_dir} --resume` runs it") from None
         result["final_eval"] = {**report.summary(), "eval_wall_s": time.time() - te}
         print("\n".join(report.lines()))
     with atomic_path(run_dir / "results.json") as tmp:
         tmp.write_text(json.dumps(result, indent=2))
     logs.close()
     return result
+
+
+def header(config: dict, run_dir, step: int = 0, precision_why: str = "") -> str:
+    """What a training run is, in one line before its first step: task, algorithm, preset and what the run
+    changes of it, steps x batch, precision, threads, run folder."""
+    preset_config = resolve_config(config["dataset"], config.get("agent_conf"), config["algo"], config["task"])
+    def differs(value, preset_value):  # a saved config's lists are a fresh one's tuples
+        return json.loads(json.dumps(value)) != json.loads(json.dumps(preset_value))
+
+    changed = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("precision", "threads", "device")
+               and f.name in config and differs(config[f.name], preset_config[f.name])]
+    changed += [k for k, v in config["agent"].items() if differs(v, preset_config["agent"].get(k))]
+    preset_text = f"preset {config['algo']}/{config['task']}" + (f" (changed: {', '.join(changed)})" if changed else "")
+    where = f"from step {step}" if step else "from scratch"
+    threads = config.get("threads") or torch.get_num_threads()
+    return (f"train {config['algo']} on {config['task']} ({config.get('agent_conf')}), {preset_text}: "
+            f"{config['steps']} steps x batch {config['batch_size']}, {where}, precision {config['precision']}"
+            f"{f' ({precision_why})' if precision_why else ''}, "
+            f"{threads} thread{'s' * (threads != 1)}, {config['device']}, run folder {run_dir}")
+
+
+@contextlib.contextmanager
+def _interrupt_between_steps():
+    """Ctrl-C during training stops after the current step (one a half-applied optimizer step would spoil);
+    a second Ctrl-C stops at once. Yields ``interrupted() -> bool``. Only in the main thread (signals)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield lambda: False
+        return
+    hits = []
+
+    def handler(signum, frame):
+        hits.append(signum)
+        if len(hits) > 1:
+            raise KeyboardInterrupt("stopped mid-step; `mango train --out DIR --resume` continues from the last "
+                                    "checkpoint")
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield lambda: bool(hits)
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _saved_run(ckpt_path: Path, config: dict) -> tuple[dict, dict]:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import time
 import traceback
 from dataclasses import dataclass
@@ -142,6 +143,9 @@ def _reraise(w, kind, message, tb):
 
 
 def _serve(conn, task, agent_conf, count, max_steps):
+    # Ctrl-C reaches the whole process group: the parent stops the evaluation and closes its workers, which
+    # would otherwise die mid-reply and leave it a broken pipe
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up
     with single_threaded_blas():  # a simulator process on a core of its own; see mango_core.blas
         _serve_envs(conn, task, agent_conf, count, max_steps)

@@ -153,7 +153,23 @@ def _evaluation_of_run(run: Path, results: dict) -> tuple[dict, str]:
         return data, name
     if isinstance(results.get("final_eval"), dict) and _is_evaluation(results["final_eval"]):
         return results["final_eval"], "results.json (final evaluation)"
-    raise ValueError(f"{run}: no evaluation found; run `python eval/run_goals.py --run {run} --out {run}/goals.json`")
+    raise ValueError(f"{run}: no evaluation found; run `python eval/run_goals.py --run {run} --out {run}/goals.json`, "
+                     f"or `mango train --out {run} --resume` to finish its final evaluation")
+
+
+def _results_of_checkpoint(run: Path, config: dict) -> dict:
+    """A run whose training finished but whose final evaluation did not (no results.json): its step, budget,
+    training time and machine from its checkpoint; its evaluation must come from a run_goals.py JSON."""
+    from baselines.checkpoints import CHECKPOINT, read_checkpoint  # torch: only for such a run
+
+    finish = f"finish it with `mango train --out {run} --resume`"
+    if not (run / CHECKPOINT).is_file():
+        raise ValueError(f"{run} has no results.json and no {CHECKPOINT}: its training has not finished; {finish}")
+    ckpt = read_checkpoint(run / CHECKPOINT)
+    if int(ckpt["step"]) < int(config.get("steps", 0)):
+        raise ValueError(f"{run}: its training stopped at step {ckpt['step']} of {config['steps']}; {finish}")
+    return {"step": int(ckpt["step"]), "batch_size": config.get("batch_size"), "train_wall_s": ckpt.get("train_wall_s"),
+            "machine": ckpt.get("machine") or "unknown"}
 
 
 def load_entry(path) -> Entry:
@@ -177,10 +193,10 @@ def load_entry(path) -> Entry:
         if not (run / "config.json").exists():
             raise ValueError(f"{run} is not a run folder (no config.json); pass a `mango train --out` folder")
         config = _read_json(run / "config.json", "run config")
-        if not (run / "results.json").exists():
-            raise ValueError(f"{run} has no results.json: its training has not finished; "
-                             f"finish it with `mango train --out {run} --resume`")
-        results = _read_json(run / "results.json", "results file")
+        if (run / "results.json").exists():
+            results = _read_json(run / "results.json", "results file")
+        else:
+            results = _results_of_checkpoint(run, config)
         if evaluation is None:
             evaluation, name = _evaluation_of_run(run, results)
             eval_file = str(run / name)

@@ -298,4 +298,5 @@ def test_trainer_evaluations_use_the_configured_episode_length(pm_file, tmp_path
 
     cfg = tiny_config(pm_file, "gcmbc", steps=4, eval_every=2, eval_episodes=1, final_eval_episodes=1, eval_max_steps=7)
     train_run(cfg, tmp_path / "run", progress=False, evaluate=fake_evaluate)
-    assert calls == [(1, {"max_steps": 7}), (1, {"max_steps": 7})]  # periodic at step 2, final at 4
+    # periodic at step 2, final at 4 (with the run's progress bar: none here)
+    assert calls == [(1, {"max_steps": 7}), (1, {"max_steps": 7, "progress": False})]
