@@ -71,11 +71,11 @@ def keep_freed_memory() -> bool:
     return _ALLOCATOR_TUNED
 
 
-def cpu_has_native_bf16() -> bool:
+def cpu_has_native_bf16(cpuinfo="/proc/cpuinfo") -> bool:
     """Whether this CPU has bfloat16 instructions (AVX512-BF16 or AMX-BF16, from /proc/cpuinfo's flags); elsewhere
     (no /proc/cpuinfo) oneDNN emulates bfloat16, so False."""
     try:
-        with open("/proc/cpuinfo") as f:
+        with open(cpuinfo) as f:
             flags = next((line.split(":", 1)[1].split() for line in f if line.startswith("flags")), [])
     except OSError:
         return False
