@@ -25,6 +25,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import textwrap
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -376,7 +377,9 @@ def distinguishing(groups: list[Group]) -> dict:
         for row in rows.values():
             keys = sorted({k for g in row for k in g.first.settings})
             for key in keys:
-                if len({json.dumps(g.first.settings.get(key), sort_keys=True) for g in row}) > 1:
+                # a key one group lacks (a run from before the setting existed) tells nothing: only values compare
+                values = {json.dumps(g.first.settings[key], sort_keys=True) for g in row if key in g.first.settings}
+                if len(values) > 1:
                     for g in row:
                         out[id(g)].append(("setting", _describe(key, g.first.settings.get(key, "(unset)"))))
     return out
@@ -525,6 +528,23 @@ def _plot_label(g: Group, apart: dict, confs: int) -> str:
     return f"{text} {g.first.agent_conf}" if confs > 1 else text
 
 
+def _goal_tick(k: int, name: str) -> str:
+    """A goal's tick: its name ("descend"), or "goal 3" where the name is only its number ("goal3")."""
+    return f"goal {k}" if not name or name == f"goal{k}" else name
+
+
+def _legend(fig, ax, width_in: float):
+    """The legend below the axes, inside the figure (constrained layout makes room for it): labels wrapped to
+    the figure's width, two columns where they fit."""
+    handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return
+    columns = 2 if len(handles) > 1 and max(len(t) for t in labels) <= 5.5 * width_in else 1
+    chars = max(20, int(10.5 * width_in / columns))
+    wrapped = [textwrap.fill(t, chars, subsequent_indent="  ") for t in labels]
+    fig.legend(handles, wrapped, loc="outside lower center", ncol=columns, fontsize=7, frameon=False)
+
+
 def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
     """Per-goal success of each group on ``task``: the mean over its runs, whiskers its 95 % bootstrap CI."""
     plt = _pyplot()
@@ -535,8 +555,8 @@ def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
     goals = sorted({k for g in rows for k in g.entries[0].per_goal})
     names = rows[0].first.goal_names
     width = 0.8 / len(rows)
-    legend_rows = -(-len(rows) // 2)  # two entries per legend row, below the axes where no bar is hidden
-    fig, ax = plt.subplots(figsize=(1.6 + 1.3 * len(goals), 3.6 + 0.22 * legend_rows))
+    width_in = max(5.5, 1.6 + 1.3 * len(goals))
+    fig, ax = plt.subplots(figsize=(width_in, 3.4 + 0.3 * len(rows)), layout="constrained")
     for i, g in enumerate(rows):
         means = [100 * g.goal(k)[0] for k in goals]
         cis = [g.goal_ci(k) if k in g.first.per_goal else None for k in goals]
@@ -546,13 +566,14 @@ def plot_goal_bars(groups: list[Group], task: str, path: Path) -> Path:
         x = np.arange(len(goals)) + (i - (len(rows) - 1) / 2) * width
         bars = ax.bar(x, means, width, yerr=yerr, capsize=2, label=f"{_plot_label(g, apart, confs)}, {g.runs} run{'s' * (g.runs > 1)}")
         ax.bar_label(bars, fmt="%.0f", fontsize=6, padding=1)  # zeros stay visible as labels
-    ax.set_xticks(np.arange(len(goals)), [f"{k} {names.get(k, '')}".strip() for k in goals])
+    ax.set_xticks(np.arange(len(goals)), [_goal_tick(k, names.get(k, "")) for k in goals])
+    manip = rows[0].first.family == "manip"
+    ax.set_xlabel("goal, in the order given" if manip else "evaluation goal")
     ax.set_ylim(0, 105)
-    ax.set_ylabel("success (%)")
-    conf = f" ({rows[0].first.agent_conf})" if rows[0].first.family == "loco" and confs == 1 else ""
+    ax.set_ylabel("success (% of episodes)")
+    conf = f" ({rows[0].first.agent_conf})" if not manip and confs == 1 else ""
     ax.set_title(f"{task}{conf}: per-goal success, mean over runs (whiskers: 95% CI)", fontsize=9)
-    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=min(2, len(rows)), frameon=False)
-    fig.tight_layout()
+    _legend(fig, ax, width_in)
     return _save(fig, path)
 
 
@@ -566,7 +587,7 @@ def plot_curves(groups: list[Group], task: str, path: Path) -> Path | None:
         return None
     apart = distinguishing(rows)
     confs = len({g.first.agent_conf for g in rows})
-    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    fig, ax = plt.subplots(figsize=(5.5, 3.4 + 0.3 * len(rows)), layout="constrained")
     for g in rows:
         by_step = defaultdict(list)
         for e in g.entries:
@@ -574,8 +595,14 @@ def plot_curves(groups: list[Group], task: str, path: Path) -> Path | None:
                 by_step[step].append(mean)
         steps = sorted(by_step)
         means = np.array([100 * np.mean(by_step[s]) for s in steps])
-        (line,) = ax.plot(steps, means, marker=".", label=f"{_plot_label(g, apart, confs)}, {g.runs} run{'s' * (g.runs > 1)}")
         band = [stratified_ci([by_step[s]]) for s in steps]
+        name = f"{_plot_label(g, apart, confs)}, {g.runs} run{'s' * (g.runs > 1)}"
+        if len(steps) == 1:  # evaluated once: a point (its CI a whisker), not a curve
+            (lo, hi) = band[0] if band[0] is not None else (means[0] / 100, means[0] / 100)
+            yerr = [[max(0.0, means[0] - 100 * lo)], [max(0.0, 100 * hi - means[0])]]
+            ax.errorbar(steps, means, yerr=yerr, fmt="o", capsize=3, label=f"{name}, evaluated once")
+            continue
+        (line,) = ax.plot(steps, means, marker=".", label=name)
         if any(b is not None for b in band):
             low = [100 * b[0] if b else m for b, m in zip(band, means)]
             high = [100 * b[1] if b else m for b, m in zip(band, means)]
@@ -583,9 +610,9 @@ def plot_curves(groups: list[Group], task: str, path: Path) -> Path | None:
     ax.set_xlabel("gradient step")
     ax.set_ylabel("mean success over goals (%)")
     ax.set_ylim(0, 105)
+    ax.set_xlim(left=0)
     ax.set_title(f"{task}: mean over runs (band: 95% CI)", fontsize=9)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    _legend(fig, ax, 5.5)
     return _save(fig, path)
 
 

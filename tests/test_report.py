@@ -223,3 +223,68 @@ def test_a_sweep_folder_is_grouped_by_all_but_the_seed_never_across_code_version
     for c in cells[:-1]:
         assert str(sweep / c["name"]) in out  # what each group combined
     assert "code aaa, seeds 0, 1:" in out
+
+
+def _with(run, **settings):
+    config = json.loads((run / "config.json").read_text())
+    config["agent"].update(settings)
+    (run / "config.json").write_text(json.dumps(config))
+    return run
+
+
+def test_the_variant_column_names_only_the_settings_whose_values_differ(tmp_path):
+    """Groups of one method on one task: a setting recorded by one group only (a run from before it existed)
+    tells nothing; a setting both record with different values is what sets them apart."""
+    older = {f"setting_{i}": i for i in range(25)}  # recorded by the newer runs only
+    runs = [_with(make_run(tmp_path, f"a{s}", "lift-barrier", "ihiql", s, [1, .8, .6, .6, .5], 600), alpha=3.0, **older)
+            for s in (0, 1)]
+    runs += [_with(make_run(tmp_path, "b", "lift-barrier", "ihiql", 0, [1, .9, .7, .7, .6], 600), alpha=10.0)]
+    rows = table7(group_entries([load_entry(r) for r in runs]))
+    assert sorted(r["variant"] for r in rows) == ["alpha=10.0", "alpha=3.0"]
+    same = table7(group_entries([load_entry(r) for r in runs[:2]]))
+    assert len(same) == 1 and "variant" not in same[0]  # nothing differs: no column
+
+
+def test_plots_name_the_goals_keep_the_legend_inside_and_draw_a_run_evaluated_once_as_a_point(tmp_path, monkeypatch):
+    import warnings
+
+    import mangobench.report as report
+
+    figures = {}
+    real_save = report._save
+
+    def save(fig, path):
+        fig.canvas.draw()
+        figures[path.name] = (fig, fig.get_window_extent(), [leg.get_window_extent() for leg in fig.legends])
+        return real_save(fig, path)
+
+    monkeypatch.setattr(report, "_save", save)
+    long_name = "a-setting-with-a-long-name"
+    runs = [_with(make_run(tmp_path, f"ihiql{s}", "lift-barrier", "ihiql", s, [1, .8, .6, .6, .5], 600,
+                           curve=[(500, .3), (1000, .6)]), **{long_name: "x" * 40}) for s in (0, 1)]
+    runs += [_with(make_run(tmp_path, "ihiql-b", "lift-barrier", "ihiql", 0, [1, .8, .6, .6, .5], 600,
+                            machine="Another CPU with a rather long model name (2 cores)"), **{long_name: "y" * 40})]
+    runs += [make_run(tmp_path, "gcmbc", "lift-barrier", "gcmbc", 0, [.9, .6, .5, .5, .4], 300)]  # no eval.csv
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # matplotlib's "Tight layout not applied" and the like
+        build_report(runs, tmp_path / "report")
+    bars, fig_box, legends = figures["goals_lift-barrier.png"]
+    (ax,) = bars.axes
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["g1", "g2", "g3", "g4", "g5"]  # the goals' names
+    assert ax.get_xlabel() and ax.get_ylabel()
+    for name in ("goals_lift-barrier.png", "curves_lift-barrier.png"):
+        fig, fig_box, legends = figures[name]
+        assert len(legends) == 1
+        box = legends[0]
+        assert fig_box.x0 <= box.x0 and box.x1 <= fig_box.x1 and fig_box.y0 <= box.y0, name  # not clipped
+        texts = [t.get_text() for t in fig.legends[0].get_texts()]
+        assert any("\n" in t for t in texts), texts  # the long labels wrapped
+    curves, _, _ = figures["curves_lift-barrier.png"]
+    (ax,) = curves.axes
+    drawn = {line.get_label(): line for line in ax.get_lines() if not line.get_label().startswith("_")}
+    assert len(drawn) == 1 and len(next(iter(drawn.values())).get_xdata()) == 2  # ihiql's two evaluations: a curve
+    points = [c for c in ax.containers if "evaluated once" in c.get_label()]
+    assert len(points) == 2  # the other ihiql group and gcmbc: a marker each
+    for c in points:
+        line = c.lines[0]
+        assert len(line.get_xdata()) == 1 and line.get_linestyle() == "None" and line.get_marker() == "o"
