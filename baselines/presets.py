@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 from mango_core.task_names import split_loco_name
 
-from .algos import ALGOS
+from .algos import ALGO_CLASSES, algo_names
 
 MANIPULATION = {"lift-barrier": 15000, "place-food": 38800}
 
@@ -121,7 +121,10 @@ def preset(task: str, algo: str) -> dict:
     """{"train": {...}, "agent": {...}}: what Table 6 sets for ``task`` and ``algo`` beyond the defaults
     (``config.TrainConfig``, the algorithm's ``Config``); every key is one of theirs."""
     if algo not in PRESETS:
-        raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
+        if algo in ALGO_CLASSES:  # registered in algos.py, its preset forgotten: the developer's fix, not the user's
+            raise ValueError(f"algo {algo!r} is registered in baselines/algos.py but has no preset; add "
+                             f"\"{algo}\": shared_preset (or a preset of its own) to PRESETS in baselines/presets.py")
+        raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(algo_names())}")
     kind = TaskKind(*task_kind(task))
     train, agent = PRESETS[algo](kind)
     return {"train": train, "agent": {**(PIXELS if kind.manip else {}), **agent}}

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.algos import ALGOS
+from baselines.algos import algo_names
 from mango_core.io import atomic_path
 
 from .report_stats import CONFIDENCE, RESAMPLES, SEED, pooled_stats, seed_stats, stratified_ci
@@ -48,7 +48,7 @@ DP_METHODS = ("dp", "dp-plain")  # the reference of the time percentages, in ord
 
 
 def known_methods() -> tuple[str, ...]:
-    return (*ALGOS, "dp-plain", *SCRIPTED)
+    return (*algo_names(), "dp-plain", *SCRIPTED)
 
 
 @dataclass

@@ -17,6 +17,7 @@ import importlib
 import importlib.util
 import inspect
 import io
+import json
 import re
 import shlex
 import shutil
@@ -36,6 +37,7 @@ from mangobench import cli
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+GUIDE = ROOT / "docs" / "adding-an-algorithm.md"  # its commands need its algorithm registered: run by its own test
 SHELL_ONLY = {".", "source", "export"}  # set-up lines of a block, not commands
 NOT_RUN = {  # command prefix -> why it is parsed but not run here
     "make": "the quickstart itself: CI runs `make test`, and a fresh clone runs `make demo`",
@@ -49,7 +51,8 @@ NOT_RUN = {  # command prefix -> why it is parsed but not run here
     "python eval/run_goals.py --run runs/cpu/": "the same evaluation as `--run runs/lb-ihiql` before it",
     "python eval/run_goals.py --checkpoint lb-ihiql-t6.pt": "the export a GPU check brings back; tests/test_gpu_check.py "
                                                            "loads the one its CPU run makes",
-    "mango report": "its runs are not evaluated in the docs (final evaluation 0); tests/test_report.py runs it",
+    "mango report runs/lb-": "its runs are the documented CPU recipes, not trained here; tests/test_report.py runs it",
+    "mango report runs/sweeps": "its sweep is not run here; tests/test_sweep.py reports one",
     "mango sweep": "starts Ray and trains every cell; tests/test_sweep.py runs sweeps/smoke.toml on a local Ray",
     "python benchmarks/": "a speed measurement; its flags are checked against its --help",
     "python scripts/": "a helper over run folders or assets; its flags are parsed by its own parser",
@@ -57,18 +60,20 @@ NOT_RUN = {  # command prefix -> why it is parsed but not run here
 }
 
 
-def _blocks(lang: str):
-    for doc in DOCS:
+def _blocks(lang: str, docs=None):
+    for doc in DOCS if docs is None else docs:
+        if docs is None and doc == GUIDE and lang == "bash":
+            continue
         text = doc.read_text()
         for m in re.finditer(r"^```(\w*)\n(.*?)^```", text, re.S | re.M):
             if m.group(1) == lang:
                 yield f"{doc.relative_to(ROOT)}:{text[:m.start()].count(chr(10)) + 2}", m.group(2)
 
 
-def _commands():
+def _commands(docs=None):
     """(where, argv) for each command of the bash blocks; `[--opt X]` (optional parts) are kept, unbracketed."""
     out = []
-    for where, block in _blocks("bash"):
+    for where, block in _blocks("bash", docs):
         for line in block.replace("\\\n", " ").splitlines():
             tokens = shlex.split(re.sub(r"\[(--[^\]]*)\]", r"\1", line), comments=True)
             argv = []
@@ -438,3 +443,49 @@ def test_the_comment_checker_catches_a_wrong_claim():
     for wrong in ("x  # (T, 4)", "x  # (5, 3) uint8", "x, x[:4]  # (T, 3)", "x  # 5x4 image"):
         with pytest.raises(AssertionError):
             run_checking_comments(f"import numpy as np\nx = np.zeros((5, 3), np.float32)\n{wrong}\n", wrong)
+
+
+def test_the_add_an_algorithm_guide_runs_end_to_end(tmp_path, monkeypatch, capsys):
+    """docs/adding-an-algorithm.md as a developer follows it: its file written as a module of ``baselines``, its
+    registry lines applied (first without the preset: one line naming presets.py), then its commands, shrunk:
+    datagen, train, run_goals.py and mango report, which lists the new method."""
+    import sys
+
+    import baselines
+    from baselines import algos, presets
+
+    module_code, algo_line, preset_line = [code for _, code in _blocks("py", [GUIDE])]
+    name, module, cls = re.fullmatch(r'\s*"(\w+)": \("([\w.]+)", "(\w+)"\),\s*', algo_line).groups()
+    preset_name, preset_fn = re.fullmatch(r'\s*"(\w+)": (\w+),\s*', preset_line).groups()
+    assert preset_name == name and module.startswith("baselines.")
+    folder = tmp_path / "guide"
+    folder.mkdir()
+    (folder / f"{module.split('.')[-1]}.py").write_text(module_code)
+    monkeypatch.setattr(baselines, "__path__", [*baselines.__path__, str(folder)])  # baselines/NAME.py, as written
+    monkeypatch.delitem(sys.modules, module, raising=False)
+    monkeypatch.setitem(algos.ALGO_CLASSES, name, (module, cls))
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("MANGOBENCH_DATA", str(tmp_path / "data"))
+    commands = [argv for _, argv in _commands([GUIDE])]
+    assert [a[:2] for a in commands] == [["mango", "datagen"], ["mango", "train"], ["python", "eval/run_goals.py"],
+                                         ["mango", "report"]]
+    assert cli.main(_shrunk(commands[0])[1:]) == 0
+    capsys.readouterr()
+    assert cli.main(_shrunk(commands[1])[1:]) == 2  # registered, its preset not yet written
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "baselines/presets.py" in line and repr(name) in line, line
+    monkeypatch.setitem(presets.PRESETS, name, getattr(presets, preset_fn))
+    threads = torch.get_num_threads()
+    for argv in commands[1:]:
+        a = _shrunk(argv)
+        code = cli.main(a[1:]) if a[0] == "mango" else run_goals.main(a[2:])
+        torch.set_num_threads(threads)
+        assert code == 0, f"{' '.join(a)}\n{capsys.readouterr().err[-2000:]}"
+    run = Path(commands[1][commands[1].index("--out") + 1])
+    config = json.loads((run / "config.json").read_text())
+    assert config["algo"] == name and config["agent"]["huber_delta"] == 0.5  # its own setting, from --set
+    report = Path(commands[3][commands[3].index("--out") + 1]) / "report.md"
+    assert f"| {name} |" in report.read_text() or f" {name} " in report.read_text()
+    assert name in cli.build_parser()._subparsers._group_actions[0].choices["train"].format_help()  # from the registry

@@ -4,10 +4,11 @@ import dataclasses
 import json
 from pathlib import Path
 
+from baselines.algos import algo_names
 from baselines.config import Amount, AtLeast, MLPConfig, OneOf, TrainConfig
 from mangobench.commands import duration, nonnegative_float, nonnegative_int, positive_int
 
-HELP = "train a baseline (gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar, dp) on a dataset; presets from Table 6"
+HELP = f"train a baseline ({', '.join(algo_names())}) on a dataset; presets from Table 6"
 
 
 def _kv(text):
@@ -29,7 +30,8 @@ def add_arguments(parser):
                         help="dataset name (lift-barrier, place-food, a locomotion task) or file path")
     parser.add_argument("--agent-conf", default=None,
                         help="factorization: 2x4, 2x4d, 4x2 (ant); 2x1 (pointmaze) and manipulation need none")
-    parser.add_argument("--algo", default=None, help="gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar or dp (Diffusion Policy)")
+    parser.add_argument("--algo", default=None, help=f"one of {', '.join(algo_names())} (dp: Diffusion Policy; "
+                        "docs/adding-an-algorithm.md adds one)")
     add_setting_flags(parser)
     parser.add_argument("--out", default=None, help="run folder (default runs/<task>-<conf>-<algo>-s<seed>)")
     parser.add_argument("--resume", action="store_true",

@@ -36,7 +36,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from baselines.algos import ALGOS  # the registry alone: no torch
+from baselines.algos import algo_names  # the registry alone: no torch
 
 TOP_KEYS = ("name", "description", "out", "grid", "settings", "override", "eval", "resources", "devdata")
 GRID_KEYS = ("datasets", "tasks", "agent_confs", "algos", "seeds", "sets")
@@ -259,11 +259,11 @@ def _grid_axes(grid: dict, path: Path) -> tuple[list, list, list, list, list]:
     datasets = _strings(grid.get("datasets", grid.get("tasks")), f"{path}: [grid] datasets")
     confs = [None] if "agent_confs" not in grid else _strings(grid["agent_confs"], f"{path}: [grid] agent_confs")
     if "algos" not in grid:
-        raise ValueError(f"{path}: [grid] needs algos = [...] (gcmbc, icrl, ihiql, hiql_ctde, gcomiga, gcomar, dp)")
+        raise ValueError(f"{path}: [grid] needs algos = [...] ({', '.join(algo_names())})")
     algos = _strings(grid["algos"], f"{path}: [grid] algos")
-    unknown = [a for a in algos if a not in ALGOS]
+    unknown = [a for a in algos if a not in algo_names()]
     if unknown:
-        raise ValueError(f"{path}: [grid] algos: unknown algo {unknown[0]!r}; choose among {', '.join(ALGOS)}")
+        raise ValueError(f"{path}: [grid] algos: unknown algo {unknown[0]!r}; choose among {', '.join(algo_names())}")
     if "seeds" not in grid:
         raise ValueError(f"{path}: [grid] needs seeds = [...] (or a count)")
     seeds = _seeds(grid["seeds"], f"{path}: [grid] seeds")
