@@ -84,8 +84,10 @@ class TrainConfig:
     device: str = setting("cpu", "cpu or cuda")
     log_every: int = setting(1000, "log the losses every N steps (metrics.csv, TensorBoard)", COUNT)
     eval_every: int = setting(0, "evaluate every N steps (0: only at the end)", COUNT_OR_ZERO)
-    eval_episodes: int = setting(5, "episodes per goal, periodic evaluations", COUNT)
-    final_eval_episodes: int = setting(50, "episodes per goal at the end (0: none)", COUNT_OR_ZERO)
+    eval_episodes: int = setting(5, "episodes of the periodic evaluations (locomotion: per goal; manipulation: each "
+                                 "runs the goals in order)", COUNT)
+    final_eval_episodes: int = setting(50, "episodes of the final evaluation (locomotion: per goal; manipulation: each "
+                                       "runs the goals in order; 0: none)", COUNT_OR_ZERO)
     save_every: int = setting(10000, "write the checkpoint every N steps", COUNT)
     threads: int = setting(0, "torch intra-op threads (0: torch's default)", COUNT_OR_ZERO)
     precision: str = setting("auto", "auto, fp32 or bf16: bfloat16 autocast of the hidden-layer matmuls (parameters, "
@@ -98,12 +100,12 @@ class TrainConfig:
                                   "speed (see docs/baselines.md); CPU runs are deterministic without it")
     compile: bool = setting(False, "torch.compile the training step's losses, forward and backward (Adam stays eager; "
                             "DP trains eagerly). Losses equal eager ones to float32 rounding and a compiled run "
-                            "resumes bit-exactly, but on the 2-core CPU it measured no faster (1.0x) after a first "
-                            "step that compiles for 15 s (inductor's cache warm) to minutes: see docs/baselines.md, "
-                            "\"Compiled training step\"")
+                            "resumes bit-exactly; the first step compiles (seconds to minutes). Whether it pays on "
+                            "a machine: docs/results.md")
     steps: int = setting(1_000_000, "gradient steps (Table 6: 1M locomotion, 15000 lift-barrier, 38800 place-food)",
-                         COUNT)
-    batch_size: int = setting(1024, "samples per step (Table 6: 1024 locomotion, 256 manipulation; DP 64)", COUNT)
+                         COUNT, preset_decides=True)
+    batch_size: int = setting(1024, "samples per step (Table 6: 1024 locomotion, 256 manipulation; DP 64)", COUNT,
+                              preset_decides=True)
 
 
 # --- goal mixtures

@@ -18,7 +18,7 @@ from robosuite.models.tasks import ManipulationTask
 from .control import FastControl
 
 TABLE_TOP_Z = 0.8
-BASE_DISTANCE = 0.75  # each arm's base sits this far from the table centre (DESIGN.md §3)
+BASE_DISTANCE = 0.75  # each arm's base sits this far from the table centre (m): both reach past the bar's ends
 TABLE_SIZE = (0.8, 2 * (BASE_DISTANCE - 0.16), 0.05)  # robosuite puts the Panda base 0.16 m behind the edge
 CONTROL_FREQ = 20
 HORIZON = 500  # both tasks' episode length (each declares its own in its registration)

@@ -97,7 +97,8 @@ def generate_chunk(report, name, split, first, last, seed, noise, jitter, keep_f
     kept, successes = [], 0
     for attempt in range(first, last):
         s = episode_seed(seed, split, attempt)
-        ep, ok = run_episode(env, s, noise, jitter, report)
+        ep, ok = run_episode(env, s, noise, jitter)
+        report(1)  # the bar counts attempts: an expert episode's length is not known before it ends
         successes += ok
         if ok or keep_failed:
             ep.update(seed=s, attempt=attempt, success=ok)
@@ -206,12 +207,12 @@ def _run_attempts(name, want, common, parts_dir, chunk_attempts, workers, progre
             for first in range(planned[split], planned[split] + extra, chunk_attempts):
                 last = min(first + chunk_attempts, planned[split] + extra)
                 new.append(Job(f"{split}-{first:06d}-{last:06d}", dict(split=split, first=first, last=last, **common),
-                               size=(last - first) * 250))
+                               size=last - first))
             planned[split] += extra
         if not new:
             break
         jobs += new
-        result = run_jobs(generate_chunk, new, parts_dir, workers=workers, desc=f"datagen {name}", unit="step",
+        result = run_jobs(generate_chunk, new, parts_dir, workers=workers, desc=f"datagen {name}", unit="attempt",
                           progress=progress)
         wall += result["wall_s"]
         reused += result["reused"]
@@ -268,7 +269,8 @@ def run_cli(args) -> int:
                  chunk_attempts=getattr(args, "chunk_episodes", None) or CHUNK_ATTEMPTS,
                  progress=not getattr(args, "no_progress", False))
     for split, s in r["splits"].items():
-        print(f"{args.name} {split}: {s['episodes']} episodes, {s['steps']} steps; expert success before filtering "
+        print(f"{args.name} {split}: {s['episodes']} episode{'s' * (s['episodes'] != 1)}, {s['steps']} steps; "
+              f"expert success before filtering "
               f"{s['successes']}/{s['attempts']} = {100 * s['expert_success_rate']:.1f}%")
     print(f"wall time {r['wall_s']:.1f} s on {args.workers} worker(s)" + (f", {r['reused_parts']} parts reused" if r["reused_parts"] else ""))
     for p in r["paths"]:

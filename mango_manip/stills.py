@@ -1,6 +1,6 @@
 """Still images for the docs: each agent's view at reset and the five goal images, for both tasks.
 
-    mango stills [--out assets/manip] [--seed 0] [--tasks lift-barrier place-food]
+    mango stills [--out runs/stills] [--seed 0] [--tasks lift-barrier place-food]
 
 Writes, per task, the raw 64x64 PNGs (``TASK/agentI_view.png``, ``TASK/agentI_goalK_NAME.png``), the two
 views side by side (``TASK_views.png``) and a grid ``TASK_goals.png`` (rows: agent 0, agent 1; columns: the

@@ -1,4 +1,5 @@
-"""`mango datagen NAME`: generate a task's offline dataset (train + `-val` HDF5 files) with OGBench's recipe."""
+"""`mango datagen NAME`: generate a task's offline dataset (train + `-val` HDF5 files): OGBench's recipe for the
+mazes, the scripted expert for manipulation."""
 
 from pathlib import Path
 
@@ -6,21 +7,24 @@ import mango_manip
 from mango_core.paths import task_file
 from mangobench.commands import nonnegative_float, nonnegative_int, positive_int
 
-HELP = "generate a task's offline dataset with OGBench's recipe (parallel, resumable), e.g. `mango datagen NAME`"
+HELP = ("generate a task's offline dataset (OGBench's recipe for the mazes, the scripted expert for manipulation; "
+        "parallel, resumable), e.g. `mango datagen NAME`")
 
 
 def add_arguments(parser):
     # No `choices=`: other task families dispatch on NAME in run(); names are validated there.
     parser.add_argument("name", help="dataset name, e.g. antmaze-medium-navigate-v0 (see `mango envs`)")
-    parser.add_argument("--episodes", type=positive_int, default=None, help="training episodes (default: the recipe's)")
-    parser.add_argument("--steps", type=positive_int, default=None, help="steps per episode (default: the recipe's)")
+    parser.add_argument("--episodes", type=positive_int, default=None, help="training episodes (default: the recipe's; manipulation: 150 successful ones)")
+    parser.add_argument("--steps", type=positive_int, default=None, help="steps per episode, locomotion only (default: the recipe's; a manipulation episode runs until "
+                        "its expert is done)")
     parser.add_argument("--noise", type=nonnegative_float, default=None, help="Gaussian action noise std (default: the recipe's)")
     parser.add_argument("--val-episodes", type=nonnegative_int, default=None, help="episodes of the -val split (default N // 10)")
     parser.add_argument("--workers", type=positive_int, default=1, help="worker processes (default 1)")
     parser.add_argument("--out", default=None,
                         help="train file path (.hdf5; the -val file goes beside it); default $MANGOBENCH_DATA "
                              "or ~/.mangobench/data/NAME.hdf5")
-    parser.add_argument("--seed", type=nonnegative_int, default=0)
+    parser.add_argument("--seed", type=nonnegative_int, default=0,
+                        help="seed of the episodes' reset seeds (each episode has its own, drawn from it; default 0)")
     parser.add_argument("--expert", default=None, help="ant expert checkpoint (default: assets/ant_expert.pt)")
     parser.add_argument("--dribbler", default=None,
                         help="antsoccer dribbler checkpoint (default: assets/ant_expert_dribble.pt if committed)")
@@ -88,7 +92,7 @@ def run(args):
 
 
 def format_stats(s: dict) -> str:
-    line = (f"  {s['path']}: {s['episodes']} episodes, {s['steps']} steps, {s['transitions']} transitions, "
+    line = (f"  {s['path']}: {s['episodes']} episode{'s' * (s['episodes'] != 1)}, {s['steps']} steps, {s['transitions']} transitions, "
             f"cells visited {s['cells_visited']}/{s['free_cells']} ({100 * s['cells_visited_share']:.0f}%)")
     if "ball_cells_visited_share" in s:
         line += f", ball cells {100 * s['ball_cells_visited_share']:.0f}%"

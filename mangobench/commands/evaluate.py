@@ -26,8 +26,10 @@ def add_arguments(p):
                      help="a scripted policy instead: expert (manipulation), oracle (locomotion) or random")
     p.add_argument("--task", help="task to evaluate on (required with --policy; else the run's own task)")
     p.add_argument("--agent-conf", default=None, help="locomotion factorization for --policy (2x4, 2x4d, 4x2, 2x1)")
-    p.add_argument("--episodes", type=positive_int, default=50, help="episodes (manipulation) or episodes per goal (locomotion)")
-    p.add_argument("--seed", type=nonnegative_int, default=0)
+    p.add_argument("--episodes", type=positive_int, default=50,
+                   help="episodes (manipulation) or episodes per goal (locomotion) (default 50)")
+    p.add_argument("--seed", type=nonnegative_int, default=0,
+                   help="seed of the evaluation episodes' reset seeds (each episode has its own, drawn from it; default 0)")
     p.add_argument("--envs", type=positive_int, default=None, help="envs run at once (default: manipulation two per worker, 4 on 2 cores; locomotion 25)")
     p.add_argument("--workers", type=nonnegative_int, default=None,
                    help="processes the envs run in (default one per core, at most --envs, where the evaluation is "
@@ -40,7 +42,7 @@ def add_arguments(p):
     p.add_argument("--threads", type=nonnegative_int, default=1, help="torch intra-op threads while acting (default 1; 0: torch's default)")
     p.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's, 500 / ogbench's)")
     p.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the locomotion oracle")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="where the policy acts: cpu or cuda (default cpu)")
     p.add_argument("--no-progress", action="store_true")
 
 

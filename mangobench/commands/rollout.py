@@ -16,7 +16,7 @@ def add_arguments(parser):
                         help="oracle (locomotion, default), expert (manipulation, default) or random")
     parser.add_argument("--episodes", type=positive_int, default=1, help="episodes per goal (locomotion) or episodes (default 1)")
     parser.add_argument("--noise", type=nonnegative_float, default=0.0, help="Gaussian action noise of the oracle / expert")
-    parser.add_argument("--seed", type=nonnegative_int, default=0)
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="first reset seed of the episodes (default 0)")
     parser.add_argument("--goals", type=positive_int, nargs="+", default=None, help="locomotion goal ids to run (default: all five)")
     parser.add_argument("--max-steps", type=positive_int, default=None, help="episode length limit (default: the task's)")
     parser.add_argument("--video", default=None, help="mp4 path: the first episode (of every goal, locomotion)")

@@ -7,9 +7,10 @@ HELP = "write each manipulation task's agent views and five goal images as PNGs 
 
 
 def add_arguments(parser):
-    parser.add_argument("--out", default="assets/manip", help="folder for the PNGs (default assets/manip)")
+    parser.add_argument("--out", default="runs/stills", help="folder for the PNGs (default runs/stills; the committed "
+                        "ones are in assets/manip)")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="reset seed of the views (default 0)")
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="the tasks (default: both)")
 
 
 def run(args):

@@ -52,7 +52,8 @@ def add_setting_flags(parser):
     flag not given leaves the value to the preset, or, with --resume, to the saved run."""
     for f in setting_fields():
         rule, kind = f.metadata["rule"], f.metadata["type"]
-        options = {"default": None, "help": f"{f.metadata['help']} (default: {_shown(f.default)})".replace("%", "%%")}
+        shown = "the preset's" if f.metadata.get("preset_decides") else _shown(f.default)
+        options = {"default": None, "help": f"{f.metadata['help']} (default: {shown})".replace("%", "%%")}
         if kind is bool:
             options["action"] = "store_true"
         elif isinstance(rule, OneOf):
