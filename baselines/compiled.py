@@ -3,7 +3,7 @@
 ``compiled_update(agent)`` returns a drop-in for ``agent.update``: the same step (``Agent.gradient_step``: losses,
 backward, Adam, target update) with ``agent.losses`` run through ``torch.compile``; inductor fuses the
 elementwise work around the matmuls into generated C++ loops, forward and backward, and leaves the matmuls
-to MKL. On the 2-core CPU this measured no faster than eager (docs/baselines.md, "Compiled training step"):
+to MKL. On the 2-core CPU this measured no faster than eager (docs/results.md, "Compiled training step"):
 at one thread the eager per-op overhead is a few percent of the step. It is kept opt-in for machines where
 launch overhead weighs more.
 

@@ -158,20 +158,23 @@ def _serve_envs(conn, task, agent_conf, count, max_steps):
     except BaseException as exc:  # the parent re-raises it
         conn.send(("error", _describe(exc)))
         return
-    while True:
-        command, payload = _wait(conn)
-        if command == "close":
-            slots.close()
-            conn.send(("ok", None))
-            return
-        try:
-            if command == "reset":
-                out = slots.reset(*payload)
-            else:
-                out = slots.step(*payload)
-            conn.send(("ok", out))
-        except BaseException as exc:
-            conn.send(("error", _describe(exc)))
+    try:
+        while True:
+            command, payload = _wait(conn)
+            if command == "close":
+                slots.close()
+                conn.send(("ok", None))
+                return
+            try:
+                if command == "reset":
+                    out = slots.reset(*payload)
+                else:
+                    out = slots.step(*payload)
+                conn.send(("ok", out))
+            except BaseException as exc:
+                conn.send(("error", _describe(exc)))
+    except (OSError, EOFError):  # the parent closed its end first (Ctrl-C, an error): no one to answer
+        slots.close()
 
 
 class WorkerEnvs:

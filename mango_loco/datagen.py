@@ -377,13 +377,15 @@ def _run_parts(jobs, parts_dir: Path, workers: int, name: str, progress: bool) -
     resumes from them) or, with none, leaves no folder behind."""
     try:
         return run_jobs(generate_chunk, jobs, parts_dir, workers=workers, desc=f"datagen {name}", progress=progress)
-    except BaseException:
+    except BaseException as exc:
         done = len([p for p in parts_dir.glob("*.hdf5") if ".tmp-" not in p.name]) if parts_dir.is_dir() else 0
-        if done:
-            print(f"datagen {name}: stopped; {done}/{len(jobs)} finished parts kept in {parts_dir}, "
-                  "the same command resumes from them", file=sys.stderr)
-        else:
+        kept = f"{done}/{len(jobs)} finished parts kept in {parts_dir}, the same command resumes from them"
+        if not done:
             shutil.rmtree(parts_dir, ignore_errors=True)
+        if isinstance(exc, KeyboardInterrupt):  # Ctrl-C: the CLI's one line says what was kept
+            raise KeyboardInterrupt(kept if done else "nothing finished yet, nothing kept") from None
+        if done:
+            print(f"datagen {name}: stopped; {kept}", file=sys.stderr)
         raise
 
 

@@ -191,7 +191,7 @@ def test_tiny_pixel_gcmbc_learns_to_descend(small_lift_barrier, tmp_path):
     2026-12-18): 6 / 14 / 3 of 32; 600 steps in fp32 (AMD EPYC, no native bf16, one thread, 2026-12-22):
     11 / 3 / 4 (at 800 steps, seed 0: 7). The smallest margin is 3 episodes, and the bar below (at least 1)
     leaves two of slack. The earlier budget, 1500 steps at 3e-4, reached 2 / 6 / 6 of 16 for twice the
-    training. (The 150-episode CPU run reaches 92% of 50 episodes, docs/manipulation.md "Learning from
+    training. (The 150-episode CPU run reaches 92% of 50 episodes, docs/results.md "Learning from
     pixels".)"""
     from eval.policies import scripted_policy
     from eval.evaluator import evaluate, evaluate_agent

@@ -155,7 +155,7 @@ def test_dry_run_and_only_pick_cells_without_running_them(smoke, work):
 
 def test_killed_driver_rerun_runs_only_unfinished_cells_and_ends_bit_identical(smoke, work, ray_address):
     """The driver is a `mango sweep --address` process joined to the module's Ray (as on a cluster), killed with
-    SIGKILL; the rerun is this process's. (A local Ray's workers end with a killed driver too: docs/baselines.md.)"""
+    SIGKILL; the rerun is this process's. (A local Ray's workers end with a killed driver too: docs/results.md.)"""
     folder = work / "runs" / "sweeps" / "killed"
     driver = subprocess.Popen([sys.executable, "-m", "mangobench.cli", "sweep", str(SMOKE), "--out", str(folder),
                                "--address", ray_address, "--refresh", "1"], cwd=work, env={**os.environ, "MUJOCO_GL": "egl"},

@@ -236,7 +236,7 @@ def test_tiny_training_on_pointmaze_beats_random(pm_oracle_40, tmp_path, precisi
     """A tiny GCMBC (2x128 MLP, batch 256, 4000 steps; ~13 s in fp32 on the Intel Xeon) trained on real oracle
     data reaches goals a random policy does not, in float32 and, where the CPU has it natively, under bfloat16
     autocast. (GCMBC, not IHIQL: on this shared CPU IHIQL needs far more than 3 minutes to propagate values
-    across the maze; IHIQL's learning is shown by the background run in docs/baselines.md.)"""
+    across the maze; IHIQL's learning is shown by the background run in docs/results.md.)"""
     cfg = training.resolve_config(str(pm_oracle_40), "2x1", "gcmbc", TASK, {
         "steps": 4000, "batch_size": 256, "hidden": 128, "layers": 2, "log_every": 500, "save_every": 4000,
         "final_eval_episodes": 0, "threads": 1, "precision": precision})
