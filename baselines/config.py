@@ -57,7 +57,7 @@ COUNT_OR_ZERO = AtLeast(0)  # 0 means "none", "off" or "torch's default"; seeds
 AMOUNT = Amount()
 POSITIVE = Amount(positive=True)
 PROBABILITY = Amount(at_most=1.0)  # probabilities and rates
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("auto", "fp32", "bf16")
 
 
 TRAIN_PRECISION = OneOf(PRECISIONS)
@@ -89,13 +89,15 @@ class TrainConfig:
     device: str = setting("cpu", "cpu or cuda")
     log_every: int = setting(1000, "log the losses every N steps (metrics.csv, TensorBoard)", COUNT)
     eval_every: int = setting(0, "evaluate every N steps (0: only at the end)", COUNT_OR_ZERO)
-    eval_episodes: int = setting(5, "episodes per goal, periodic evaluations", COUNT)
-    final_eval_episodes: int = setting(50, "episodes per goal at the end (0: none)", COUNT_OR_ZERO)
+    eval_episodes: int = setting(5, "episodes of the periodic evaluations (locomotion: per goal; manipulation: each "
+                                 "runs the goals in order)", COUNT)
+    final_eval_episodes: int = setting(50, "episodes of the final evaluation (locomotion: per goal; manipulation: each "
+                                       "runs the goals in order; 0: none)", COUNT_OR_ZERO)
     save_every: int = setting(10000, "write the checkpoint every N steps", COUNT)
     threads: int = setting(0, "torch intra-op threads (0: torch's default)", COUNT_OR_ZERO)
-    precision: str = setting("fp32", "fp32 or bf16: bfloat16 autocast of the hidden-layer matmuls, ~2x faster on "
-                             "GPUs and AVX512-BF16 CPUs; parameters, optimizer and losses stay float32",
-                             TRAIN_PRECISION)
+    precision: str = setting("auto", "auto, fp32 or bf16: bfloat16 autocast of the hidden-layer matmuls (parameters, "
+                             "optimizer and losses stay float32); auto picks bf16 where the GPU or CPU (AVX512-BF16 or "
+                             "AMX) runs it natively, fp32 elsewhere, and the run records the choice", TRAIN_PRECISION)
     eval_max_steps: int | None = setting(None, "episode length of the trainer's evaluations (manipulation CPU runs: "
                                          "250)", COUNT, type=int)
     deterministic: bool = setting(False, "deterministic GPU kernels (cuDNN without autotuning, torch's deterministic "
@@ -103,12 +105,12 @@ class TrainConfig:
                                   "speed (see docs/baselines.md); CPU runs are deterministic without it")
     compile: bool = setting(False, "torch.compile the training step's losses, forward and backward (Adam stays eager; "
                             "DP trains eagerly). Losses equal eager ones to float32 rounding and a compiled run "
-                            "resumes bit-exactly, but on the 2-core CPU it measured no faster (1.0x) after a first "
-                            "step that compiles for 15 s (inductor's cache warm) to minutes: see docs/baselines.md, "
-                            "\"Compiled training step\"")
+                            "resumes bit-exactly; the first step compiles (seconds to minutes). Whether it pays on "
+                            "a machine: docs/results.md")
     steps: int = setting(1_000_000, "gradient steps (Table 6: 1M locomotion, 15000 lift-barrier, 38800 place-food)",
-                         COUNT)
-    batch_size: int = setting(1024, "samples per step (Table 6: 1024 locomotion, 256 manipulation; DP 64)", COUNT)
+                         COUNT, preset_decides=True)
+    batch_size: int = setting(1024, "samples per step (Table 6: 1024 locomotion, 256 manipulation; DP 64)", COUNT,
+                              preset_decides=True)
 
 
 # --- goal mixtures

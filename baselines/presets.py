@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 from mango_core.task_names import split_loco_name
 
-from .algos import ALGOS
+from .algos import ALGO_CLASSES, algo_names
 
 MANIPULATION = {"lift-barrier": 15000, "place-food": 38800}
 
@@ -136,7 +136,10 @@ def preset(task: str, algo: str, obs: str | None = None) -> dict:
     (``config.TrainConfig``, the algorithm's ``Config``); every key is one of theirs. Manipulation from pixels
     reads them with ``impala_small`` and random crops; from state (``obs="state"``) with the MLPs alone."""
     if algo not in PRESETS:
-        raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
+        if algo in ALGO_CLASSES:  # registered in algos.py, its preset forgotten: the developer's fix, not the user's
+            raise ValueError(f"algo {algo!r} is registered in baselines/algos.py but has no preset; add "
+                             f"\"{algo}\": shared_preset (or a preset of its own) to PRESETS in baselines/presets.py")
+        raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(algo_names())}")
     kind = TaskKind(*task_kind(task), pixels=observations(task, obs) == "pixels")
     train, agent = PRESETS[algo](kind)
     return {"train": train, "agent": {**(PIXELS if kind.pixels else {}), **agent}}

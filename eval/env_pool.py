@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 import time
 import traceback
 from dataclasses import dataclass
@@ -146,6 +147,9 @@ def _reraise(w, kind, message, tb):
 
 
 def _serve(conn, task, agent_conf, count, max_steps, obs):
+    # Ctrl-C reaches the whole process group: the parent stops the evaluation and closes its workers, which
+    # would otherwise die mid-reply and leave it a broken pipe
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     quiet_third_party_logs()  # a spawned worker starts without its parent's logging set-up
     with single_threaded_blas():  # a simulator process on a core of its own; see mango_core.blas
         _serve_envs(conn, task, agent_conf, count, max_steps, obs)
@@ -158,20 +162,23 @@ def _serve_envs(conn, task, agent_conf, count, max_steps, obs):
     except BaseException as exc:  # the parent re-raises it
         conn.send(("error", _describe(exc)))
         return
-    while True:
-        command, payload = _wait(conn)
-        if command == "close":
-            slots.close()
-            conn.send(("ok", None))
-            return
-        try:
-            if command == "reset":
-                out = slots.reset(*payload)
-            else:
-                out = slots.step(*payload)
-            conn.send(("ok", out))
-        except BaseException as exc:
-            conn.send(("error", _describe(exc)))
+    try:
+        while True:
+            command, payload = _wait(conn)
+            if command == "close":
+                slots.close()
+                conn.send(("ok", None))
+                return
+            try:
+                if command == "reset":
+                    out = slots.reset(*payload)
+                else:
+                    out = slots.step(*payload)
+                conn.send(("ok", out))
+            except BaseException as exc:
+                conn.send(("error", _describe(exc)))
+    except (OSError, EOFError):  # the parent closed its end first (Ctrl-C, an error): no one to answer
+        slots.close()
 
 
 class WorkerEnvs:
