@@ -173,7 +173,10 @@ def test_train_from_state_records_the_mode_and_the_evaluator_acts_from_state(sta
     report = json.loads(out.read_text())
     assert report["obs"] == "state" and report["episodes"] == 2 and set(report["per_goal"]) == {"1", "2", "3", "4", "5"}
     frames = iio.imread(tmp_path / "videos" / "lift-barrier_ep0.mp4")
-    assert frames.shape == (4, 256 + 22, 512, 3) and frames[:, 22:128, 256:384].std() > 5  # agent 0's drawn view
+    from eval.video import BAR, LABEL
+
+    top = BAR + LABEL  # agent 0's view tile: under the caption bar and its label strip
+    assert frames.shape == (4, BAR + 2 * (LABEL + 128), 512, 3) and frames[:, top:top + 128, 256:384].std() > 5
 
 
 def test_the_state_presets_are_the_mlp_ones_and_pixels_stay_the_default(small_lift_barrier):

@@ -135,7 +135,7 @@ def train_step():
     (["--repeats", 0], "argument --repeats: must be >= 1, got 0"),
     (["--threads", -2], "argument --threads: must be >= 0, got -2"),
     (["--algos", "ihiql,bogus"], "argument --algos: unknown algorithm 'bogus'; choose among gcmbc"),
-    (["--precision", "fp16"], "argument --precision: unknown precision 'fp16'; choose among fp32, bf16"),
+    (["--precision", "fp16"], "argument --precision: unknown precision 'fp16'; choose among auto, fp32, bf16"),
     (["--pixels", "--pixel-batches", "256,0"], "argument --pixel-batches: must be >= 1, got 0"),
     (["--dp-batch", 0], "argument --dp-batch: must be >= 1, got 0"),
 ])

@@ -52,7 +52,10 @@ def test_checkpoint_writes_json_csv_and_decodable_mp4(tiny_run, tmp_path):
     videos = sorted((tmp_path / "videos").glob("*.mp4"))
     assert [v.name for v in videos] == ["lift-barrier_ep0.mp4"]
     frames = iio.imread(videos[0])
-    assert frames.shape == (13, 256 + 22, 512, 3)  # reset + 12 steps; caption bar over global view | views+goals
+    from eval.video import BAR, LABEL
+
+    # reset + 12 steps; the caption bar over the global view beside the two agents' labelled view and goal tiles
+    assert frames.shape == (13, BAR + 2 * (LABEL + 128), 512, 3)
 
 
 def test_a_dataset_s_episode_seed_is_never_an_evaluation_seed(tiny_run, tmp_path):

@@ -63,7 +63,9 @@ def _interrupted_run(pm_file, run: Path) -> tuple[int, str]:
     argv = [sys.executable, "-m", "mangobench.cli", "train", "--dataset", str(pm_file), *TINY,
             "--final-eval-episodes", "500", "--out", str(run)]
     env = {**os.environ, "PYTHONPATH": str(ROOT), "PYTHONWARNINGS": "ignore"}
-    proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # as from a shell: an xdist worker ignores SIGINT, and a child would inherit that and never hear the Ctrl-C
+    proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 180
     while not (run / "checkpoint.pt").exists():  # written once, at the last step (--save-every 100)
         assert proc.poll() is None and time.time() < deadline, proc.communicate()
@@ -122,6 +124,7 @@ def test_ctrl_c_during_training_saves_the_whole_step_and_resume_continues_bit_ex
 
     run, whole = tmp_path / "run", tmp_path / "whole"
     tiny = [*TINY, "--final-eval-episodes", "0"]
+    before = signal.getsignal(signal.SIGINT)  # an xdist worker ignores SIGINT; a shell's Python raises on it
     try:
         GCMBC.update = update
         assert main(["train", "--dataset", str(pm_file), *tiny, "--out", str(run)]) == 130
@@ -130,7 +133,7 @@ def test_ctrl_c_during_training_saves_the_whole_step_and_resume_continues_bit_ex
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "stopped at step 3 of 6, checkpoint saved" in line and "--resume" in line, line
     assert training.read_checkpoint(run)["step"] == 3
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is put back
+    assert signal.getsignal(signal.SIGINT) is before  # the handler is put back
     assert main(["train", "--out", str(run), "--resume", "--no-progress"]) == 0
     assert main(["train", "--dataset", str(pm_file), *tiny, "--out", str(whole)]) == 0
     a, b = (torch.load(d / "checkpoint.pt", weights_only=False)["agent"] for d in (run, whole))
