@@ -103,9 +103,10 @@ class Camera:
         cam_id = -1 if free else mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if not free and cam_id < 0:
             raise ValueError(f"no camera named {camera!r} in the model")
-        # After mj_step, data's poses are those of the qpos *before* the last substep. Render the poses of the
-        # current qpos instead, on a scratch copy so the simulation itself is untouched: an image then
-        # matches the stored state exactly, and re-rendering a dataset row reproduces its image.
+        # A data's poses can lag its qpos (after a bare mj_step they are those of the state before the last
+        # substep). Render the poses of the current qpos, on a scratch copy so the simulation itself is
+        # untouched: an image then matches the stored state exactly, and re-rendering a dataset row reproduces
+        # its image.
         s = self._scratch
         s.qpos[:], s.mocap_pos[:], s.mocap_quat[:] = data.qpos, data.mocap_pos, data.mocap_quat
         mujoco.mj_kinematics(self.model, s)

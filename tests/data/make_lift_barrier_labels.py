@@ -208,16 +208,12 @@ def close_up(task, i):
     return cam
 
 
-def frame_panel(env, state):
-    """The global camera's view of the table above the two close-ups (arm 0's, arm 1's) at one state."""
-    from mango_manip.arena import GLOBAL_CAMERA
-    from mango_manip.render import Camera
-
+def frame_panel(env, close_camera, state):
+    """The global camera's view of the table above the two close-ups (arm 0's, arm 1's) at one state;
+    ``close_camera``: a 210 x 210 ``mango_manip.render.Camera`` of the env's model."""
     env.set_state(state)
-    if getattr(env, "_label_cam", None) is None:
-        env._label_cam = Camera(env.model, 210, 210)
     overview = env.render()[CROP]
-    ups = [env._label_cam.render(env.data, close_up(env.task, i)) for i in (0, 1)]
+    ups = [close_camera.render(env.data, close_up(env.task, i)) for i in (0, 1)]
     return np.concatenate([overview, np.concatenate(ups, axis=1)], axis=0)
 
 
@@ -227,24 +223,27 @@ def sheets(out, episodes=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import mango_manip
+    from mango_manip.render import Camera
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = mango_manip.make_env("lift-barrier", goals=False, render_size=(640, 640))
     env.reset(seed=0, options={"goals": False, "images": False})
+    close_camera = Camera(env.model, 210, 210)
     for ep, (source, seed, states) in enumerate(load_episodes() if episodes is None else episodes):
         steps = sheet_steps(len(states))
         fig, axes = plt.subplots(3, 4, figsize=(16.8, 16.5))
         for ax in axes.flat:
             ax.axis("off")
         for ax, step in zip(axes.flat, steps):
-            ax.imshow(frame_panel(env, states[step]))
+            ax.imshow(frame_panel(env, close_camera, states[step]))
             ax.set_title(f"step {step}", fontsize=15)
         fig.suptitle(f"episode {ep}: {source}, seed {seed}, {len(states) - 1} steps (below each view: "
                      f"close-ups of agent 0's red end, agent 1's blue end)", fontsize=15)
         fig.tight_layout()
         fig.savefig(out / f"{ep:02d}_{source}_seed{seed}.png", dpi=60)
         plt.close(fig)
+    close_camera.close()
     env.close()
     print(f"contact sheets -> {out}")
 
