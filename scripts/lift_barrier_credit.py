@@ -32,9 +32,9 @@ DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "assets" / "manip" / 
 OLD_XY_TOL, OLD_DOCK_Z_TOL = 0.025, 0.02  # the old dock's tolerances (m)
 
 
-def old_goal_flags(task) -> list:
-    """The five goal flags by the predicates used before issue 39, on the task's current state (call once per
-    step, in order: *hold* counts steps in ``task.old_hold_steps``)."""
+def old_goal_flags(task, hold_steps: int) -> tuple[list, int]:
+    """The five goal flags by the predicates used before issue 39, on the task's current state, and *hold*'s
+    count of consecutive lifted-and-level steps including this one (``hold_steps``: the count before it)."""
     from mango_manip.tasks import lift_barrier as lb
 
     def near(i, low, high):
@@ -46,27 +46,40 @@ def old_goal_flags(task) -> list:
 
     rest = lb.TABLE_TOP_Z + lb.BAR_HALF[2]
     lifted = all(task.end_pos(i)[2] > rest + lb.LIFT_HEIGHT for i in (0, 1)) and grab(0) and grab(1)
-    task.old_hold_steps = getattr(task, "old_hold_steps", 0) + 1 if (lifted and task.level()) else 0
+    hold_steps = hold_steps + 1 if (lifted and task.level()) else 0
     return [near(0, *lb.DESCEND_HEIGHT) and near(1, *lb.DESCEND_HEIGHT),
             near(0, -OLD_DOCK_Z_TOL, OLD_DOCK_Z_TOL) and near(1, -OLD_DOCK_Z_TOL, OLD_DOCK_Z_TOL),
-            grab(0) and grab(1), lifted, task.old_hold_steps >= lb.HOLD_STEPS]
+            grab(0) and grab(1), lifted, hold_steps >= lb.HOLD_STEPS], hold_steps
+
+
+def credited_steps(env, states) -> list:
+    """The step at which each goal is first credited on a replay of an episode's ``states`` (row 0 the reset;
+    None: never), by the env's own rule."""
+    from mango_manip.credit import credit
+
+    task = env.task
+    task.reset_goal_counters()
+    first, k = [None] * len(task.spec.goal_names), 0
+    for step, state in enumerate(states[1:], start=1):
+        env.set_state(state)
+        reached_to = credit(task.goals_held(), k)
+        for j in range(k, reached_to):
+            first[j] = step
+        k = reached_to
+    return first
 
 
 def replay(env, states) -> dict:
     """Replay one episode's states: the goals the new rule and the old rule credit, and what happened to the bar."""
-    from mango_manip.credit import credit
     from mango_manip.tasks.lift_barrier import BAR_HALF, TABLE_TOP_Z
 
     task, rest = env.task, TABLE_TOP_Z + BAR_HALF[2]
-    task.reset_goal_counters()
-    task.old_hold_steps = 0
-    new = old = 0
-    held = 0
+    new = sum(step is not None for step in credited_steps(env, states))
+    old = hold_steps = held = 0
     lowest_rise = -np.inf
     for state in states[1:]:  # row 0 is the reset, before any step
         env.set_state(state)
-        new = credit(task.goals_held(), new)
-        flags = old_goal_flags(task)
+        flags, hold_steps = old_goal_flags(task, hold_steps)
         old += int(old < len(flags) and flags[old])  # the old env credited one goal per step
         z = [task.end_pos(i)[2] for i in (0, 1)]
         on_bar = all(all(task.fingers_touch(i, task.grasp_geoms())) for i in (0, 1))

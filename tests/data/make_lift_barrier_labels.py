@@ -128,22 +128,6 @@ def load_episodes():
 TOLERANCE = 3  # steps: a credit this close outside a label's bracket still agrees
 
 
-def credited_steps(env, states):
-    """The step at which each goal is first credited on a replay of ``states`` (None: never)."""
-    from mango_manip.credit import credit
-
-    task = env.task
-    task.reset_goal_counters()
-    first, k = [None] * len(task.spec.goal_names), 0
-    for step, state in enumerate(states[1:], start=1):
-        env.set_state(state)
-        reached_to = credit(task.goals_held(), k)
-        for j in range(k, reached_to):
-            first[j] = step
-        k = reached_to
-    return first
-
-
 def judge(credited, label, frames):
     """One goal: ``agree``, ``credited early`` (before the last frame labelled not yet), ``credited late``
     (after the frame labelled reached), ``credit denied`` (labelled reached, never credited) or ``credited,
@@ -164,6 +148,7 @@ def agreement():
     """Per labelled episode and goal: (episode, goal, kind, credited step, labelled step)."""
     import json
 
+    import lift_barrier_credit
     import mango_manip
 
     labels = json.loads((HERE / "labels.json").read_text())["episodes"]
@@ -172,7 +157,7 @@ def agreement():
     goals = env.goal_names
     rows = []
     for ep, ((_, _, states), label) in enumerate(zip(load_episodes(), labels)):
-        credited = credited_steps(env, states)
+        credited = lift_barrier_credit.credited_steps(env, states)
         frames = sheet_steps(len(states))
         for goal, c in zip(goals, credited):
             rows.append((ep, goal, judge(c, label["reached"][goal], frames), c, label["reached"][goal]))
