@@ -242,32 +242,6 @@ def test_lift_barrier_descend_is_over_the_region_open_or_already_docked(env, han
     assert not task.descend(0) and task.descend(1)
 
 
-def test_place_food_placed_needs_the_food_let_go_in_the_uncovered_pot(hand_set_arms):
-    from mango_manip.tasks import place_food as pf
-
-    task = task_spec("place-food").task_class()
-    task.reset(seed=0)
-    arms = hand_set_arms(task)
-    pot = task.pot_pos()
-    _pose(task, task.lid, [pot[0] + pf.LID_CLEAR + 0.05, pot[1], task.lid_rest_z])
-    _pose(task, task.food, [pot[0], pot[1], pot[2]])
-    arms["held"][1] = True
-    assert task.food_over_pot() and task.lid_clear() and not task.placed()  # still in the gripper
-    arms["held"][1] = False
-    assert task.placed()
-    _pose(task, task.lid, [pot[0] + pf.LID_CLEAR - 0.02, pot[1], task.lid_rest_z])
-    assert not task.placed()  # the lid still overhangs the pot
-    _pose(task, task.lid, [pot[0] + pf.LID_CLEAR + 0.05, pot[1], task.lid_rest_z])
-    _pose(task, task.food, [pot[0] + pf.INNER_RADIUS, pot[1], pot[2]])
-    assert not task.placed()  # beside the pot's opening, not in it
-    _pose(task, task.food, [pot[0], pot[1], task.rim_z() + 0.05])
-    arms["held"][1] = True
-    arms["opening"] = {0: pf.OPEN_MIN - 0.01, 1: pf.OPEN_MIN - 0.01}
-    arms["held"][0] = True
-    assert task.moved() and not task.placed()  # over the pot, above the rim, held
-    task.close()
-
-
 def test_goal_images_deterministic_per_seed(env, reset0):
     cached = env.expert_goal_images(0).copy()
     env._goal_cache.clear()

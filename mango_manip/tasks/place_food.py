@@ -1,7 +1,9 @@
-"""place-food: agent 0 lifts the lid off a pot and sets it aside; agent 1 puts the food in the pot.
+"""place-food: agent 0 takes the lid off a pot and holds it up; agent 1 puts the food in the pot.
 
-The pot stands a little toward agent 0 (at -y) with its lid on; the food (a small cube) lies on agent
-1's side. Every goal is a joint stage of both arms: the lid-arm's part and the food-arm's part.
+The pot stands a little toward agent 0 (at -y) with its lid on; the food (a small cube) lies at the pot's x,
+25 cm toward agent 1, as RoboFactory's PlaceFood places its meat. Every goal is a joint stage of both arms:
+the lid-arm's part and the food-arm's part. The pot counts as open when its lid is held high above it or
+set aside (``pot_open``); the expert holds it up.
 """
 
 from __future__ import annotations
@@ -20,13 +22,16 @@ LID_RADIUS = 0.095
 LID_HALF_THICK = 0.006
 KNOB_HALF = (0.014, 0.03, 0.025)  # the lid's handle; fingers close across its 2.8 cm width
 FOOD_HALF = 0.02
+FOOD_FROM_POT = 0.25  # the food lies this far from the pot's centre, toward agent 1 (+y) (m)
 
-INNER_RADIUS = POT_RADIUS - POT_WALL
-DESCEND_HEIGHT = (0.04, 0.12)
+# an open gripper anywhere from 12 cm above its object down to it: the whole way down, as a person watching
+# credits it (a band 4-12 cm up held for 13 steps of the expert's episode, and both arms had to be in it at once)
+DESCEND_HEIGHT = (-0.01, 0.12)
 XY_TOL = 0.025
 OPEN_MIN = 0.045  # finger gap that counts as open (m), wider than the knob and the food
 LIFT_HEIGHT = 0.06  # lid and food raised by at least this above where they rested (m)
 LID_CLEAR = POT_RADIUS + LID_RADIUS  # lid centre this far (xy) from the pot's: the pot is uncovered
+LID_HOLD = 0.12  # or the lid held this high above where it rested on the pot: the food passes below it (m)
 
 GOALS = ("descend", "grab", "lift", "move", "place")
 
@@ -75,12 +80,13 @@ def make_lid():
 
 
 class PlaceFoodScript:
-    """The expert. Lid-arm: grab the knob, lift, carry the lid aside, set it down. Food-arm: grab the food,
-    lift, wait until the lid is clear of the pot, carry the food over the pot, lower it in, let go."""
+    """The expert. Lid-arm: grab the knob, raise the lid and hold it up. Food-arm: grab the food, lift,
+    carry it over the pot once the lid is up, lower it in, let go."""
 
     num_stages = 8
     approach_height = 0.08
-    carry_height = 0.16  # above the rim while carrying
+    carry_height = 0.16  # the food above the rim while carried
+    lid_up, lid_back = 0.22, 0.16  # the lid held this high above its grasp and this far toward agent 0 (m)
 
     def reset(self, env, arms):
         yaws = (env.yaw_of(env.lid_body), env.yaw_of(env.food_body))
@@ -96,8 +102,6 @@ class PlaceFoodScript:
     def on_stage_end(self, env, arms, i, stage):
         if stage == 2:
             self.grasp_at[i] = arms[i].pos()
-            if i == 0:
-                self.lid_offset = arms[0].pos() - env.lid_pos()
 
     def stage(self, env, i, s):
         rot = self.rot[i]
@@ -109,20 +113,11 @@ class PlaceFoodScript:
         return self.lid_stage(env, s) if i == 0 else self.food_stage(env, s)
 
     def lid_stage(self, env, s):
-        """The lid-arm after its grasp: carry the lid so that its centre ends over ``env.aside``."""
-        g, rot, off = self.grasp_at[0], self.rot[0], self.lid_offset
-        up = env.rim_z() + self.carry_height
-        aside = env.aside[:2] + off[:2]
-        if s == 3:
-            return Stage([g[0], g[1], up], rot, CLOSE, tol=0.015, dwell=1)
-        if s == 4:
-            return Stage([aside[0], aside[1], up], rot, CLOSE, tol=0.02, dwell=1, max_steps=150, speed=0.02)
-        down = env.lid_rest_z + off[2] + 0.01  # lid plate just above the table
-        if s == 5:
-            return Stage([aside[0], aside[1], down], rot, CLOSE, tol=0.012, dwell=2, max_steps=120)
-        if s == 6:
-            return Stage([aside[0], aside[1], down], rot, OPEN, tol=1.0, dwell=8)
-        return Stage([aside[0], aside[1], down + 0.1], rot, OPEN, tol=0.02, dwell=1)
+        """The lid-arm after its grasp: raise the lid and hold it up, drawn back toward its own arm, for the
+        rest of the episode (RoboFactory's lid-arm holds it up too)."""
+        g, rot = self.grasp_at[0], self.rot[0]
+        hold = [g[0], g[1] - self.lid_back, g[2] + self.lid_up]
+        return Stage(hold, rot, CLOSE, tol=0.015 if s == 3 else 1.0, dwell=1)
 
     def food_stage(self, env, s):
         """The food-arm after its grasp: up, over the pot once the lid is clear, down to the rim, let go."""
@@ -132,7 +127,7 @@ class PlaceFoodScript:
         if s == 3:
             return Stage([g[0], g[1], up], rot, CLOSE, tol=0.015, dwell=1)
         if s == 4:
-            if not env.lid_clear():  # the pot is still covered: wait beside it, on this arm's side
+            if not env.pot_open():  # the lid is not up yet: wait beside the pot, on this arm's side
                 return Stage([pot[0], pot[1] + 0.2, up], rot, CLOSE, tol=0.0, dwell=1, max_steps=400, speed=0.02)
             return Stage([pot[0], pot[1], up], rot, CLOSE, tol=0.015, dwell=2, max_steps=150, speed=0.02)
         if s == 5:
@@ -144,7 +139,7 @@ class PlaceFoodScript:
 
 @register_task(name="place-food", goal_names=GOALS, horizon=HORIZON,
                state_dim=39 + 36,  # qpos || qvel: two 9-dof Pandas + the pot's, the lid's and the food's free joints
-               expert_script=PlaceFoodScript, expert_version=2)
+               expert_script=PlaceFoodScript, expert_version=3)
 class PlaceFood(TwoPandaTable):
     def objects(self):
         self.pot, self.lid = make_pot(), make_lid()
@@ -161,16 +156,16 @@ class PlaceFood(TwoPandaTable):
         self.knob_geom = self.sim.model.geom_name2id(self.knob_geoms[0])
 
     def place_objects(self, rng):
-        pot = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.12, -0.06), TABLE_TOP_Z + POT_HEIGHT / 2 + 0.001])
+        pot = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.07, -0.03), TABLE_TOP_Z + POT_HEIGHT / 2 + 0.001])
         self.set_free_pose(self.pot, pot)
         lid_z = TABLE_TOP_Z + POT_HEIGHT + LID_HALF_THICK + KNOB_HALF[2] + 0.002
         self.set_free_pose(self.lid, np.array([pot[0], pot[1], lid_z]), yaw=rng.uniform(-0.3, 0.3))
-        food = np.array([rng.uniform(-0.10, 0.10), rng.uniform(0.18, 0.26), TABLE_TOP_Z + FOOD_HALF + 0.001])
+        # as in RoboFactory's PlaceFood: the food at the pot's x, a fixed distance toward its own arm, so that
+        # the food-arm's carry is the same short move in every episode
+        food = np.array([pot[0], pot[1] + FOOD_FROM_POT, TABLE_TOP_Z + FOOD_HALF + 0.001])
         self.set_free_pose(self.food, food, yaw=rng.uniform(-0.4, 0.4))
         self.sim.forward()
         self.rest = {"lid": self.knob_pos()[2], "food": self.food_pos()[2]}
-        self.lid_rest_z = TABLE_TOP_Z + LID_HALF_THICK + KNOB_HALF[2]  # lid centre when it lies on the table
-        self.aside = np.array([pot[0] + 0.24, pot[1] - 0.08, 0.0])  # where the lid-arm sets the lid down
 
     # quantities the predicates and the expert read ---------------------------------------------
     def pot_pos(self):
@@ -194,11 +189,15 @@ class PlaceFood(TwoPandaTable):
 
     def food_over_pot(self):
         d = self.food_pos() - self.pot_pos()
-        return np.hypot(d[0], d[1]) < INNER_RADIUS - FOOD_HALF * 0.5
+        return np.hypot(d[0], d[1]) < POT_RADIUS  # the design card's "within the pot's radius"
 
     def lid_clear(self):
         d = self.lid_pos() - self.pot_pos()
         return np.hypot(d[0], d[1]) > LID_CLEAR
+
+    def pot_open(self):
+        """The food can go in: the lid set aside, or held up high above the pot."""
+        return self.lid_clear() or self.knob_pos()[2] > self.rest["lid"] + LID_HOLD
 
     # goal predicates, in order -------------------------------------------------------------------
     def _above(self, i, target):
@@ -210,10 +209,13 @@ class PlaceFood(TwoPandaTable):
     def descend(self):
         return self._above(0, self.knob_pos()) and self._above(1, self.food_pos())
 
+    def holds(self, i, geoms):
+        """Arm ``i``'s fingers closed on one of ``geoms``, both touching it: by the pads or by the fingers
+        themselves (a pinch with the fingertips holds too; robosuite's test counts the pads only)."""
+        return self.gripper_opening(i) < OPEN_MIN and all(self.fingers_touch(i, geoms))
+
     def grab(self):
-        lid = self.grasping(0, self.knob_geoms) and self.gripper_opening(0) < OPEN_MIN
-        food = self.grasping(1, self.food.contact_geoms) and self.gripper_opening(1) < OPEN_MIN
-        return lid and food
+        return self.holds(0, self.knob_geoms) and self.holds(1, self.food.contact_geoms)
 
     def lifted(self):
         return (self.knob_pos()[2] > self.rest["lid"] + LIFT_HEIGHT and self.food_pos()[2] > self.rest["food"] + LIFT_HEIGHT
@@ -221,11 +223,11 @@ class PlaceFood(TwoPandaTable):
 
     def moved(self):
         food_above_rim = self.food_pos()[2] - FOOD_HALF > self.rim_z()
-        return self.lid_clear() and self.food_over_pot() and food_above_rim and self.grab()
+        return self.pot_open() and self.food_over_pot() and food_above_rim and self.holds(1, self.food.contact_geoms)
 
     def placed(self):
         food_in = self.food_over_pot() and self.food_pos()[2] < self.rim_z()
-        return food_in and self.lid_clear() and not self.grasping(1, self.food.contact_geoms)
+        return food_in and self.pot_open() and not self.holds(1, self.food.contact_geoms)
 
     def goal_checks(self):
         """Which of the five goals hold now."""

@@ -28,7 +28,7 @@ from mango_manip.tasks import TASKS, task_spec
 
 PATH = Path(__file__).with_name("expert_fingerprint.npz")
 SEED = 0
-STEPS = {"lift-barrier": 120, "place-food": 220}  # lift-barrier's whole task; place-food to its fourth goal
+STEPS = {"lift-barrier": 120, "place-food": 300}  # each task's whole task
 
 
 def state(data) -> np.ndarray:
