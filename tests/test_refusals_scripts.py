@@ -229,3 +229,17 @@ def test_run_goals_records_at_most_the_episodes_it_runs_and_says_so_before_the_w
     assert seen == {"said": f"recording 1 episode{per_goal}: --video-episodes 3 is more than --episodes 1\n",
                     "episodes": 1, "recorded": 1}
     assert not videos.exists()
+
+
+# ------------------------------------------------------------------------------------ expert_goal_times.py
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["place-fod"], ["unknown manipulation task 'place-fod'", "lift-barrier, place-food"]),
+    (["place-food", "--seeds", 0], ["argument --seeds: must be >= 1, got 0"]),
+    (["place-food", "--noise", -0.1], ["argument --noise: must be >= 0.0, got -0.1"]),
+])
+def test_expert_goal_times_refuses_bad_arguments_before_any_episode(argv, needles, capsys, monkeypatch):
+    script = load_script("scripts/expert_goal_times.py")
+    monkeypatch.setattr(script, "goal_times", no_work)
+    refused_by(script.main, "expert_goal_times.py", argv, capsys, *needles)

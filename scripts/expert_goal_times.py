@@ -1,0 +1,85 @@
+"""When the scripted expert reaches each goal of a manipulation task, and for how many steps each goal holds.
+
+    python scripts/expert_goal_times.py place-food --seeds 10 [--noise 0.1 --jitter 3]
+
+Per seed: the step at which each goal was first credited (goals in order, the env's crediting rule) and
+the number of steps at which its predicate held at all; then the means, the least and most held, and
+the episode length. A goal that holds for a few steps only is one an imitating agent easily passes by;
+a long stall in the expert shows where its script waits out a stage's step limit. No rendering.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np
+
+
+def goal_times(name, seed, noise=0.0, jitter=0):
+    """(first step of each goal in order or None, steps each goal's predicate held, episode steps)."""
+    from mango_manip.credit import credit
+    from mango_manip.expert import make_expert
+    from mango_manip.tasks import task_spec
+
+    task = task_spec(name).task_class()
+    try:
+        task.reset(seed=seed)
+        expert = make_expert(task, seed=seed, noise=noise, jitter=jitter)
+        n = len(task.spec.goal_names)
+        first, held, active, done_at, step = [None] * n, np.zeros(n, int), 0, None, 0
+        for step in range(task.spec.horizon):
+            a = expert.act()
+            task.control_step(np.concatenate([a["agent_0"], a["agent_1"]]))
+            holds = task.goals_held()
+            held += holds
+            reached_to = credit(holds, active)
+            for k in range(active, reached_to):
+                first[k] = step + 1
+            active = reached_to
+            if done_at is None and expert.done:
+                done_at = step
+            if done_at is not None and step >= done_at + 20:  # as run_expert_episode: the objects settle
+                break
+        return first, held, step + 1
+    finally:
+        task.close()
+
+
+def main(argv=None):
+    from mangobench.commands import OneLineErrorParser, nonnegative_int, nonnegative_float, positive_int
+
+    parser = OneLineErrorParser(prog="expert_goal_times.py", description=__doc__.split("\n\n")[0])
+    parser.add_argument("task", help="manipulation task: lift-barrier or place-food")
+    parser.add_argument("--seeds", type=positive_int, default=10, help="seeds 0..N-1 (default 10)")
+    parser.add_argument("--noise", type=nonnegative_float, default=0.0, help="the expert's action noise (datasets: 0.1)")
+    parser.add_argument("--jitter", type=nonnegative_int, default=0, help="extra dwell steps per stage (datasets: 3)")
+    args = parser.parse_args(argv)
+    from mango_core.process_setup import quiet_third_party_logs
+
+    quiet_third_party_logs()
+    from mango_manip.tasks import task_spec
+
+    names = task_spec(args.task).goal_names  # an unknown task: one line naming the registered ones
+    rows = []
+    for seed in range(args.seeds):
+        first, held, steps = goal_times(args.task, seed, args.noise, args.jitter)
+        rows.append((first, held, steps))
+        print(f"seed {seed}: first {first}  held {held.tolist()}  steps {steps}", flush=True)
+    print(f"{args.task}, {args.seeds} seeds, noise {args.noise}, jitter {args.jitter}")
+    for k, g in enumerate(names):
+        reached = [r[0][k] for r in rows if r[0][k] is not None]
+        held = [int(r[1][k]) for r in rows]
+        mean = f"{np.mean(reached):.1f}" if reached else "-"
+        print(f"  {g:8s} reached {len(reached)}/{len(rows)}, first at step {mean} on average, "
+              f"held {min(held)}-{max(held)} steps")
+    print(f"  episode length {np.mean([r[2] for r in rows]):.1f} steps on average")
+    return 0
+
+
+if __name__ == "__main__":
+    from mangobench.commands import run_script
+
+    sys.exit(run_script(main, "expert_goal_times.py"))
