@@ -73,6 +73,7 @@ class Entry:
     curve: list = field(default_factory=list)  # (step, mean success) from eval.csv, then the final evaluation
     settings: dict = field(default_factory=dict)  # the config's other settings (see _settings)
     code: str = "-"  # the code version(s) that trained it, where `mango sweep` recorded them
+    obs: str = "pixels"  # what a manipulation agent observed: its camera, or the state (`mango train --obs state`)
 
     @property
     def group_key(self) -> tuple:
@@ -115,6 +116,12 @@ def _number(value, where, key, kind=float, low=None, high=None, text=False):
 
 def _is_evaluation(data: dict) -> bool:
     return isinstance(data.get("per_goal"), dict) and "task" in data
+
+
+def _stage_start(data: dict) -> int:
+    """The goal an evaluation's episodes started at (``run_goals.py --stage-start``; 1: the ordinary start)."""
+    value = data.get("stage_start", 1)
+    return value if isinstance(value, int) and not isinstance(value, bool) else 1
 
 
 def _method(config: dict) -> str:
@@ -199,7 +206,7 @@ def _evaluation_of_run(run: Path, results: dict) -> tuple[dict, str]:
             data = json.loads(path.read_text())
         except (OSError, UnicodeDecodeError, json.JSONDecodeError):
             continue
-        if isinstance(data, dict) and _is_evaluation(data):
+        if isinstance(data, dict) and _is_evaluation(data) and _stage_start(data) == 1:  # not a per-stage one
             found.append((_number(data.get("episodes", 0), path, "episodes", int, 0), path.stat().st_mtime, data, path.name))
     if found:
         _, _, data, name = max(found, key=lambda x: x[:2])
@@ -237,6 +244,9 @@ def load_entry(path) -> Entry:
         evaluation = _read_json(path, "run_goals.py output")
         if not _is_evaluation(evaluation):
             raise ValueError(f"{path}: not a run_goals.py output (no per_goal/task); pass its JSON file or a run folder")
+        if _stage_start(evaluation) > 1:
+            raise ValueError(f"{path}: episodes from goal {_stage_start(evaluation)}'s stage (`run_goals.py --stage-start`), "
+                             "not the whole task; the report compares evaluations from the start")
         eval_file = str(path)
         source = Path(str(evaluation.get("source", "")))
         if evaluation.get("source") and (source / "config.json").exists():
@@ -294,7 +304,8 @@ def load_entry(path) -> Entry:
         batch_size=results.get("batch_size", config.get("batch_size")) if run is not None else None,
         train_wall_s=wall,
         machine=str(results.get("machine", "unknown")) if run is not None else "-",
-        curve=curve, settings=_settings(config, run), code=code_label(status) if status else "-")
+        curve=curve, settings=_settings(config, run), code=code_label(status) if status else "-",
+        obs=str(config.get("obs") or evaluation.get("obs") or "pixels"))
 
 
 def load_sweep(folder) -> tuple[list[Entry], list[str]]:
@@ -474,7 +485,7 @@ def table7(groups: list[Group]) -> list[dict]:
         ref = dp_reference(groups, g)
         t = g.train_min
         e = g.first
-        row = {"task": e.task, "method": e.method, "runs": g.runs, "budget": e.budget, "machine": e.machine,
+        row = {"task": e.task, "method": e.method, "obs": e.obs, "runs": g.runs, "budget": e.budget, "machine": e.machine,
                "eval": f"{sum(x.episodes for x in g.entries)} episodes x {e.max_steps or 'horizon'} steps"}
         if variants:
             row["variant"] = ", ".join(text for kind, text in apart.get(id(g), []) if kind not in shown) or "-"

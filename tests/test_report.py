@@ -13,11 +13,13 @@ MACHINE = "Test CPU (2 cores)"
 
 
 def make_run(root, name, task, algo, seed, per_goal, wall_s, steps=1000, batch=64, family="manip", agent_conf="2x1arm",
-             machine=MACHINE, goal_conditioned=True, eval_task=None, curve=None):
+             machine=MACHINE, goal_conditioned=True, eval_task=None, curve=None, obs=None):
     run = root / name
     run.mkdir(parents=True)
     config = {"task": task, "algo": algo, "seed": seed, "agent_conf": agent_conf, "batch_size": batch,
               "agent": {"goal_conditioned": goal_conditioned} if algo == "dp" else {}}
+    if obs is not None:
+        config["obs"] = obs
     (run / "config.json").write_text(json.dumps(config))
     (run / "results.json").write_text(json.dumps({"step": steps, "batch_size": batch, "train_wall_s": wall_s,
                                                   "machine": machine}))
@@ -58,6 +60,20 @@ def test_table7_averages_seeds_keeps_budgets_apart_and_times_against_dp(tmp_path
         assert image.ndim == 3 and image.shape[0] > 100 and image.shape[1] > 100
     assert {f.name for f in files} >= {"report.md", "table7.csv", "goals_lift-barrier.png", "curves_lift-barrier.png"}
     assert "40.0 ± 14.1" in (tmp_path / "report" / "table7.csv").read_text()
+
+
+def test_state_and_pixel_runs_of_a_method_are_rows_of_their_own_and_a_per_stage_evaluation_is_no_row(tmp_path, capsys):
+    pixels = [make_run(tmp_path, f"px{s}", "place-food", "gcmbc", s, [0.8, 0.4, 0.3, 0.2, 0.1], 600) for s in (0, 1)]
+    state = make_run(tmp_path, "st0", "place-food", "gcmbc", 0, [0.6, 0.0, 0.0, 0.0, 0.0], 40, obs="state")
+    stage = json.loads((state / "goals.json").read_text())
+    stage.update(episodes=500, stage_start=3, per_goal={"3": 1.0, "4": 1.0, "5": 1.0})  # more episodes, not the task
+    (state / "stage3.json").write_text(json.dumps(stage))
+    rows = {r["obs"]: r for r in table7(group_entries([load_entry(r) for r in [*pixels, state]]))}
+    assert set(rows) == {"pixels", "state"} and rows["pixels"]["runs"] == 2 and rows["state"]["runs"] == 1
+    assert rows["state"]["goal 1 g1"] == "60.0" and rows["state"]["whole task %"] == "0.0"  # goals.json, not stage3
+    assert main(["report", str(state / "stage3.json"), "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "stage3.json: episodes from goal 3's stage" in err, err
 
 
 def test_how_a_step_was_executed_does_not_split_seeds_into_groups(tmp_path):
