@@ -152,21 +152,22 @@ def make_expert(env, **kwargs):
 
 
 def run_expert_episode(task, seed, noise=0.0, jitter=0, frozen=None, max_steps=None, settle_steps=20,
-                       on_reached=None):
+                       on_reached=None, on_step=None):
     """Run the scripted expert on a raw task from ``seed``: the goal images of ``mango_manip.env`` and the
     success counts of ``mango expert-success`` both come from here.
 
     Returns ``(first, ever, extra)``: the step at which each goal was first reached in order, whether each
     goal's predicate held at any step regardless of order, and the greatest rise of each of the task's
     ``rise_heights()`` (lift-barrier: ``end_rise``, each bar end above its rest height). ``on_reached(k)`` is
-    called as goal ``k`` is first reached in order. The run stops when every goal is reached, or
+    called as goal ``k`` is first reached in order, ``on_step(holds)`` after every control step with the
+    goals' flags at it. The run stops when every goal is reached, or
     ``settle_steps`` after the script ran out (objects settle; None: at ``max_steps``, default the horizon).
     """
     with single_threaded_blas():  # the expert's per-step solves; see mango_core.blas
-        return _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, on_reached)
+        return _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, on_reached, on_step)
 
 
-def _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, on_reached):
+def _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, on_reached, on_step):
     task.reset(seed=seed)
     expert = make_expert(task, seed=seed, noise=noise, jitter=jitter, frozen=frozen)
     n = len(task.spec.goal_names)
@@ -177,6 +178,8 @@ def _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, 
         a = expert.act()
         task.control_step(np.concatenate([a["agent_0"], a["agent_1"]]))
         holds = task.goals_held()
+        if on_step is not None:
+            on_step(holds)
         ever = [e or h for e, h in zip(ever, holds)]
         for name, heights in task.rise_heights().items():
             rise[name] = [max(r, h - h0) for r, h, h0 in zip(rise[name], heights, rest[name])]

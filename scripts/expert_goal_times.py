@@ -3,8 +3,9 @@
     python scripts/expert_goal_times.py place-food --seeds 10 [--noise 0.1 --jitter 3]
 
 Per seed: the step at which each goal was first credited (goals in order, the env's crediting rule) and
-the number of steps at which its predicate held at all; then the means, the least and most held, and
-the episode length. A goal that holds for a few steps only is one an imitating agent easily passes by;
+the number of steps at which its predicate held at all, up to the step the last goal is reached (the
+episode ends there, as ``run_expert_episode``'s do: the last goal's count is 1); then the means, the least
+and most held, and the episode length. A goal that holds for a few steps only is one an imitating agent easily passes by;
 a long stall in the expert shows where its script waits out a stage's step limit. No rendering.
 """
 
@@ -20,32 +21,16 @@ import numpy as np
 
 def goal_times(name, seed, noise=0.0, jitter=0):
     """(first step of each goal in order or None, steps each goal's predicate held, episode steps)."""
-    from mango_manip.credit import credit
-    from mango_manip.expert import make_expert
+    from mango_manip.expert import run_expert_episode
     from mango_manip.tasks import task_spec
 
     task = task_spec(name).task_class()
+    held = []
     try:
-        task.reset(seed=seed)
-        expert = make_expert(task, seed=seed, noise=noise, jitter=jitter)
-        n = len(task.spec.goal_names)
-        first, held, active, done_at, step = [None] * n, np.zeros(n, int), 0, None, 0
-        for step in range(task.spec.horizon):
-            a = expert.act()
-            task.control_step(np.concatenate([a["agent_0"], a["agent_1"]]))
-            holds = task.goals_held()
-            held += holds
-            reached_to = credit(holds, active)
-            for k in range(active, reached_to):
-                first[k] = step + 1
-            active = reached_to
-            if done_at is None and expert.done:
-                done_at = step
-            if done_at is not None and step >= done_at + 20:  # as run_expert_episode: the objects settle
-                break
-        return first, held, step + 1
+        first, _, _ = run_expert_episode(task, seed, noise, jitter, on_step=held.append)
     finally:
         task.close()
+    return first, np.sum(held, axis=0, dtype=int), len(held)
 
 
 def main(argv=None):
