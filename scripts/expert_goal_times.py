@@ -11,12 +11,13 @@ a long stall in the expert shows where its script waits out a stage's step limit
 
 from __future__ import annotations
 
-import os
 import sys
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+from mango_core.process_setup import prepare_entry_point
 
-import numpy as np
+prepare_entry_point()  # before anything imports mujoco
+
+import numpy as np  # noqa: E402
 
 
 def goal_times(name, seed, noise=0.0, jitter=0):

@@ -2,9 +2,11 @@
 
 ``tests/data/manip_step_reference.npz`` holds qpos along a noisy expert run per task (grasps and lifts
 included), recorded with robosuite's ``TwoArmEnv.step`` on an Intel Xeon before the fast step existed
-(``tests/data/make_step_reference.py``). Robosuite's step itself does not repeat that run to the last bit on
-another CPU: after place-food's first contacts (step 114) the BLAS's last bits grow to 5e-3 in qpos (AMD EPYC;
-the same with OpenBLAS's Prescott kernels). So the stored run is matched over its first 100 steps, and the
+(``tests/data/make_step_reference.py``); place-food's run was recorded again on the AMD EPYC when its
+placement changed (expert_version 3, 2026-12-23). Robosuite's step itself does not repeat that run to the last bit on
+another CPU: after the first contacts (place-food's old run: step 114) the BLAS's last bits grow to 5e-3 in
+qpos (AMD EPYC; the same with OpenBLAS's Prescott kernels). In both stored runs the fingers touch nothing
+before step 100. So the stored run is matched over its first 100 steps, and the
 fast step is matched bit for bit with robosuite's step run here along the stored actions.
 """
 
@@ -16,7 +18,7 @@ import pytest
 import mango_manip
 
 REFERENCE = np.load(Path(__file__).parent / "data" / "manip_step_reference.npz")
-MACHINE_FREE_STEPS = 100  # the EPYC and the Xeon agree to 1e-14 here; place-food parts at step 114, after contact
+MACHINE_FREE_STEPS = 100  # the EPYC and the Xeon agree to 1e-14 here, before any contact
 
 
 def qpos_along(env, step, actions, episodes=2):
