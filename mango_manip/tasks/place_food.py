@@ -120,7 +120,7 @@ class PlaceFoodScript:
         return Stage(hold, rot, CLOSE, tol=0.015 if s == 3 else 1.0, dwell=1)
 
     def food_stage(self, env, s):
-        """The food-arm after its grasp: up, over the pot once the lid is clear, down to the rim, let go."""
+        """The food-arm after its grasp: up, over the pot once it is open, down to the rim, let go."""
         g, rot = self.grasp_at[1], self.rot[1]
         rim = env.rim_z()
         up, pot = rim + self.carry_height, env.pot_pos()
