@@ -36,7 +36,7 @@ from mango_core.multiagent_dataset import MultiAgentDataset
 from mango_core.paths import split_path, task_file
 
 from .state_obs import PROPRIO_DIM, state_vectors
-from .tasks import TASKS
+from .tasks import TASKS, declared_expert_version
 
 FORMAT = "mangobench-manip-v2"
 FORMAT_PREFIX = "mangobench-manip-"
@@ -65,6 +65,19 @@ def expert_version(attrs) -> int | None:
     if "expert_version" in attrs:
         return int(attrs["expert_version"])
     return 1 if attrs.get("expert_sha256") == EXPERT_SHA256_OF_VERSION_1 else None
+
+
+def check_expert_version(path, attrs):
+    """Refuse a file whose demonstrations came from another version of its task's expert: its goals and stages
+    are another task's (place-food's version 3 moved the food and changed the lid's stage), and learning from it
+    would be scored against goals it never showed."""
+    if attrs.get("name") not in TASKS:
+        return  # not a manipulation file, or another task's: load() names the problem
+    made, current = expert_version(attrs), declared_expert_version(attrs["name"])
+    if made != current:
+        made_by = f"expert version {made}" if made is not None else "an expert older than version 1"
+        fail(path, f"was made by {attrs['name']}'s {made_by}, this release's is {current} (its goals changed: "
+                   f"docs/manipulation.md); regenerate it with `mango datagen {attrs['name']}`")
 
 
 def _create(h5, key, shape, dtype):
@@ -209,6 +222,7 @@ def load_multiagent(name_or_path, split: str = "train", obs: str = "pixels"):
     if obs not in OBS:
         raise ValueError(f"obs must be {' or '.join(OBS)} for a manipulation dataset, got {obs!r}")
     path = find_file(name_or_path, split)
+    check_expert_version(path, read_h5(path, attrs_only=True)[1])  # before the minutes of reading its images
     arrays, attrs = load(path, images=obs == "pixels")
     if obs == "state":
         local = list(state_vectors(arrays["qpos"], [arrays[f"proprio/{a}"] for a in AGENTS]))
@@ -234,4 +248,4 @@ def info(path) -> dict:
     return {"path": str(path), "name": attrs["name"], "split": attrs.get("split"), "episodes": len(ends),
             "steps": int(len(arrays["terminals"])), "mean_length": float(lengths.mean()),
             "expert_success_rate": attrs.get("expert_success_rate"), "noise": attrs.get("noise"),
-            "expert_version": expert_version(attrs)}
+            "expert_version": expert_version(attrs), "current_expert_version": declared_expert_version(attrs["name"])}

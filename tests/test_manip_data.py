@@ -205,3 +205,27 @@ def test_dataset_info_cli_reads_manipulation_files(generated, tmp_path, monkeypa
     monkeypatch.setenv("MANGOBENCH_DATA", str(tmp_path))
     assert main(["dataset", "info", "lift-barrier"]) == 2
     assert "mango datagen lift-barrier" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("old", [{"expert_version": 1}, {"expert_sha256": "0" * 64}])
+def test_training_refuses_a_file_of_another_expert_version(generated, tmp_path, capsys, old):
+    from mangobench.cli import main
+
+    out, _ = generated
+    stale = tmp_path / "stale.hdf5"
+    shutil.copy(out, stale)
+    with h5py.File(stale, "a") as h5:
+        del h5.attrs["expert_version"]
+        for k, v in old.items():
+            h5.attrs[k] = v
+    current = task_spec("lift-barrier").expert_version
+    made = "expert version 1" if "expert_version" in old else "an expert older than version 1"
+    with pytest.raises(ValueError, match=f"made by lift-barrier's {made}, this release's is {current}"):
+        dataset_files.load_multiagent(stale, obs="state")
+    assert main(["train", "--dataset", str(stale), "--algo", "gcmbc", "--obs", "state", "--steps", "2",
+                 "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "regenerate it with `mango datagen lift-barrier`" in err and not (tmp_path / "run" / "checkpoint.pt").exists()
+    assert main(["dataset", "info", str(stale)]) == 0  # still readable: info says what it is and what to do
+    assert "training refuses the file" in capsys.readouterr().out
+    assert dataset_files.load_multiagent(out, obs="state").meta["expert_version"] == current  # the current file trains

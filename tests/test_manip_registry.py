@@ -20,7 +20,7 @@ import mango_manip
 from mango_manip.datagen import DEFAULT_JITTER, DEFAULT_NOISE
 from mango_manip.dataset_files import EXPERT_SHA256_OF_VERSION_1, expert_version
 from mango_manip.expert import make_expert
-from mango_manip.tasks import TASKS, task_spec
+from mango_manip.tasks import TASKS, declared_expert_version, task_spec
 
 FINGERPRINT = np.load(Path(__file__).parent / "data" / "expert_fingerprint.npz")
 REGENERATE = "python tests/data/make_expert_fingerprint.py"
@@ -122,6 +122,13 @@ def test_registration_refuses_a_task_outside_its_file():
         register_task(name="stack-cups", goal_names=("grab",), horizon=10, state_dim=1, expert_script=object,
                       expert_version=1)(type("StackCups", (TwoPandaTable,), {}))
     assert "stack-cups" not in TASKS
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_declared_expert_version_read_from_the_source_is_the_registered_one(task):
+    assert declared_expert_version(task) == task_spec(task).expert_version
+    with pytest.raises(ValueError, match="unknown manipulation task"):
+        declared_expert_version("lift-barrel")
 
 
 def test_dataset_expert_version_of_new_and_old_files():

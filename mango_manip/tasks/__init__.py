@@ -11,9 +11,11 @@ it, is imported the first time its spec is asked for.
 
 from __future__ import annotations
 
+import ast
 import importlib
 import pkgutil
 from dataclasses import dataclass
+from pathlib import Path
 
 def _module_of(name: str) -> str:
     return name.replace("-", "_")
@@ -77,3 +79,19 @@ def task_spec(name: str) -> TaskSpec:
 def task_dims(name: str) -> dict:
     """State, image and action sizes of a task."""
     return task_spec(name).dims()
+
+
+def declared_expert_version(name: str) -> int:
+    """The ``expert_version`` a task file declares, read from its source without importing it: dataset loading
+    checks it, and must stay free of robosuite (the GPU machine trains without it). ``task_spec(name)`` gives
+    the same number once the file is imported (tests/test_manip_registry.py checks the two agree)."""
+    if name not in TASKS:
+        raise ValueError(f"unknown manipulation task {name!r}; choose one of {', '.join(TASKS)}")
+    path = Path(__file__).with_name(f"{_module_of(name)}.py")
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "register_task":
+            for kw in node.keywords:
+                if kw.arg == "expert_version" and isinstance(kw.value, ast.Constant):
+                    return int(kw.value.value)
+    raise ValueError(f"{path}: its @register_task(...) gives no literal expert_version=N")
+

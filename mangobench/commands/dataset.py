@@ -37,6 +37,13 @@ def _manip_file(target: str, split: str):
     return None
 
 
+def _version_note(s) -> str:
+    if s["expert_version"] == s["current_expert_version"]:
+        return ""
+    return (f" (this release's is {s['current_expert_version']}: training refuses the file; regenerate it with "
+            f"`mango datagen {s['name']}`)")
+
+
 def run(args):
     from mango_loco.dataset_files import stats
 
@@ -48,7 +55,8 @@ def run(args):
         print(json.dumps(s, default=str) if args.json else
               f"{s['name']} (manipulation, {s['split']}): {s['episodes']} episodes, {s['steps']} steps, "
               f"mean length {s['mean_length']:.0f}, expert success before filtering "
-              f"{s['expert_success_rate']}, noise {s['noise']}\n  {s['path']}")
+              f"{s['expert_success_rate']}, noise {s['noise']}, expert version {s['expert_version']}"
+              f"{_version_note(s)}\n  {s['path']}")
         return 0
     s = stats(args.target, args.split)
     if args.json:
