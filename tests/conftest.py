@@ -23,6 +23,18 @@ def train_run(config: dict, run_dir, resume: bool = False, ds=None, **train_kw) 
     return training.train(config, run_dir, ds, resume=resume, **train_kw)
 
 
+def pose_object(task, obj, pos, yaw=0.0, quat=None):
+    """Put a manipulation task's free object at ``pos``, turned ``yaw`` about z (or to the wxyz ``quat``), and
+    recompute the poses the predicates read."""
+    import numpy as np
+
+    if quat is None:
+        task.set_free_pose(obj, np.asarray(pos, float), yaw=yaw)
+    else:
+        task.sim.data.set_joint_qpos(obj.joints[0], np.r_[pos, quat])
+    task.sim.forward()
+
+
 @pytest.fixture(autouse=True)
 def _torch_threads_restored():
     """A training's ``threads`` setting is process-wide: it must not carry over into the next test."""

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import mango_manip
+from conftest import pose_object
 from mango_core.blas import openblas_threads_api
 from mango_manip import goal_cache
 from mango_manip.expert import run_expert_episode
@@ -86,11 +87,6 @@ def test_the_expert_solves_on_one_blas_thread_and_leaves_the_count_as_it_was(env
         set_(before)
 
 
-def _pose(task, obj, pos, quat=(1.0, 0.0, 0.0, 0.0)):
-    task.sim.data.set_joint_qpos(obj.joints[0], np.r_[pos, quat])
-    task.sim.forward()
-
-
 @pytest.fixture
 def hand_set_arms(monkeypatch):
     """Grippers at hand-set positions, openings and grasps, read by the real predicates of a real task."""
@@ -121,7 +117,7 @@ def _region_between_fingers(task, i, below=0.01, along=0.0, across=0.0, turn=0.0
     if height is not None:
         centre[2] = height
     local = np.array([0.0, (-1.0 if i == 0 else 1.0) * lb.GRASP_OFFSET, 0.0])
-    _pose(task, task.bar, centre - rot @ local, (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)))
+    pose_object(task, task.bar, centre - rot @ local, yaw)
     return centre
 
 
@@ -192,17 +188,17 @@ def test_lift_barrier_lift_and_hold_need_both_ends_up_level_and_held(env, monkey
     held = {0: True, 1: True}
     monkeypatch.setattr(task, "grab", lambda i: held[i])
     rest = lb.TABLE_TOP_Z + lb.BAR_HALF[2]
-    _pose(task, task.bar, [0.0, 0.0, rest + lb.LIFT_HEIGHT + 0.01])
+    pose_object(task, task.bar, [0.0, 0.0, rest + lb.LIFT_HEIGHT + 0.01])
     assert task.lifted() and task.level()
-    _pose(task, task.bar, [0.0, 0.0, rest + lb.LIFT_HEIGHT - 0.01])
+    pose_object(task, task.bar, [0.0, 0.0, rest + lb.LIFT_HEIGHT - 0.01])
     assert not task.lifted()
-    _pose(task, task.bar, [0.0, 0.0, rest + 0.2])
+    pose_object(task, task.bar, [0.0, 0.0, rest + 0.2])
     held[1] = False
     assert not task.lifted()  # raised, but one gripper let go
     held[1] = True
 
     def tilt(theta):  # about x: the grasp regions' heights differ by 2 * GRASP_OFFSET * sin(theta)
-        _pose(task, task.bar, [0.0, 0.0, rest + 0.2], (np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0))
+        pose_object(task, task.bar, [0.0, 0.0, rest + 0.2], quat=(np.cos(theta / 2), np.sin(theta / 2), 0.0, 0.0))
 
     tilt(0.08)
     assert task.level() and abs(task.end_pos(0)[2] - task.end_pos(1)[2]) > 0.03
@@ -224,7 +220,7 @@ def test_lift_barrier_descend_is_over_the_region_open_or_already_docked(env, han
     env.reset(seed=0, options={"goals": False})
     task = env.task
     arms = hand_set_arms(task)
-    _pose(task, task.bar, [0.0, 0.0, lb.TABLE_TOP_Z + lb.BAR_HALF[2]])  # the real fingers far from it: not docked
+    pose_object(task, task.bar, [0.0, 0.0, lb.TABLE_TOP_Z + lb.BAR_HALF[2]])  # the real fingers far from it: not docked
 
     def hover(dx, dz, agent=(0, 1)):
         for i in agent:

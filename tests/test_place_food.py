@@ -12,6 +12,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np
 import pytest
 
+from conftest import pose_object
 from mango_manip.tasks import place_food as pf
 from mango_manip.tasks import task_spec
 
@@ -21,11 +22,6 @@ def task():
     t = task_spec("place-food").task_class()
     yield t
     t.close()
-
-
-def _pose(task, obj, pos, yaw=0.0):
-    task.set_free_pose(obj, np.asarray(pos, float), yaw=yaw)
-    task.sim.forward()
 
 
 @pytest.fixture
@@ -93,14 +89,14 @@ def test_grab_needs_both_arms_closed_with_both_fingers_on_their_object(task, arm
 def test_lift_needs_lid_and_food_raised_while_both_are_held(task, arms):
     pot, food = task.pot_pos(), task.food_pos()
     lid_up = task.lid_pos() + [0, 0, pf.LIFT_HEIGHT + 0.02]
-    _pose(task, task.lid, lid_up)
-    _pose(task, task.food, food + [0, 0, pf.LIFT_HEIGHT + 0.02])
+    pose_object(task, task.lid, lid_up)
+    pose_object(task, task.food, food + [0, 0, pf.LIFT_HEIGHT + 0.02])
     _close_on(arms, 0, 1)
     assert task.lifted()
     arms["touch"][0] = [False, False]
     assert not task.lifted()  # the lid up but not held
     _close_on(arms, 0)
-    _pose(task, task.food, food + [0, 0, pf.LIFT_HEIGHT - 0.02])
+    pose_object(task, task.food, food + [0, 0, pf.LIFT_HEIGHT - 0.02])
     assert not task.lifted()  # the food not high enough
     assert np.allclose(task.pot_pos(), pot)
 
@@ -109,19 +105,19 @@ def test_move_needs_the_pot_open_and_the_food_held_over_it_above_the_rim(task, a
     pot = task.pot_pos()
     lid_rest = task.lid_pos()
     over_pot = [pot[0] + pf.POT_RADIUS - 0.01, pot[1], task.rim_z() + pf.FOOD_HALF + 0.03]
-    _pose(task, task.food, over_pot)
+    pose_object(task, task.food, over_pot)
     _close_on(arms, 1)
-    _pose(task, task.lid, lid_rest + [0, 0, pf.LID_HOLD + 0.02])  # held up high, straight above the pot
+    pose_object(task, task.lid, lid_rest + [0, 0, pf.LID_HOLD + 0.02])  # held up high, straight above the pot
     assert task.pot_open() and task.moved()
-    _pose(task, task.lid, lid_rest + [0, 0, pf.LID_HOLD - 0.02])
+    pose_object(task, task.lid, lid_rest + [0, 0, pf.LID_HOLD - 0.02])
     assert not task.pot_open() and not task.moved()  # the lid up, but too low for the food to pass below
-    _pose(task, task.lid, [pot[0] - pf.LID_CLEAR - 0.02, pot[1], pf.TABLE_TOP_Z + 0.04])  # set aside
+    pose_object(task, task.lid, [pot[0] - pf.LID_CLEAR - 0.02, pot[1], pf.TABLE_TOP_Z + 0.04])  # set aside
     assert task.pot_open() and task.moved()
-    _pose(task, task.food, [pot[0] + pf.POT_RADIUS + 0.01, pot[1], over_pot[2]])
+    pose_object(task, task.food, [pot[0] + pf.POT_RADIUS + 0.01, pot[1], over_pot[2]])
     assert not task.moved()  # beside the pot, not over it
-    _pose(task, task.food, [pot[0], pot[1], task.rim_z() + pf.FOOD_HALF - 0.01])
+    pose_object(task, task.food, [pot[0], pot[1], task.rim_z() + pf.FOOD_HALF - 0.01])
     assert not task.moved()  # the food's bottom below the rim: that is placing it
-    _pose(task, task.food, over_pot)
+    pose_object(task, task.food, over_pot)
     arms["touch"][1] = [False, False]
     assert not task.moved()  # let go above the pot
 
@@ -129,14 +125,14 @@ def test_move_needs_the_pot_open_and_the_food_held_over_it_above_the_rim(task, a
 def test_place_needs_the_food_let_go_in_the_open_pot(task, arms):
     pot = task.pot_pos()
     lid_rest = task.lid_pos()
-    _pose(task, task.lid, lid_rest + [0, 0, pf.LID_HOLD + 0.05])
-    _pose(task, task.food, [pot[0], pot[1] + 0.02, pf.TABLE_TOP_Z + 0.01 + pf.FOOD_HALF])
+    pose_object(task, task.lid, lid_rest + [0, 0, pf.LID_HOLD + 0.05])
+    pose_object(task, task.food, [pot[0], pot[1] + 0.02, pf.TABLE_TOP_Z + 0.01 + pf.FOOD_HALF])
     _close_on(arms, 1)
     assert not task.placed()  # still in the gripper
     arms["touch"][1] = [False, False]
     assert task.placed()
-    _pose(task, task.lid, lid_rest)
+    pose_object(task, task.lid, lid_rest)
     assert not task.placed()  # the lid back on the pot
-    _pose(task, task.lid, lid_rest + [0, 0, pf.LID_HOLD + 0.05])
-    _pose(task, task.food, [pot[0], pot[1] + pf.POT_RADIUS + 0.03, pf.TABLE_TOP_Z + pf.FOOD_HALF])
+    pose_object(task, task.lid, lid_rest + [0, 0, pf.LID_HOLD + 0.05])
+    pose_object(task, task.food, [pot[0], pot[1] + pf.POT_RADIUS + 0.03, pf.TABLE_TOP_Z + pf.FOOD_HALF])
     assert not task.placed()  # on the table beside the pot
