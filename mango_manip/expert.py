@@ -65,11 +65,13 @@ class ArmIK:
 
 
 class Stage:
-    """One arm's part of a stage: where to go, the gripper command, and how long to dwell there."""
+    """One arm's part of a stage: where to go, the gripper command, and how long to dwell there. ``jitter``:
+    whether the expert's timing jitter lengthens this dwell (not where a still arm's next command would be a
+    coin toss to an agent that sees only this arm)."""
 
-    def __init__(self, pos, rot, grip, tol=0.01, dwell=0, max_steps=120, speed=None):
+    def __init__(self, pos, rot, grip, tol=0.01, dwell=0, max_steps=120, speed=None, jitter=True):
         self.pos, self.rot, self.grip, self.tol, self.dwell, self.max_steps = pos, rot, grip, tol, dwell, max_steps
-        self.speed = speed
+        self.speed, self.jitter = speed, jitter
 
 
 class ScriptedExpert:
@@ -102,7 +104,7 @@ class ScriptedExpert:
         return all(self.stage[i] >= self.script.num_stages for i in (0, 1) if i != self.frozen)
 
     def _finished(self, i, spec):
-        return self.settled[i] > spec.dwell + self.extra[i] or self.count[i] >= spec.max_steps
+        return self.settled[i] > spec.dwell + (self.extra[i] if spec.jitter else 0) or self.count[i] >= spec.max_steps
 
     def act(self):
         actions = []

@@ -85,6 +85,7 @@ class PlaceFoodScript:
 
     num_stages = 8
     approach_height = 0.08
+    approach_pace = 0.005  # m per control step, for the farther arm
     carry_height = 0.16  # the food above the rim while carried
     lid_up, lid_back = 0.22, 0.16  # the lid held this high above its grasp and this far toward agent 0 (m)
 
@@ -95,6 +96,12 @@ class PlaceFoodScript:
         self.rot = [rot_z(yaws[0]) @ arms[0].rot(), rot_z(food_yaw) @ arms[1].rot()]
         self.grasp_at = [None, None]
         self.carry = [None, None]
+        # Both arms reach their approach poses together: the nearer one (the food-arm) moves slower. Otherwise
+        # it waited there ~28 steps for the lid-arm, a wait its agent cannot see (it observes its own arm and
+        # the objects), and a policy learned from it stayed up there (issue 40). 0.5 cm a step is about the
+        # lid-arm's own pace.
+        dist = [np.linalg.norm(self.target(env, i) + [0, 0, self.approach_height] - arms[i].pos()) for i in (0, 1)]
+        self.approach_speed = [self.approach_pace * max(dist[i] / max(dist), 0.2) for i in (0, 1)]
 
     def target(self, env, i):
         return env.knob_pos() + [0, 0, 0.008] if i == 0 else env.food_pos() + [0, 0, 0.003]
@@ -108,8 +115,11 @@ class PlaceFoodScript:
         if s <= 2:
             tgt = self.target(env, i)
             if s == 0:
-                return Stage(tgt + [0, 0, self.approach_height], rot, OPEN, tol=0.012, dwell=2)
-            return Stage(tgt, rot, OPEN if s == 1 else CLOSE, tol=0.006 if s == 1 else 1.0, dwell=3 if s == 1 else 10)
+                return Stage(tgt + [0, 0, self.approach_height], rot, OPEN, tol=0.012, dwell=2,
+                             speed=self.approach_speed[i])
+            if s == 1:  # close as soon as the grasp pose is reached: a dwell there, open, taught "stay open"
+                return Stage(tgt, rot, OPEN, tol=0.006, dwell=0, jitter=False)
+            return Stage(tgt, rot, CLOSE, tol=1.0, dwell=10)
         return self.lid_stage(env, s) if i == 0 else self.food_stage(env, s)
 
     def lid_stage(self, env, s):
@@ -139,7 +149,7 @@ class PlaceFoodScript:
 
 @register_task(name="place-food", goal_names=GOALS, horizon=HORIZON,
                state_dim=39 + 36,  # qpos || qvel: two 9-dof Pandas + the pot's, the lid's and the food's free joints
-               expert_script=PlaceFoodScript, expert_version=3)
+               expert_script=PlaceFoodScript, expert_version=4)
 class PlaceFood(TwoPandaTable):
     def objects(self):
         self.pot, self.lid = make_pot(), make_lid()
