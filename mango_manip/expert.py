@@ -97,6 +97,10 @@ class ScriptedExpert:
         self.count = [0, 0]  # steps in the current stage
         self.settled = [0, 0]  # consecutive steps within tolerance
         self.extra = [int(self.rng.integers(0, self.jitter + 1)) for _ in (0, 1)]
+        # per stage and arm, steps at the stage's target: dwelling there, and done but waiting for the other arm
+        # (what an agent that sees only its own arm cannot time: scripts/expert_goal_times.py --waits)
+        self.dwelt = np.zeros((self.script.num_stages, 2), dtype=int)
+        self.waited = np.zeros((self.script.num_stages, 2), dtype=int)
 
     @property
     def done(self):
@@ -129,6 +133,7 @@ class ScriptedExpert:
             self.settled[i] = self.settled[i] + 1 if close else 0
         active = [i for i in (0, 1) if i != self.frozen]
         finished = {i: self._finished(i, specs[i]) for i in active}
+        stages = list(self.stage)
         if self.sync and len(active) == 2:
             if all(finished.values()) and self.stage[0] == self.stage[1]:
                 for i in active:
@@ -137,6 +142,13 @@ class ScriptedExpert:
             for i in active:
                 if finished[i]:
                     self._advance(i)
+        for i in active:
+            s = stages[i]
+            if s < self.script.num_stages and self.stage[i] == s:
+                if finished[i]:
+                    self.waited[s, i] += 1
+                elif self.settled[i] > 0:
+                    self.dwelt[s, i] += 1
         return {f"agent_{i}": a.astype(np.float32) for i, a in enumerate(actions)}
 
     def _advance(self, i):
@@ -154,7 +166,7 @@ def make_expert(env, **kwargs):
 
 
 def run_expert_episode(task, seed, noise=0.0, jitter=0, frozen=None, max_steps=None, settle_steps=20,
-                       on_reached=None, on_step=None):
+                       on_reached=None, on_step=None, on_expert=None):
     """Run the scripted expert on a raw task from ``seed``: the goal images of ``mango_manip.env`` and the
     success counts of ``mango expert-success`` both come from here.
 
@@ -162,16 +174,20 @@ def run_expert_episode(task, seed, noise=0.0, jitter=0, frozen=None, max_steps=N
     goal's predicate held at any step regardless of order, and the greatest rise of each of the task's
     ``rise_heights()`` (lift-barrier: ``end_rise``, each bar end above its rest height). ``on_reached(k)`` is
     called as goal ``k`` is first reached in order, ``on_step(holds)`` after every control step with the
-    goals' flags at it. The run stops when every goal is reached, or
+    goals' flags at it, ``on_expert(expert)`` once with the ``ScriptedExpert`` before the first step (its
+    ``dwelt``/``waited`` counts are read after the run). The run stops when every goal is reached, or
     ``settle_steps`` after the script ran out (objects settle; None: at ``max_steps``, default the horizon).
     """
     with single_threaded_blas():  # the expert's per-step solves; see mango_core.blas
-        return _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, on_reached, on_step)
+        return _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, on_reached, on_step,
+                               on_expert)
 
 
-def _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, on_reached, on_step):
+def _expert_episode(task, seed, noise, jitter, frozen, max_steps, settle_steps, on_reached, on_step, on_expert):
     task.reset(seed=seed)
     expert = make_expert(task, seed=seed, noise=noise, jitter=jitter, frozen=frozen)
+    if on_expert is not None:
+        on_expert(expert)
     n = len(task.spec.goal_names)
     first, ever, k, done_at = [None] * n, [False] * n, 0, None
     rest = task.rise_heights()

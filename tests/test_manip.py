@@ -398,6 +398,13 @@ def test_place_food_expert_reaches_every_goal():
     assert task.sim.model.nq + task.sim.model.nv == mango_manip.task_dims("place-food")["state_dim"]
     task.reset(seed=0)
     assert task.goals_held() == [False] * 5
-    first, ever, _ = run_expert_episode(task, seed=0)
+    experts = []
+    first, ever, _ = run_expert_episode(task, seed=0, noise=0.1, jitter=3, on_expert=experts.append)
     assert all(f is not None for f in first), first
     task.close()
+    # no still wait an agent cannot time (expert_version 4): the food-arm waited ~28 steps above the food for
+    # the lid-arm, and each arm dwelt 4-7 steps open at its grasp pose
+    dwelt, waited = experts[0].dwelt, experts[0].waited
+    assert waited[0, 1] < 10 and dwelt[1].tolist() == [0, 0], (dwelt[:2], waited[:2])
+    assert waited[4:, 0].sum() > 20  # the lid-arm holds the lid up while the food goes in: counted as waits
+    assert dwelt.sum() + waited.sum() <= first[-1] * 2
