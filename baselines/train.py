@@ -189,6 +189,7 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
     if config.get("precision") == "auto":  # the run records what was chosen, and a resume keeps it
         config = {**config, "precision": choose_precision("auto", config["device"])}
         chosen = why_precision(config["precision"], config["device"])
+    config = {**config, **_expert_version_of(ds, config, run_dir if resume else None)}
     agent, sampler = build(config, ds)
     config = {**config, "agents": list(ds.agents), "obs_dims": sampler.obs_dims, "action_dims": sampler.action_dims,
               "spec": dataclasses.asdict(agent.spec), "dataset_seeds": list(ds.meta.get("episode_seeds", []))}
@@ -292,6 +293,20 @@ def _interrupt_between_steps():
         yield lambda: bool(hits)
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def _expert_version_of(ds, config: dict, resumed_dir) -> dict:
+    """``{"dataset_expert_version": N}`` for a dataset of scripted demonstrations (manipulation), recorded so that
+    runs on two versions of a task's expert are never averaged together (`mango report` keeps them apart); a
+    resume onto data of another version is refused."""
+    version = ds.meta.get("expert_version")
+    if version is None:
+        return {}
+    saved = config.get("dataset_expert_version")
+    if resumed_dir is not None and saved is not None and int(saved) != int(version):
+        raise ValueError(f"{resumed_dir} was trained on {config['dataset']} from expert version {saved}, the dataset "
+                         f"is now version {version}; start a new run (another --out) on it")
+    return {"dataset_expert_version": int(version)}
 
 
 def _saved_run(ckpt_path: Path, config: dict) -> tuple[dict, dict]:

@@ -229,3 +229,23 @@ def test_training_refuses_a_file_of_another_expert_version(generated, tmp_path, 
     assert main(["dataset", "info", str(stale)]) == 0  # still readable: info says what it is and what to do
     assert "training refuses the file" in capsys.readouterr().out
     assert dataset_files.load_multiagent(out, obs="state").meta["expert_version"] == current  # the current file trains
+
+
+def test_a_run_records_its_datasets_expert_version_and_refuses_a_resume_onto_another(generated, tmp_path):
+    import json
+    from types import SimpleNamespace
+
+    from baselines.train import _expert_version_of
+    from mangobench.cli import main
+
+    out, _ = generated
+    current = task_spec("lift-barrier").expert_version
+    assert main(["train", "--dataset", str(out), "--algo", "gcmbc", "--obs", "state", "--steps", "2",
+                 "--final-eval-episodes", "0", "--out", str(tmp_path / "run")]) == 0
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["dataset_expert_version"] == current
+    ds = SimpleNamespace(meta={"expert_version": current})
+    config = {"dataset": "lift-barrier", "dataset_expert_version": current - 1}
+    with pytest.raises(ValueError, match=f"from expert version {current - 1}, the dataset is now version {current}"):
+        _expert_version_of(ds, config, tmp_path / "run")
+    assert _expert_version_of(ds, config, None) == {"dataset_expert_version": current}  # a new run: this data's
+    assert _expert_version_of(SimpleNamespace(meta={}), config, tmp_path / "run") == {}  # locomotion: no expert version
