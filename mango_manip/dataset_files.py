@@ -68,16 +68,16 @@ def expert_version(attrs) -> int | None:
 
 
 def check_expert_version(path, attrs):
-    """Refuse a file whose demonstrations came from another version of its task's expert: its goals and stages
-    are another task's (place-food's version 3 moved the food and changed the lid's stage), and learning from it
-    would be scored against goals it never showed."""
+    """Refuse a file whose demonstrations came from another version of its task's expert: a version changes
+    what the expert does (place-food's 4 its timing) or the task itself (its 3 moved the food and changed the
+    lid's stage), so results from such a file would be reported as this release's without being its."""
     if attrs.get("name") not in TASKS:
         return  # not a manipulation file, or another task's: load() names the problem
     made, current = expert_version(attrs), declared_expert_version(attrs["name"])
     if made != current:
         made_by = f"expert version {made}" if made is not None else "an expert older than version 1"
-        fail(path, f"was made by {attrs['name']}'s {made_by}, this release's is {current} (its goals changed: "
-                   f"docs/manipulation.md); regenerate it with `mango datagen {attrs['name']}`")
+        fail(path, f"was made by {attrs['name']}'s {made_by}, this release's is {current} (the expert or the "
+                   f"task changed: docs/manipulation.md); regenerate it with `mango datagen {attrs['name']}`")
 
 
 def _create(h5, key, shape, dtype):
