@@ -94,4 +94,3 @@ def declared_expert_version(name: str) -> int:
                 if kw.arg == "expert_version" and isinstance(kw.value, ast.Constant):
                     return int(kw.value.value)
     raise ValueError(f"{path}: its @register_task(...) gives no literal expert_version=N")
-
