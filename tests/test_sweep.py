@@ -160,7 +160,7 @@ def test_killed_driver_rerun_runs_only_unfinished_cells_and_ends_bit_identical(s
     driver = subprocess.Popen([sys.executable, "-m", "mangobench.cli", "sweep", str(SMOKE), "--out", str(folder),
                                "--address", ray_address, "--refresh", "1"], cwd=work, env={**os.environ, "MUJOCO_GL": "egl"},
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.time() + 240
+    deadline = time.time() + 420  # the whole smoke sweep took 7 min 23 s beside two trainings
     try:
         while time.time() < deadline:  # mid-sweep: an IHIQL cell past its first checkpoint, not finished
             if any((folder / c / "checkpoint.pt").exists() and not (folder / c / "results.json").exists()
@@ -173,7 +173,10 @@ def test_killed_driver_rerun_runs_only_unfinished_cells_and_ends_bit_identical(s
         driver.kill()
         before_kill = driver.communicate()[0]
     assert "4 cells, 4 queued" in before_kill  # the first table, flushed before the kill
-    while held_locks(folder) and time.time() < deadline:  # Ray ends the tasks of a driver that is gone
+    # Ray ends the tasks of a driver that is gone; this wait has its own deadline, because on a loaded
+    # machine reaching the first checkpoint can take most of the one above
+    released_by = time.time() + 120
+    while held_locks(folder) and time.time() < released_by:
         time.sleep(0.05)
     assert not held_locks(folder)
     done = {c for c in CELLS if (folder / c / "goals.json").exists()}
