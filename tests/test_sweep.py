@@ -116,6 +116,7 @@ def test_smoke_sweep_runs_every_cell_and_its_report_has_them(smoke, work, capsys
         goals = json.loads((run / "goals.json").read_text())  # eval/run_goals.py's output, the spec's evaluation
         assert goals["episodes"] == 2 and goals["max_steps"] == 200 and goals["step"] == 300
         assert status(run)["state"] == "done" and len(status(run)["attempts"]) == 1
+        assert status(run)["attempts"][0]["niceness"] == os.nice(0)  # not Ray's +15: other jobs would starve it
         assert torch.load(run / "checkpoint.pt", weights_only=True)["step"] == 300
 
     assert main(["report", str(folder)]) == 0  # default --out: the sweep's report/ folder

@@ -200,7 +200,8 @@ def run_cell(name: str, identity: dict, dataset: str, run_dir: str, attempt: str
             try:
                 start = _checkpoint_step(run_dir)
                 status["attempts"].append({"id": attempt, "host": socket.gethostname(), "pid": os.getpid(),
-                                           "started": time.time(), "start_step": start or 0, "code": code_version()})
+                                           "niceness": os.nice(0), "started": time.time(), "start_step": start or 0,
+                                           "code": code_version()})
                 status.update(state="running", error=None)
                 write_status(run_dir, status)
                 print(f"--- attempt {attempt} on {socket.gethostname()} (pid {os.getpid()}), "

@@ -35,9 +35,16 @@ MAX_RETRIES = 2  # Ray reruns a cell whose worker died (it resumes from its chec
 
 
 def import_ray():
-    """Ray, quietly: no usage-stats notice, no log deduplication messages (set unless the user set them)."""
+    """Ray, quietly: no usage-stats notice, no log deduplication messages (set unless the user set them); and a
+    local Ray's workers at the driver's own priority (``RAY_worker_niceness`` 0, unless the user set it).
+
+    Ray raises its workers' niceness by 15 so that its raylet stays responsive, but a sweep's workers are its
+    training cells: at nice 15 any other process on the machine starves them (a 300-step smoke cell beside two
+    trainings ran 15 steps/s against 460 for the same `mango train` at nice 0). `nice mango sweep ...` still
+    lowers the cells' priority; a cluster's workers keep what its `ray start` gave them."""
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+    os.environ.setdefault("RAY_worker_niceness", "0")
     try:
         import ray  # 2.4 s (loaded 2-core machine), after the variables above; only a sweep that runs needs it
     except ImportError:
