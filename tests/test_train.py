@@ -110,7 +110,7 @@ def test_bf16_run_records_its_precision_and_resumes_exactly(pm_file, tmp_path):
     assert json.loads((tmp_path / "part" / "config.json").read_text())["precision"] == "bf16"
     a = torch.load(tmp_path / "full" / "checkpoint.pt", weights_only=True)["agent"]
     b = torch.load(tmp_path / "part" / "checkpoint.pt", weights_only=True)["agent"]
-    fp32 = tiny_config(pm_file, "ihiql", steps=6)
+    fp32 = tiny_config(pm_file, "ihiql", steps=6, precision="fp32")  # not the default: auto is bf16 on a bf16 CPU
     train_run(fp32, tmp_path / "fp32", progress=False)
     c = torch.load(tmp_path / "fp32" / "checkpoint.pt", weights_only=True)["agent"]
     assert all(torch.equal(a[k], b[k]) for k in a)
