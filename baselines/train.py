@@ -276,7 +276,9 @@ def header(config: dict, run_dir, step: int = 0, precision_why: str = "") -> str
 @contextlib.contextmanager
 def _interrupt_between_steps():
     """Ctrl-C during training stops after the current step (one a half-applied optimizer step would spoil);
-    a second Ctrl-C stops at once. Yields ``interrupted() -> bool``. Only in the main thread (signals)."""
+    a second Ctrl-C stops at once. SIGTERM counts as a Ctrl-C: it is what a batch scheduler, a session's end or
+    `kill` sends before they kill, and the steps since the last --save-every would otherwise be lost.
+    Yields ``interrupted() -> bool``. Only in the main thread (signals)."""
     if threading.current_thread() is not threading.main_thread():
         yield lambda: False
         return
@@ -288,11 +290,12 @@ def _interrupt_between_steps():
             raise KeyboardInterrupt("stopped mid-step; `mango train --out DIR --resume` continues from the last "
                                     "checkpoint")
 
-    previous = signal.signal(signal.SIGINT, handler)
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield lambda: bool(hits)
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler_before in previous.items():
+            signal.signal(sig, handler_before)
 
 
 def _expert_version_of(ds, config: dict, resumed_dir) -> dict:

@@ -109,9 +109,10 @@ def test_ctrl_c_during_the_final_evaluation_is_one_line_and_resume_finishes_it_a
     assert (config["final_eval_episodes"], config["eval_max_steps"]) == (2, 60)  # the run records what ran
 
 
-def test_ctrl_c_during_training_saves_the_whole_step_and_resume_continues_bit_exactly(pm_file, tmp_path, capsys):
-    """A SIGINT arriving mid-step (here: raised from inside the third update) lets the step finish, saves it,
-    and stops; --resume then ends where an uninterrupted run ends."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_ctrl_c_during_training_saves_the_whole_step_and_resume_continues_bit_exactly(pm_file, tmp_path, capsys, sig):
+    """A SIGINT (Ctrl-C) or SIGTERM (a scheduler's kill) arriving mid-step (here: raised from inside the third
+    update) lets the step finish, saves it, and stops; --resume then ends where an uninterrupted run ends."""
     from baselines.gcmbc import GCMBC
 
     real, calls = GCMBC.update, []
@@ -119,12 +120,13 @@ def test_ctrl_c_during_training_saves_the_whole_step_and_resume_continues_bit_ex
     def update(self, batch):
         calls.append(1)
         if len(calls) == 3:
-            os.kill(os.getpid(), signal.SIGINT)  # delivered to the trainer's handler, mid-update
+            os.kill(os.getpid(), sig)  # delivered to the trainer's handler, mid-update
         return real(self, batch)
 
     run, whole = tmp_path / "run", tmp_path / "whole"
     tiny = [*TINY, "--final-eval-episodes", "0"]
-    before = signal.getsignal(signal.SIGINT)  # an xdist worker ignores SIGINT; a shell's Python raises on it
+    # an xdist worker ignores SIGINT (a shell's Python raises on it); SIGTERM's default would end the worker
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         GCMBC.update = update
         assert main(["train", "--dataset", str(pm_file), *tiny, "--out", str(run)]) == 130
@@ -133,7 +135,7 @@ def test_ctrl_c_during_training_saves_the_whole_step_and_resume_continues_bit_ex
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "stopped at step 3 of 6, checkpoint saved" in line and "--resume" in line, line
     assert training.read_checkpoint(run)["step"] == 3
-    assert signal.getsignal(signal.SIGINT) is before  # the handler is put back
+    assert {s: signal.getsignal(s) for s in before} == before  # the handlers are put back
     assert main(["train", "--out", str(run), "--resume", "--no-progress"]) == 0
     assert main(["train", "--dataset", str(pm_file), *tiny, "--out", str(whole)]) == 0
     a, b = (torch.load(d / "checkpoint.pt", weights_only=False)["agent"] for d in (run, whole))
