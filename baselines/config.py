@@ -188,6 +188,9 @@ class EncoderConfig:
                            PROBABILITY)
     # not in OGBench's impala_small; on in runs saved before the setting existed (checkpoints.LEGACY_SETTINGS)
     encoder_layer_norm: bool = setting(False, "a LayerNorm on the image encoder's output features")
+    state_norm: bool = setting(False, "z-score every state-vector input by the training dataset's per-dimension "
+                               "mean and std (floored at 0.01), kept in the checkpoint; the preset turns it on "
+                               "for manipulation from state, where positions differ by centimetres")
 
 
 @dataclass

@@ -26,20 +26,60 @@ def fused_shape(shape: tuple) -> tuple:
 
 
 class VectorInput(nn.Module):
-    """The ``mlp`` encoder: the MLPs read a state vector (S, B, d) as it is, so its ``out_dim`` is d.
+    """The ``mlp`` encoder: the MLPs read a state vector (S, B, ..., d) as it is, so its ``out_dim`` is d.
 
     It takes the image encoders' ``out_dim`` and ``layer_norm`` settings, so that every registered encoder is
-    built alike, and ignores them: a vector has no features to compress or normalize."""
+    built alike, and ignores them: a vector has no features to compress. With ``normalize`` (the config's
+    ``state_norm``) it z-scores each of the S stacks' d inputs by the training data's per-dimension mean and
+    std, held as buffers (so a checkpoint carries them) that ``fit_state_norm`` fills before training."""
 
-    def __init__(self, stack: int, shape: tuple, out_dim: int | None = None, layer_norm: bool = False):
+    def __init__(self, stack: int, shape: tuple, out_dim: int | None = None, layer_norm: bool = False,
+                 normalize: bool = False):
         super().__init__()
         if len(shape) != 1:
             raise ValueError(f"encoder 'mlp' reads state vectors, got observations of shape {tuple(shape)}; "
                              "use --set encoder=impala_small for images")
         self.out_dim = int(shape[0])
+        self.normalize = normalize
+        if normalize:
+            self.register_buffer("mean", torch.zeros(stack, self.out_dim))
+            self.register_buffer("std", torch.ones(stack, self.out_dim))
 
     def forward(self, x):
-        return x
+        if not self.normalize:
+            return x
+        view = (self.mean.shape[0],) + (1,) * (x.ndim - 2) + (self.out_dim,)
+        return (x - self.mean.view(view)) / self.std.view(view)
+
+
+# A dimension that barely moves in the data (a fixed object's orientation, a padded slot) is divided by this
+# instead of its own std, so a millimetre of simulator noise at evaluation does not become many units.
+STATE_STD_FLOOR = 0.01
+
+
+def fit_state_norm(agent: nn.Module, local_obs: torch.Tensor, global_obs: torch.Tensor | None) -> int:
+    """Fill every normalizing ``VectorInput`` of ``agent`` from the training data: local observations (A, T, d)
+    and global ones (T, D) or None. An input reads one of four things, told apart by its stack and width: each
+    agent's vector (A, d), an agent's vector fused with its goal (A, 2d; a goal is the same vector at the goal
+    state, so it takes the same statistics), the global vector (1, D) or the global one fused (1, 2D).
+    Returns how many inputs it filled."""
+    stats = {}
+    for name, x in (("local", local_obs), ("global", None if global_obs is None else global_obs[None])):
+        if x is not None:
+            x = x.double()
+            mean, std = x.mean(1), x.std(1, unbiased=False).clamp_min(STATE_STD_FLOOR)
+            stats[(x.shape[0], x.shape[-1])] = (mean, std)
+            stats[(x.shape[0], 2 * x.shape[-1])] = (mean.repeat(1, 2), std.repeat(1, 2))
+    filled = 0
+    for module in agent.modules():
+        if isinstance(module, VectorInput) and module.normalize:
+            key = tuple(module.mean.shape)
+            if key not in stats:
+                raise ValueError(f"state_norm: an input of {key[0]} x {key[1]} values matches none of the data's "
+                                 f"vectors ({', '.join(f'{a} x {b}' for a, b in stats)})")
+            module.mean.copy_(stats[key][0]), module.std.copy_(stats[key][1])
+            filled += 1
+    return filled
 
 
 def _xavier_conv_(conv: nn.Conv2d) -> nn.Conv2d:
@@ -116,7 +156,14 @@ def make_encoder(cfg, stack: int, shape: tuple) -> nn.Module:
     the fields of ``EncoderConfig``) for ``stack`` copies of inputs of ``shape``; it has an ``out_dim`` attribute."""
     if cfg.encoder not in ENCODERS:
         raise ValueError(f"unknown encoder {cfg.encoder!r}; choose one of {', '.join(ENCODERS)}")
-    return ENCODERS[cfg.encoder](stack, tuple(shape), out_dim=cfg.encoder_dim, layer_norm=cfg.encoder_layer_norm)
+    extra = {}
+    if cfg.state_norm:
+        if cfg.encoder != "mlp":
+            raise ValueError(f"state_norm z-scores state vectors; encoder {cfg.encoder!r} reads images, which it "
+                             "scales itself: leave state_norm off")
+        extra["normalize"] = True
+    return ENCODERS[cfg.encoder](stack, tuple(shape), out_dim=cfg.encoder_dim, layer_norm=cfg.encoder_layer_norm,
+                                 **extra)
 
 
 class GCEncoder(nn.Module):

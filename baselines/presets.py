@@ -42,6 +42,9 @@ def task_kind(task: str) -> tuple[str, str, str]:
 
 
 PIXELS = {"encoder": "impala_small", "p_aug": 0.5}  # every network reads the 64x64 cameras
+# Manipulation's state vectors are world-frame positions and quaternions whose spread in the data is 1-30 cm:
+# raw, the centimetres a grasp turns on are hundredths of an input unit (docs/results.md: 0 % against 52 %).
+MANIP_STATE = {"state_norm": True}
 
 
 @dataclass(frozen=True)
@@ -142,4 +145,5 @@ def preset(task: str, algo: str, obs: str | None = None) -> dict:
         raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(algo_names())}")
     kind = TaskKind(*task_kind(task), pixels=observations(task, obs) == "pixels")
     train, agent = PRESETS[algo](kind)
-    return {"train": train, "agent": {**(PIXELS if kind.pixels else {}), **agent}}
+    by_obs = PIXELS if kind.pixels else MANIP_STATE if kind.manip else {}
+    return {"train": train, "agent": {**by_obs, **agent}}

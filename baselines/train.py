@@ -33,6 +33,7 @@ from .checkpoints import (  # noqa: F401  (the run API)
 from .common import Spec
 from .config import TrainConfig, check_precision, config_from_dict, field_names
 from .compiled import use_compiled_update
+from .encoders import fit_state_norm
 from .presets import observations, preset
 from .runtime import choose_precision, prepare_process, why_precision
 from .sampler import GoalSampler
@@ -69,6 +70,9 @@ def check_encoder_settings(agent: dict, given: dict):
             readers = " and ".join(name for name in ENCODERS if name != "mlp")
             raise ValueError(f"setting {key}={json.dumps(given[key])} is read only by the {readers} image encoder, and "
                              f"this run's encoder is mlp (state vectors); leave {key} out")
+    if agent.get("state_norm") and agent.get("encoder") != "mlp":
+        raise ValueError(f"setting state_norm=true z-scores state vectors, and this run's encoder is "
+                         f"{agent.get('encoder')} (images, which it scales itself); leave state_norm out")
 
 
 def split_overrides(overrides: dict, agent_config, algo: str) -> tuple[dict, dict]:
@@ -100,6 +104,8 @@ def build(config: dict, ds):
     agent.seed_rng(config["seed"] ^ AGENT_RNG_STREAM)
     agent.precision = precision
     agent.prepare(sampler, config["steps"])
+    if getattr(agent.cfg, "state_norm", False):
+        fit_state_norm(agent, sampler.local_obs, sampler.obs)
     agent.configure_optimizer()
     use_compiled_update(agent, config.get("compile", False))  # runs from before the option: eager
     return agent, sampler

@@ -10,6 +10,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 import mango_manip
 from mango_manip import dataset_files, state_obs
@@ -186,13 +187,51 @@ def test_the_state_presets_are_the_mlp_ones_and_pixels_stay_the_default(small_li
     cfg = training.resolve_config(str(small_lift_barrier), "2x1arm", "ihiql", "lift-barrier", {"obs": "state"})
     assert cfg["obs"] == "state" and not cfg["agent"]["low_actor_rep_grad"] and cfg["agent"]["encoder"] == "mlp"
     assert cfg["steps"] == 15000 and cfg["batch_size"] == 256 and cfg["agent"]["subgoal_steps"] == 10
+    assert cfg["agent"]["state_norm"]  # manipulation's vectors are z-scored; images and locomotion's are not
     pixels = training.resolve_config(str(small_lift_barrier), "2x1arm", "ihiql", "lift-barrier")
     assert pixels["obs"] == "pixels" and pixels["agent"]["encoder"] == "impala_small" and pixels["agent"]["low_actor_rep_grad"]
+    assert not pixels["agent"]["state_norm"]
     loco = training.resolve_config("pointmaze-medium-navigate-v0", "2x1", "gcmbc", "pointmaze-medium-navigate-v0")
-    assert loco["obs"] == "state"
+    assert loco["obs"] == "state" and not loco["agent"]["state_norm"]
     with pytest.raises(ValueError, match="--obs pixels: pointmaze-medium-navigate-v0 is a locomotion task"):
         training.resolve_config("pointmaze-medium-navigate-v0", "2x1", "gcmbc", "pointmaze-medium-navigate-v0",
                                 {"obs": "pixels"})
+
+
+@pytest.mark.parametrize("algo", ["gcmbc", "ihiql", "icrl", "hiql_ctde", "gcomiga", "gcomar", "dp"])
+def test_every_state_input_is_z_scored_by_the_data_and_the_checkpoint_keeps_it(small_lift_barrier, tmp_path, algo):
+    """With state_norm (the manipulation state preset), every vector input of every network reads the data's
+    per-dimension mean and std: its own agent's, fused with the goal's (the same statistics twice), or the
+    global vector's; on the dataset's own vectors it gives mean 0 and std 1 wherever the data's std is above
+    the floor. A checkpoint carries them, and an agent loaded from it normalizes alike."""
+    from baselines import train as training
+    from baselines.encoders import STATE_STD_FLOOR, VectorInput
+    from conftest import train_run
+    from mango_manip.dataset_files import load_multiagent
+
+    over = {"obs": "state", "steps": 1, "batch_size": 8, "final_eval_episodes": 0, "log_every": 1, "save_every": 1}
+    over.update({"down_dims": [8, 16], "step_embed_dim": 8} if algo == "dp" else {"hidden": 8, "layers": 1})
+    train_run(training.resolve_config(str(small_lift_barrier), "2x1arm", algo, "lift-barrier", over),
+              tmp_path / "run", progress=False)
+    agent, config, _ = training.load_agent(tmp_path / "run")
+    assert config["agent"]["state_norm"]
+    local = np.stack(load_multiagent(str(small_lift_barrier), obs="state").local_observations).astype(np.float64)
+    mean, std = local.mean(1), np.maximum(local.std(1), STATE_STD_FLOOR)  # (2, 30)
+    expected = {(2, 30): (mean, std), (2, 60): (np.tile(mean, 2), np.tile(std, 2)),
+                (1, 60): (mean.reshape(1, -1), std.reshape(1, -1)), (1, 120): (np.tile(mean.reshape(1, -1), 2),
+                                                                       np.tile(std.reshape(1, -1), 2))}
+    inputs = [m for m in agent.modules() if isinstance(m, VectorInput)]
+    assert inputs and all(m.normalize for m in inputs)
+    for m in inputs:
+        want_mean, want_std = expected[tuple(m.mean.shape)]
+        np.testing.assert_allclose(m.mean.numpy(), want_mean, atol=1e-6)
+        np.testing.assert_allclose(m.std.numpy(), want_std, rtol=1e-5)
+    local_input = next((m for m in inputs if tuple(m.mean.shape) == (2, 30)), None)
+    if local_input is not None:
+        z = local_input(torch.as_tensor(local, dtype=torch.float32)).double().numpy()
+        moving = local.std(1) > STATE_STD_FLOOR
+        np.testing.assert_allclose(z.mean(1), 0.0, atol=1e-4)
+        np.testing.assert_allclose(z.std(1)[moving], 1.0, atol=1e-4)
 
 
 def test_state_training_refuses_random_crops_and_locomotion_refuses_pixels(small_lift_barrier, capsys):

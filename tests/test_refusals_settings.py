@@ -87,6 +87,13 @@ def test_image_encoder_settings_are_refused_with_the_mlp_encoder(setting, no_dat
     assert tree(tmp_path) == []
 
 
+def test_state_norm_is_refused_with_an_image_encoder(no_data, tmp_path, capsys):
+    refused(["train", "--dataset", "lift-barrier", "--algo", "gcmbc", "--set", "state_norm=true", "--out",
+             tmp_path / "run"], capsys, "setting state_norm=true z-scores state vectors", "encoder is impala_small",
+            "leave state_norm out")
+    assert tree(tmp_path) == []
+
+
 def test_resume_with_an_unknown_setting_says_unknown_setting(tmp_path, capsys):
     run = tmp_path / "run"
     run.mkdir()
