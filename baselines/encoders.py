@@ -64,10 +64,10 @@ def fit_state_norm(agent: nn.Module, local_obs: torch.Tensor, global_obs: torch.
     state, so it takes the same statistics), the global vector (1, D) or the global one fused (1, 2D).
     Returns how many inputs it filled."""
     stats = {}
-    for name, x in (("local", local_obs), ("global", None if global_obs is None else global_obs[None])):
+    for x in (local_obs, None if global_obs is None else global_obs[None]):
         if x is not None:
             x = x.double()
-            mean, std = x.mean(1), x.std(1, unbiased=False).clamp_min(STATE_STD_FLOOR)
+            mean, std = x.mean(1), x.std(1, correction=0).clamp_min(STATE_STD_FLOOR)
             stats[(x.shape[0], x.shape[-1])] = (mean, std)
             stats[(x.shape[0], 2 * x.shape[-1])] = (mean.repeat(1, 2), std.repeat(1, 2))
     filled = 0
