@@ -57,12 +57,11 @@ class VectorInput(nn.Module):
 STATE_STD_FLOOR = 0.01
 
 
-def fit_state_norm(agent: nn.Module, local_obs: torch.Tensor, global_obs: torch.Tensor | None) -> int:
+def fit_state_norm(agent: nn.Module, local_obs: torch.Tensor, global_obs: torch.Tensor | None):
     """Fill every normalizing ``VectorInput`` of ``agent`` from the training data: local observations (A, T, d)
     and global ones (T, D) or None. An input reads one of four things, told apart by its stack and width: each
     agent's vector (A, d), an agent's vector fused with its goal (A, 2d; a goal is the same vector at the goal
-    state, so it takes the same statistics), the global vector (1, D) or the global one fused (1, 2D).
-    Returns how many inputs it filled."""
+    state, so it takes the same statistics), the global vector (1, D) or the global one fused (1, 2D)."""
     stats = {}
     for x in (local_obs, None if global_obs is None else global_obs[None]):
         if x is not None:
@@ -70,7 +69,6 @@ def fit_state_norm(agent: nn.Module, local_obs: torch.Tensor, global_obs: torch.
             mean, std = x.mean(1), x.std(1, correction=0).clamp_min(STATE_STD_FLOOR)
             stats[(x.shape[0], x.shape[-1])] = (mean, std)
             stats[(x.shape[0], 2 * x.shape[-1])] = (mean.repeat(1, 2), std.repeat(1, 2))
-    filled = 0
     for module in agent.modules():
         if isinstance(module, VectorInput) and module.normalize:
             key = tuple(module.mean.shape)
@@ -78,8 +76,6 @@ def fit_state_norm(agent: nn.Module, local_obs: torch.Tensor, global_obs: torch.
                 raise ValueError(f"state_norm: an input of {key[0]} x {key[1]} values matches none of the data's "
                                  f"vectors ({', '.join(f'{a} x {b}' for a, b in stats)})")
             module.mean.copy_(stats[key][0]), module.std.copy_(stats[key][1])
-            filled += 1
-    return filled
 
 
 def _xavier_conv_(conv: nn.Conv2d) -> nn.Conv2d:

@@ -104,7 +104,7 @@ def build(config: dict, ds):
     agent.seed_rng(config["seed"] ^ AGENT_RNG_STREAM)
     agent.precision = precision
     agent.prepare(sampler, config["steps"])
-    if getattr(agent.cfg, "state_norm", False):
+    if agent.cfg.state_norm:  # every config has it (EncoderConfig), as make_encoder assumes
         fit_state_norm(agent, sampler.local_obs, sampler.obs)
     agent.configure_optimizer()
     use_compiled_update(agent, config.get("compile", False))  # runs from before the option: eager
