@@ -28,7 +28,7 @@ CHECKPOINT = "checkpoint.pt"
 EXPORT_FORMAT = "mangobench-agent-v1"
 
 
-def save_checkpoint(path, step, agent, sampler, config, train_wall_s: float = 0.0, machine: str = ""):
+def save_checkpoint(path, step, agent, sampler, config, train_wall_s: float = 0.0, machine: str = "", code=()):
     """Everything a resumed run needs to continue bit-exactly: weights, optimizer, and the state of every
     generator a step draws from (the sampler's, the agent's, torch's CPU one and, where CUDA is in use, each
     GPU's default one)."""
@@ -36,6 +36,7 @@ def save_checkpoint(path, step, agent, sampler, config, train_wall_s: float = 0.
         "step": step, "config": config, "agent": agent.state_dict(), "optimizer": agent.optimizer.state_dict(),
         "sampler": sampler.state_dict(), "torch_rng": torch.get_rng_state(), "train_wall_s": float(train_wall_s),
         "machine": machine,  # what trained it, for `mango report` of a run whose final evaluation did not finish
+        "code": list(code),  # the code version of each leg (start, then every resume), for the same report
         "agent_rng": agent.rng.get_state() if agent.rng is not None else None,
         # only where this process uses CUDA: reading the states would start CUDA in a CPU run on a GPU machine
         "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() and torch.cuda.is_initialized() else None,

@@ -24,6 +24,7 @@ import torch
 from tqdm import tqdm
 
 from mango_core.io import atomic_path
+from mango_core.provenance import UNKNOWN, code_version
 
 from .algos import agent_class
 from .checkpoints import (  # noqa: F401  (the run API)
@@ -218,6 +219,7 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
                disable=not progress or step >= config["steps"])
     clock = _TrainClock(prior_wall, step)
     machine = machine_name(config["device"])
+    code = _code_legs(ckpt if resume else None, step)
     agent.train()
     with _interrupt_between_steps() as interrupted:
         while step < config["steps"]:
@@ -232,18 +234,18 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
                     report = run_eval(config["eval_episodes"])
                 bar.write(f"step {step}: eval mean success {100 * report.mean:.1f}%")
             if step % config["save_every"] == 0 or step == config["steps"]:
-                save_checkpoint(ckpt_path, step, agent, sampler, config, train_wall_s=clock.train_wall(), machine=machine)
+                save_checkpoint(ckpt_path, step, agent, sampler, config, clock.train_wall(), machine, code)
             if interrupted():
                 break
         if interrupted():  # the step is whole: saved, --resume goes on from here bit-exactly
-            save_checkpoint(ckpt_path, step, agent, sampler, config, train_wall_s=clock.train_wall(), machine=machine)
+            save_checkpoint(ckpt_path, step, agent, sampler, config, clock.train_wall(), machine, code)
             bar.close()
             logs.close()
             raise KeyboardInterrupt(f"stopped at step {step} of {config['steps']}, checkpoint saved; "
                                     f"`mango train --out {run_dir} --resume` continues it")
     bar.close()
     result = {"step": step, "batch_size": config["batch_size"], "train_wall_s": clock.train_wall(),
-              "device": str(config["device"]), "threads": torch.get_num_threads(), "machine": machine}
+              "device": str(config["device"]), "threads": torch.get_num_threads(), "machine": machine, "code": code}
     if evaluate and config["final_eval_episodes"]:
         te = time.time()
         try:
@@ -342,6 +344,13 @@ def _restore(agent, sampler, ckpt: dict, ckpt_path: Path, config: dict) -> tuple
     sampler.load_state_dict(ckpt["sampler"])
     restore_generators(ckpt, agent)
     return int(ckpt["step"]), prior_wall
+
+
+def _code_legs(ckpt: dict | None, step: int) -> list[str]:
+    """The code version of each leg of the run, this one last; a checkpoint from before the field has trained
+    its steps with code nobody recorded."""
+    legs = list(ckpt.get("code") or ([UNKNOWN] if step else [])) if ckpt is not None else []
+    return legs if legs and legs[-1] == code_version() else legs + [code_version()]
 
 
 class _TrainClock:

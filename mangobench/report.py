@@ -34,6 +34,7 @@ import numpy as np
 
 from baselines.algos import algo_names
 from mango_core.io import atomic_path
+from mango_core.provenance import code_label as versions_label
 
 from .report_stats import CONFIDENCE, RESAMPLES, SEED, pooled_stats, seed_stats, stratified_ci
 from .sweep.cell import EVALUATION, STATUS, code_label
@@ -72,7 +73,7 @@ class Entry:
     machine: str = "unknown"
     curve: list = field(default_factory=list)  # (step, mean success) from eval.csv, then the final evaluation
     settings: dict = field(default_factory=dict)  # the config's other settings (see _settings)
-    code: str = "-"  # the code version(s) that trained it, where `mango sweep` recorded them
+    code: str = "-"  # the code version(s) that trained it, where `mango train` or `mango sweep` recorded them
     obs: str = "pixels"  # what a manipulation agent observed: its camera, or the state (`mango train --obs state`)
 
     @property
@@ -229,7 +230,7 @@ def _results_of_checkpoint(run: Path, config: dict) -> dict:
     if int(ckpt["step"]) < int(config.get("steps", 0)):
         raise ValueError(f"{run}: its training stopped at step {ckpt['step']} of {config['steps']}; {finish}")
     return {"step": int(ckpt["step"]), "batch_size": config.get("batch_size"), "train_wall_s": ckpt.get("train_wall_s"),
-            "machine": ckpt.get("machine") or "unknown"}
+            "machine": ckpt.get("machine") or "unknown", "code": ckpt.get("code")}
 
 
 def load_entry(path) -> Entry:
@@ -304,7 +305,7 @@ def load_entry(path) -> Entry:
         batch_size=results.get("batch_size", config.get("batch_size")) if run is not None else None,
         train_wall_s=wall,
         machine=str(results.get("machine", "unknown")) if run is not None else "-",
-        curve=curve, settings=_settings(config, run), code=code_label(status) if status else "-",
+        curve=curve, settings=_settings(config, run), code=code_label(status) if status else versions_label(results.get("code")),
         obs=str(config.get("obs") or evaluation.get("obs") or "pixels"))
 
 

@@ -13,7 +13,7 @@ MACHINE = "Test CPU (2 cores)"
 
 
 def make_run(root, name, task, algo, seed, per_goal, wall_s, steps=1000, batch=64, family="manip", agent_conf="2x1arm",
-             machine=MACHINE, goal_conditioned=True, eval_task=None, curve=None, obs=None):
+             machine=MACHINE, goal_conditioned=True, eval_task=None, curve=None, obs=None, code=None):
     run = root / name
     run.mkdir(parents=True)
     config = {"task": task, "algo": algo, "seed": seed, "agent_conf": agent_conf, "batch_size": batch,
@@ -22,7 +22,7 @@ def make_run(root, name, task, algo, seed, per_goal, wall_s, steps=1000, batch=6
         config["obs"] = obs
     (run / "config.json").write_text(json.dumps(config))
     (run / "results.json").write_text(json.dumps({"step": steps, "batch_size": batch, "train_wall_s": wall_s,
-                                                  "machine": machine}))
+                                                  "machine": machine, **({"code": code} if code else {})}))
     ev = {"policy": algo, "task": eval_task or task, "agent_conf": agent_conf, "family": family, "episodes": 50,
           "max_steps": 250, "per_goal": {str(k + 1): v for k, v in enumerate(per_goal)},
           "goal_names": {str(k + 1): f"g{k + 1}" for k in range(len(per_goal))},
@@ -239,6 +239,18 @@ def test_a_sweep_folder_is_grouped_by_all_but_the_seed_never_across_code_version
     for c in cells[:-1]:
         assert str(sweep / c["name"]) in out  # what each group combined
     assert "code aaa, seeds 0, 1:" in out
+
+
+def test_trained_runs_are_grouped_by_the_code_of_all_their_legs(tmp_path, capsys):
+    runs = [make_run(tmp_path, f"s{s}", "lift-barrier", "gcmbc", s, [1, .8, .6, .6, .2 * s], 60, code=["aaa (git 1)"])
+            for s in (0, 1)]
+    runs.append(make_run(tmp_path, "s2", "lift-barrier", "gcmbc", 2, [1, 1, 1, 1, 1], 60, code=["aaa (git 1)", "bbb"]))
+    runs.append(make_run(tmp_path, "s3", "lift-barrier", "gcmbc", 3, [0, 0, 0, 0, 0], 60))  # from before the record
+    groups = group_entries([load_entry(r) for r in runs])
+    assert sorted((g.first.code, g.runs) for g in groups) == [("-", 1), ("aaa", 2), ("aaa+bbb", 1)]
+    assert main(["report", *map(str, runs), "--out", str(tmp_path / "report")]) == 0
+    out = capsys.readouterr().out
+    assert "code aaa, seeds 0, 1:" in out and "code aaa+bbb, seeds 2:" in out
 
 
 def _with(run, **settings):

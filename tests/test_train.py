@@ -57,6 +57,28 @@ def test_resume_equals_uninterrupted_run(pm_file, tmp_path):
     assert [r.split(",")[0] for r in rows[1:]] == ["2", "4", "5", "6", "8"]
 
 
+def test_a_run_records_the_code_of_each_leg(pm_file, tmp_path, monkeypatch):
+    """The report keeps runs of different code apart, so a run names the code version of its start and of each
+    resume; a resume of the same code adds none, one from a checkpoint older than the record starts with '?'."""
+    here = training.code_version()
+    cfg = tiny_config(pm_file, "gcmbc", steps=4)
+    train_run(cfg, tmp_path / "run", progress=False)
+    assert json.loads((tmp_path / "run" / "results.json").read_text())["code"] == [here]
+    train_run({"steps": 5}, tmp_path / "run", resume=True, progress=False)
+    assert json.loads((tmp_path / "run" / "results.json").read_text())["code"] == [here]
+    monkeypatch.setattr(training, "code_version", lambda: "bbbbbbbbbbbb (git 1234567)")
+    train_run({"steps": 6}, tmp_path / "run", resume=True, progress=False)
+    assert json.loads((tmp_path / "run" / "results.json").read_text())["code"] == [here, "bbbbbbbbbbbb (git 1234567)"]
+    assert training.read_checkpoint(tmp_path / "run")["code"] == [here, "bbbbbbbbbbbb (git 1234567)"]
+
+    train_run({**cfg, "steps": 3}, tmp_path / "old", progress=False)
+    ckpt = torch.load(tmp_path / "old" / "checkpoint.pt", weights_only=False)
+    del ckpt["code"]  # as written before checkpoints recorded it
+    torch.save(ckpt, tmp_path / "old" / "checkpoint.pt")
+    train_run({"steps": 4}, tmp_path / "old", resume=True, progress=False)
+    assert json.loads((tmp_path / "old" / "results.json").read_text())["code"] == ["?", "bbbbbbbbbbbb (git 1234567)"]
+
+
 def test_resume_is_exact_with_periodic_evaluation_on(pm_file, resumed_equals_uninterrupted, tmp_path):
     """Evaluations between steps draw from their own seeds, never from the training RNG, and are not redone."""
     cfg = tiny_config(pm_file, "gcmbc", steps=8, eval_every=2, eval_episodes=1, eval_max_steps=30,

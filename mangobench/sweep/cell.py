@@ -12,19 +12,18 @@ from __future__ import annotations
 import argparse
 import contextlib
 import fcntl
-import hashlib
-import importlib
 import json
 import os
 import socket
-import subprocess
 import time
 import traceback
-from functools import lru_cache, partial
+from functools import partial
 from pathlib import Path
 
 from mango_core.io import atomic_path
 from mango_core.process_setup import prepare_entry_point
+from mango_core.provenance import UNKNOWN, code_version
+from mango_core.provenance import code_label as versions_label
 from mangobench.commands import evaluate as run_goals
 
 # The trainer, the evaluator and the datasets are imported inside the functions that train: baselines imports
@@ -35,11 +34,6 @@ STATUS = "sweep_cell.json"
 EVALUATION = "goals.json"
 LOG = "cell.log"
 LOCK = ".sweep_cell.lock"
-# what a cell's code version covers: the packages that train and evaluate it, less the modules that only
-# parse commands, schedule cells or write reports (editing those does not make two cells incomparable)
-CODE_PACKAGES = ("baselines", "eval", "mango_core", "mangobench", "mango_loco", "mango_manip")
-NOT_CODE = ("mangobench/report", "mangobench/cli.py", "mangobench/commands/", "mangobench/sweep/driver.py",
-            "mangobench/sweep/progress.py")
 
 
 def read_status(run_dir) -> dict | None:
@@ -65,34 +59,9 @@ def is_done(run_dir, status: dict | None = None) -> bool:
     return bool(status) and status.get("state") == "done" and (Path(run_dir) / EVALUATION).is_file()
 
 
-@lru_cache(maxsize=1)
-def code_version() -> str:
-    """A short hash of the source that trains and evaluates a cell (the same files give the same version on
-    every machine), with the git commit where there is one: cells of different versions are never averaged."""
-    digest = hashlib.sha256()
-    root = None
-    for name in CODE_PACKAGES:
-        folder = Path(importlib.import_module(name).__file__).parent
-        root = folder.parent
-        for f in sorted(folder.rglob("*.py")):
-            rel = f.relative_to(root).as_posix()
-            if not rel.startswith(NOT_CODE):
-                digest.update(rel.encode() + b"\0" + f.read_bytes() + b"\0")
-    version = digest.hexdigest()[:12]
-    try:
-        git = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             timeout=10)
-        if git.returncode == 0 and git.stdout.strip():
-            version += f" (git {git.stdout.strip()})"
-    except (OSError, subprocess.TimeoutExpired):
-        pass
-    return version
-
-
 def code_label(status: dict | None) -> str:
     """The code versions a cell's attempts ran, in order, joined: a cell resumed across a change is its own."""
-    versions = [a.get("code", "?").split(" ")[0] for a in (status or {}).get("attempts", [])]
-    return "+".join(dict.fromkeys(versions)) or "-"
+    return versions_label(a.get("code", UNKNOWN) for a in (status or {}).get("attempts", []))
 
 
 def one_line(exc: BaseException) -> str:
