@@ -9,7 +9,9 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 GL_BACKEND = "egl"  # offscreen; Mesa's software EGL works without a GPU
@@ -79,3 +81,17 @@ def prepare_entry_point(prog: str | None = None) -> None:
         raise SystemExit(2) from None
     use_offscreen_gl()
     quiet_third_party_logs()
+    stop_on_sigterm()
+
+
+def stop_on_sigterm() -> None:
+    """SIGTERM (a batch scheduler's or a session's end, `kill PID`) stops the process as Ctrl-C does: the
+    command's cleanup runs (a sweep driver writes its table and stops its Ray, an evaluation closes its
+    worker processes, `mango train` saves its step) and it says what was kept, where the default would end it
+    silently mid-write. A handler someone else installed (Ray's in its workers) is left alone."""
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _sigterm_as_ctrl_c)
+
+
+def _sigterm_as_ctrl_c(signum, frame):
+    raise KeyboardInterrupt

@@ -69,3 +69,48 @@ def test_numpy_global_rng_is_touched_by_one_module():
             if any(_calls(tree, call)):
                 users.add(f.relative_to(ROOT).as_posix())
     assert users == {"mango_loco/ogbench_seeding.py"}
+
+
+def _children(pid: int) -> set[int]:
+    kids = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # gone meanwhile
+            continue
+        if int(fields[1]) == pid:
+            kids.add(int(stat.parent.name))
+    return kids
+
+
+def test_sigterm_stops_an_evaluation_as_ctrl_c_does_and_its_workers_with_it():
+    """A scheduler's SIGTERM: one line and exit code 130 (the default would end it silently with -15), and the
+    evaluation's worker processes are closed, not left running."""
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "eval/run_goals.py", "--policy", "random", "--task",
+                             "pointmaze-medium-navigate-v0", "--episodes", "100000", "--workers", "2"],
+                            cwd=Path(__file__).resolve().parents[1], env={**os.environ, "MUJOCO_GL": "egl"},
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while len(_children(proc.pid)) < 2 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2, proc.communicate()
+    time.sleep(2)  # the episodes are under way
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, (out, err)
+    assert err.strip().splitlines()[-1] == "run_goals.py: interrupted"
+    gone_by = time.time() + 10  # multiprocessing's resource tracker ends a moment after its parent
+    while any(_running(w) for w in workers) and time.time() < gone_by:
+        time.sleep(0.1)
+    assert not any(_running(w) for w in workers)
+
+
+def _running(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
+    except OSError:
+        return False
