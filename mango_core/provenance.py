@@ -4,7 +4,6 @@ never averages runs of different code, whether `mango train` or `mango sweep` tr
 from __future__ import annotations
 
 import hashlib
-import importlib
 import subprocess
 from functools import lru_cache
 from pathlib import Path
@@ -22,11 +21,9 @@ def code_version() -> str:
     """The hash (the same files give the same version on every machine), with the git commit where there is
     one. Cached: a process reads its source once, at its start, not after a later edit of the files."""
     digest = hashlib.sha256()
-    root = None
+    root = Path(__file__).resolve().parents[1]  # the packages sit side by side (a checkout or site-packages)
     for name in CODE_PACKAGES:
-        folder = Path(importlib.import_module(name).__file__).parent
-        root = folder.parent
-        for f in sorted(folder.rglob("*.py")):
+        for f in sorted((root / name).rglob("*.py")):
             rel = f.relative_to(root).as_posix()
             if not rel.startswith(NOT_CODE):
                 digest.update(rel.encode() + b"\0" + f.read_bytes() + b"\0")
