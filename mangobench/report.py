@@ -76,10 +76,9 @@ class Entry:
     code: str = "-"  # the code version(s) that trained it, where `mango train` or `mango sweep` recorded them
     obs: str = "pixels"  # what a manipulation agent observed: its camera, or the state (`mango train --obs state`)
 
-    @property
-    def group_key(self) -> tuple:
+    def group_key(self, any_code: bool = False) -> tuple:
         return (self.task, self.agent_conf, self.method, self.steps, self.batch_size, self.machine, self.max_steps,
-                self.code, json.dumps(self.settings, sort_keys=True, default=str))
+                None if any_code else self.code, json.dumps(self.settings, sort_keys=True, default=str))
 
     @property
     def budget(self) -> str:
@@ -350,6 +349,11 @@ class Group:
     def runs(self) -> int:
         return len(self.entries)
 
+    @property
+    def code(self) -> str:
+        """Its runs' code version: one, or (with `mango report --any-code`) each of theirs, in order."""
+        return " / ".join(dict.fromkeys(e.code for e in self.entries))
+
     def goal(self, k) -> tuple[float, float]:
         return self.stat(e.per_goal.get(k) for e in self.entries)
 
@@ -392,10 +396,12 @@ class Group:
         return stratified_ci([values]) if len(values) == self.runs else None
 
 
-def group_entries(entries: list[Entry]) -> list[Group]:
+def group_entries(entries: list[Entry], any_code: bool = False) -> list[Group]:
+    """Entries grouped by everything but the seed; ``any_code``: runs of different code versions together too
+    (the user vouches that the changes between them leave training and evaluation as they were)."""
     groups = defaultdict(list)
     for e in entries:
-        groups[e.group_key].append(e)
+        groups[e.group_key(any_code)].append(e)
     order = {m: i for i, m in enumerate(known_methods())}
     def order_key(g):
         e = g.first
@@ -420,7 +426,7 @@ APART = ("budget", "machine", "code", "max_steps")
 
 def _apart(g: Group, kind: str):
     e = g.first
-    return {"budget": e.budget, "machine": e.machine, "code": e.code, "max_steps": e.max_steps}[kind]
+    return {"budget": e.budget, "machine": e.machine, "code": g.code, "max_steps": e.max_steps}[kind]
 
 
 def _describe(kind: str, value) -> str:
@@ -729,10 +735,11 @@ def load_entries(paths) -> tuple[list[Entry], list, list[str]]:
     return entries, given, left_out
 
 
-def build_report(paths, out) -> tuple[str, list[Path]]:
-    """Write report.md, table7.csv, table8.csv, stats.csv and the plots under ``out``; returns (markdown, files)."""
+def build_report(paths, out, any_code: bool = False) -> tuple[str, list[Path]]:
+    """Write report.md, table7.csv, table8.csv, stats.csv and the plots under ``out``; returns (markdown, files).
+    ``any_code``: see ``group_entries``."""
     entries, left_out = _distinct_entries(paths)
-    groups = group_entries(entries)
+    groups = group_entries(entries, any_code)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file; choose a folder")
@@ -740,7 +747,8 @@ def build_report(paths, out) -> tuple[str, list[Path]]:
     written = []
     md = ["# MangoBench report", "", f"{len(entries)} evaluation{'s' * (len(entries) != 1)} in {len(groups)} "
           "group(s); runs are averaged only within one task, method, budget (steps x batch), machine, episode length, "
-          "code version and setting: what sets groups of one method apart is named beside it."]
+          + ("and setting, across code versions (--any-code)" if any_code else "code version and setting")
+          + ": what sets groups of one method apart is named beside it."]
     t7, t8 = table7(groups), table8(groups)
     md += _table_sections(groups, t7, t8, out, written)
     stats, numbers = stats_table(groups)
@@ -822,7 +830,7 @@ def _what_was_combined(groups, pooled, left_out) -> list[str]:
             srcs = ", ".join(f"{e.source} ({Path(e.eval_file).name}, {e.episodes} episodes)" for e in g.entries)
             seeds = ", ".join(str(e.seed) for e in g.entries)
             md.append(f"- {g.first.task} {g.first.agent_conf} {label(g, apart)} {g.first.budget} on {g.first.machine}, "
-                      f"code {g.first.code}, seeds {seeds}: {srcs}")
+                      f"code {g.code}, seeds {seeds}: {srcs}")
     for (family, name), gs in pooled.items():
         md.append(f"- aggregate {family} {name}: " + ", ".join(f"{g.first.task} {g.first.agent_conf}" for g in gs))
     if left_out:

@@ -252,6 +252,12 @@ def test_trained_runs_are_grouped_by_the_code_of_all_their_legs(tmp_path, capsys
     out = capsys.readouterr().out
     assert "code aaa, seeds 0, 1:" in out and "code aaa+bbb, seeds 2:" in out
 
+    (merged,) = group_entries([load_entry(r) for r in runs], any_code=True)  # the user vouches for the changes
+    assert merged.runs == 4 and merged.code == "aaa / aaa+bbb / -"
+    assert main(["report", *map(str, runs), "--any-code", "--out", str(tmp_path / "merged")]) == 0
+    out = capsys.readouterr().out
+    assert "across code versions (--any-code)" in out and "code aaa / aaa+bbb / -, seeds 0, 1, 2, 3:" in out
+
 
 def _with(run, **settings):
     config = json.loads((run / "config.json").read_text())

@@ -14,6 +14,9 @@ def add_arguments(parser):
     parser.add_argument("--out", default=None,
                         help="folder for report.md, table7.csv, table8.csv, stats.csv and PNGs (default: SWEEP/report "
                              "for one sweep folder, else runs/report)")
+    parser.add_argument("--any-code", action="store_true",
+                        help="average runs of different code versions too (by default they are groups of their own); "
+                             "for runs across commits that change no training or evaluation")
 
 
 def run(args):
@@ -24,7 +27,7 @@ def run(args):
         raise ValueError("--out is empty; give a folder, or leave --out out for the default")
     out = args.out or (Path(args.runs[0]) / "report" if len(args.runs) == 1 and is_sweep(args.runs[0]) else "runs/report")
     check_folder_path(out, "--out")  # before the runs are read: nothing is made for a report that cannot be written
-    text, files = build_report(args.runs, out)
+    text, files = build_report(args.runs, out, any_code=args.any_code)
     print(text)
     print("wrote " + ", ".join(str(f) for f in files))
     return 0
