@@ -41,5 +41,7 @@ def code_version() -> str:
 def code_label(versions) -> str:
     """The hashes of a run's legs (each start or resume), in order, joined: a run resumed across a change of
     code is its own group."""
+    if isinstance(versions, str):  # one version, as a hand-written results.json may give it
+        versions = [versions]
     hashes = [str(v).split(" ")[0] for v in versions or []]
     return "+".join(dict.fromkeys(hashes)) or "-"

@@ -304,7 +304,8 @@ def load_entry(path) -> Entry:
         batch_size=results.get("batch_size", config.get("batch_size")) if run is not None else None,
         train_wall_s=wall,
         machine=str(results.get("machine", "unknown")) if run is not None else "-",
-        curve=curve, settings=_settings(config, run), code=code_label(status) if status else versions_label(results.get("code")),
+        curve=curve, settings=_settings(config, run),
+        code=code_label(status) if status else versions_label(results.get("code")),
         obs=str(config.get("obs") or evaluation.get("obs") or "pixels"))
 
 
