@@ -86,7 +86,7 @@ def prepare_entry_point(prog: str | None = None) -> None:
 
 def stop_on_sigterm() -> None:
     """SIGTERM (a batch scheduler's or a session's end, `kill PID`) stops the process as Ctrl-C does: the
-    command's cleanup runs (a sweep driver writes its table and stops its Ray, an evaluation closes its
+    command's cleanup runs (a sweep driver writes sweep.json and stops the Ray it started, an evaluation closes its
     worker processes, `mango train` saves its step) and it says what was kept, where the default would end it
     silently mid-write. A handler someone else installed (Ray's in its workers) is left alone."""
     if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
