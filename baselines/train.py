@@ -349,7 +349,7 @@ def _restore(agent, sampler, ckpt: dict, ckpt_path: Path, config: dict) -> tuple
 def _code_legs(ckpt: dict | None, step: int) -> list[str]:
     """The code version of each leg of the run, this one last; a checkpoint from before the field has trained
     its steps with code nobody recorded."""
-    legs = list(ckpt.get("code") or ([UNKNOWN] if step else [])) if ckpt is not None else []
+    legs = [] if ckpt is None else list(ckpt.get("code") or ([UNKNOWN] if step else []))
     return legs if legs and legs[-1] == code_version() else legs + [code_version()]
 
 

@@ -71,16 +71,16 @@ def test_numpy_global_rng_is_touched_by_one_module():
     assert users == {"mango_loco/ogbench_seeding.py"}
 
 
+def _stat(pid) -> list[str]:
+    """/proc/PID/stat after the command name: state, parent pid, ...; [] for a process that is gone."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return []
+
+
 def _children(pid: int) -> set[int]:
-    kids = set()
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:  # gone meanwhile
-            continue
-        if int(fields[1]) == pid:
-            kids.add(int(stat.parent.name))
-    return kids
+    return {int(p.name) for p in Path("/proc").glob("[0-9]*") if _stat(p.name)[1:2] == [str(pid)]}
 
 
 def test_sigterm_stops_an_evaluation_as_ctrl_c_does_and_its_workers_with_it():
@@ -110,7 +110,4 @@ def test_sigterm_stops_an_evaluation_as_ctrl_c_does_and_its_workers_with_it():
 
 
 def _running(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
-    except OSError:
-        return False
+    return _stat(pid)[:1] not in ([], ["Z"])  # a zombie has ended
