@@ -36,7 +36,7 @@ from .config import TrainConfig, check_precision, config_from_dict, field_names
 from .compiled import use_compiled_update
 from .encoders import fit_state_norm
 from .presets import observations, preset
-from .runtime import choose_precision, prepare_process, why_precision
+from .runtime import choose_precision, cpu_has_native_bf16, prepare_process, why_precision
 from .sampler import GoalSampler
 
 AGENT_RNG_STREAM = 0x5EED_A6E7  # the agent's generator draws a stream apart from the sampler's (same seed)
@@ -112,19 +112,23 @@ def build(config: dict, ds):
     return agent, sampler
 
 
-def machine_name(device) -> str:
+def machine_name(device, cpuinfo="/proc/cpuinfo") -> str:
     """What trained a run, for reports that must not average times across machines: the GPU's name, or
-    the CPU's model and core count."""
+    the CPU's model, core count, the vector instructions torch's kernels use, and whether bfloat16 is native.
+    The last two are named because cloud CPUs of one model name differ in them, and bf16 training runs many
+    times slower where it is emulated."""
     device = torch.device(device)
     if device.type == "cuda":
         return torch.cuda.get_device_name(device)
     model = platform.processor() or platform.machine()
     try:
-        with open("/proc/cpuinfo") as f:
+        with open(cpuinfo) as f:
             model = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), model)
     except OSError:
         pass
-    return f"{model} ({os.cpu_count()} cores)"
+    simd = torch.backends.cpu.get_cpu_capability()
+    bf16 = ", native bf16" if cpu_has_native_bf16(cpuinfo) else ""
+    return f"{model} ({os.cpu_count()} cores, {simd}{bf16})"
 
 
 def _logged_wall(metrics_path, until_step: int) -> float:

@@ -43,6 +43,20 @@ def test_auto_precision_is_bf16_only_where_bf16_is_native(monkeypatch, tmp_path)
     assert reads_cpuinfo(tmp_path / "absent") is False
 
 
+def test_the_machine_of_a_run_names_what_sets_cpus_of_one_model_apart(tmp_path, monkeypatch):
+    from baselines.train import machine_name
+    info = tmp_path / "cpuinfo"
+    names = set()
+    for simd, flags in (("AVX2", "fpu avx2 fma"), ("AVX512", "fpu avx2 avx512f"), ("AVX512", "fpu avx512f avx512_bf16")):
+        monkeypatch.setattr(torch.backends.cpu, "get_cpu_capability", lambda simd=simd: simd)
+        info.write_text(f"processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: {flags}\n")
+        name = machine_name("cpu", cpuinfo=info)
+        assert name.startswith("AMD EPYC (") and f", {simd}" in name, name
+        assert name.endswith(", native bf16)") is ("avx512_bf16" in flags), name
+        names.add(name)
+    assert len(names) == 3  # the report groups runs by this name: the three must not be averaged together
+
+
 @pytest.mark.parametrize("native", [False, True])
 def test_a_run_records_what_auto_chose_and_its_header_says_so(pm_file, tmp_path, monkeypatch, capsys, native):
     monkeypatch.setattr(runtime, "cpu_has_native_bf16", lambda: native)
