@@ -269,14 +269,18 @@ def train(config: dict, run_dir, ds, resume: bool = False, progress: bool = True
 def header(config: dict, run_dir, step: int = 0, precision_why: str = "") -> str:
     """What a training run is, in one line before its first step: task, algorithm, preset and what the run
     changes of it, steps x batch, precision, threads, run folder."""
-    preset_config = resolve_config(config["dataset"], config.get("agent_conf"), config["algo"], config["task"])
+    obs = config.get("obs")  # a state run is compared with the state preset, not with the pixel one
+    preset_config = resolve_config(config["dataset"], config.get("agent_conf"), config["algo"], config["task"],
+                                   {"obs": obs} if obs else None)
     def differs(value, preset_value):  # a saved config's lists are a fresh one's tuples
         return json.loads(json.dumps(value)) != json.loads(json.dumps(preset_value))
 
     changed = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("precision", "threads", "device")
                and f.name in config and differs(config[f.name], preset_config[f.name])]
     changed += [k for k, v in config["agent"].items() if differs(v, preset_config["agent"].get(k))]
-    preset_text = f"preset {config['algo']}/{config['task']}" + (f" (changed: {', '.join(changed)})" if changed else "")
+    from_obs = f" from {obs}" if obs and obs != observations(config["task"], None) else ""
+    preset_text = (f"preset {config['algo']}/{config['task']}{from_obs}"
+                   + (f" (changed: {', '.join(changed)})" if changed else ""))
     where = f"from step {step}" if step else "from scratch"
     threads = config.get("threads") or torch.get_num_threads()
     return (f"train {config['algo']} on {config['task']} ({config.get('agent_conf')}), {preset_text}: "

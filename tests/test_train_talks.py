@@ -72,6 +72,15 @@ def test_a_run_records_what_auto_chose_and_its_header_says_so(pm_file, tmp_path,
     assert "changed: " in header and "steps" in header.split("changed: ")[1]  # what the run changed of its preset
 
 
+def test_a_state_manipulation_run_is_compared_with_the_state_preset(tmp_path):
+    """Its header lists what the user changed, not the pixel preset's encoder settings the state preset replaces."""
+    state = training.resolve_config("place-food", "2x1arm", "gcmbc", "place-food", {"obs": "state", "steps": 10})
+    header = training.header(state, tmp_path)
+    assert "preset gcmbc/place-food from state (changed: steps)" in header, header
+    pixels = training.resolve_config("place-food", "2x1arm", "gcmbc", "place-food", {"steps": 10})
+    assert "preset gcmbc/place-food (changed: steps)" in training.header(pixels, tmp_path)
+
+
 def _interrupted_run(pm_file, run: Path) -> tuple[int, str]:
     """`mango train` in its own process, sent SIGINT (what Ctrl-C sends) once its final evaluation has begun."""
     argv = [sys.executable, "-m", "mangobench.cli", "train", "--dataset", str(pm_file), *TINY,
