@@ -271,7 +271,7 @@ def header(config: dict, run_dir, step: int = 0, precision_why: str = "") -> str
     changes of it, steps x batch, precision, threads, run folder."""
     obs = config.get("obs")  # a state run is compared with the state preset, not with the pixel one
     preset_config = resolve_config(config["dataset"], config.get("agent_conf"), config["algo"], config["task"],
-                                   {"obs": obs} if obs else None)
+                                   {"obs": obs})
     def differs(value, preset_value):  # a saved config's lists are a fresh one's tuples
         return json.loads(json.dumps(value)) != json.loads(json.dumps(preset_value))
 
